@@ -1,0 +1,46 @@
+"""``graspdb`` console script: one sub-command module per capability in ``graspdb.commands``.
+
+Each module exposes ``register(subparsers)`` and sets ``func`` on its parser; importing is
+lazy inside the handlers so ``graspdb --help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from models_store.errors import GraspdbError
+
+COMMAND_MODULES = ("store", "classify", "affordance", "serve", "evaluate")
+
+
+class CLIError(Exception):
+    """A user-facing error: printed as ``graspdb: error: …`` with exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="graspdb", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"graspdb.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"graspdb.commands.{name}":
+                continue  # capability not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (CLIError, GraspdbError) as exc:
+        print(f"graspdb: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""``graspdb store build|info|verify|grasps``: build, inspect and check a grasp-database store."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from graspdb.cli import CLIError
+from graspdb.settings import get_settings
+
+
+def _store_dir(arg: str | None, profile: str | None = None) -> Path:
+    """``arg``, else ``$GRASPDB_STORE``, else ``models_store/data/<profile>``."""
+    return Path(arg) if arg else get_settings().store_path(profile)
+
+
+def cmd_build(args: argparse.Namespace) -> int:
+    from models_store.build import build_store
+
+    out = _store_dir(args.out, args.profile)
+    build_store(out, args.profile, gripper=args.gripper, meshes_dir=args.meshes, workers=args.workers,
+                progress=not args.quiet)
+    print(f"store built: {out}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from models_store.store import Store
+
+    summary = Store.open(_store_dir(args.dir), verify=False).summary()
+    if args.json:
+        json.dump(summary, sys.stdout, indent=1)
+        print()
+        return 0
+    for key in ("path", "profile", "format_version", "objects", "categories", "sets", "splits", "views",
+                "templates", "grasps", "positive_fraction", "feature_dim", "standoffs", "models"):
+        print(f"{key:>18}: {summary[key]}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from models_store.store import verify_store
+
+    path = _store_dir(args.dir)
+    problems = verify_store(path)
+    for p in problems:
+        print(p, file=sys.stderr)
+    if problems:
+        print(f"store {path}: {len(problems)} problem(s)", file=sys.stderr)
+        return 1
+    print(f"store {path}: ok")
+    return 0
+
+
+def cmd_grasps(args: argparse.Namespace) -> int:
+    from models_store.store import Store
+
+    store = Store.open(_store_dir(args.store), verify=False)
+    try:
+        store.object(args.object_id)
+    except KeyError:
+        raise CLIError(f"unknown object {args.object_id!r}; `graspdb store info` lists them") from None
+    matrix = store.object_array(args.object_id, "grasp_matrix").reshape(-1, 4, 4)
+    probability = store.object_array(args.object_id, "grasp_probability").reshape(-1)
+    label = store.object_array(args.object_id, "grasp_label").reshape(-1)
+    doc = {
+        "object_id": args.object_id,
+        "mesh": str(store.mesh_path(args.object_id).resolve()),
+        "frame": "object",
+        "grasps": [
+            {"matrix": m.astype(float).round(6).tolist(), "probability": round(float(p), 4), "label": int(lab)}
+            for m, p, lab in zip(matrix, probability, label)
+        ],
+    }
+    if args.json:
+        json.dump(doc, sys.stdout)
+        print()
+    else:
+        print(f"{args.object_id}: {len(label)} grasps, {int(label.sum())} positive; mesh {doc['mesh']}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("store", help="build, inspect and verify the grasp-database store")
+    sub = parser.add_subparsers(dest="store_command", required=True)
+
+    p = sub.add_parser("build", help="build (or resume) a store")
+    p.add_argument("--profile", default="small", choices=("tiny", "small", "full"))
+    p.add_argument("--out", help="store directory (default: $GRASPDB_STORE or models_store/data/<profile>)")
+    p.add_argument("--gripper", type=Path, help="gripper description (YAML or JSON)")
+    p.add_argument("--meshes", type=Path, help="directory of extra mesh files (OBJ/STL/PLY/GLB) to add")
+    p.add_argument("--workers", type=int, default=1, help="processes building objects in parallel")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("info", help="summary of a store")
+    p.add_argument("dir", nargs="?", help="store directory")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("verify", help="check every file against the manifest's SHA-256 (exit 1 on a problem)")
+    p.add_argument("dir", nargs="?", help="store directory")
+    p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("grasps", help="an object's database grasps (object frame)")
+    p.add_argument("object_id")
+    p.add_argument("--store", help="store directory")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_grasps)

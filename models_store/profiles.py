@@ -1,0 +1,59 @@
+"""Store build profiles: how many objects, poses, views and grasps a build makes.
+
+``tiny`` is for tests and CI (< 2 min on 2 cores), ``small`` is the default for running the
+service (< 10 min), ``full`` is for the evaluations (≥ 200 objects; keep it out of CI).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from models_store.errors import GraspdbError
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Size of a store build.
+
+    Attributes
+    ----------
+    name : str
+    n_objects : int
+        Procedural catalog objects (imported meshes come on top).
+    n_poses : int
+        Stable resting poses per object (most probable first).
+    views_per_pose : int
+        Rendered viewpoints per resting pose.
+    points_per_view : int
+        Template origins sampled on the observed object surface of each view; each gives
+        ``n_rolls`` templates and ``n_rolls × len(standoffs)`` grasps.
+    n_perturbations : int
+        Perturbed poses per grasp for the robustness label.
+    seed : int
+        Master seed; every object's generator derives from it.
+    """
+
+    name: str
+    n_objects: int
+    n_poses: int
+    views_per_pose: int
+    points_per_view: int
+    n_perturbations: int = 8
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+PROFILES: dict[str, Profile] = {
+    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40),
+    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=48),
+    "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12),
+}
+
+
+def get_profile(name: str) -> Profile:
+    """The named profile; a clear error for an unknown name."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise GraspdbError(f"unknown store profile {name!r}; choose one of {', '.join(PROFILES)}") from None

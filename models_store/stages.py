@@ -1,0 +1,8 @@
+"""The model stages of a store build, run in order after the exemplars are consolidated.
+
+Each stage fits what one capability serves from and writes it under its own sub-directory of
+the store; :func:`models_store.build.build_store` checksums those files into the manifest.
+"""
+from __future__ import annotations
+
+STAGES: list = []

@@ -1,0 +1,224 @@
+"""The on-disk grasp-database store: format, checksums, atomic writes, and the loader.
+
+Layout of a store directory::
+
+    manifest.json                 written last; format version, build parameters, gripper,
+                                  template spec, probe pairs, objects, counts, SHA-256 of every file
+    objects/<id>/mesh.ply         the object's mesh, object frame, metres
+    objects/<id>/*.npy            per-object build output (resumable unit, see build.py)
+    objects/<id>/done.json        per-object completion record with the checksums of its files
+    exemplars/*.npy               all objects' exemplars concatenated (training data, leaf index)
+    models/, affordance/          fitted models (skops / npz + JSON, never pickle)
+
+Arrays are plain ``.npy`` (no pickled objects: the loader passes ``allow_pickle=False``), so a
+store built twice with one seed is byte-identical in its arrays and a store from elsewhere is
+safe to load. A store without ``manifest.json``, with ``"complete": false``, of another format
+version, or whose files do not match their recorded SHA-256 is refused with a
+:class:`~models_store.errors.StoreError` naming the file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models_store.errors import StoreError
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON through a temporary file and ``os.replace`` so a crash never leaves half a file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1, sort_keys=True)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def save_arrays(directory: Path, arrays: dict[str, np.ndarray]) -> dict[str, str]:
+    """Save each array as ``<name>.npy``; returns ``{file name: sha256}``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    sums = {}
+    for name, arr in arrays.items():
+        arr = np.ascontiguousarray(arr)
+        if arr.dtype == object:
+            raise TypeError(f"{name}: object arrays would need pickle")
+        path = directory / f"{name}.npy"
+        np.save(path, arr, allow_pickle=False)
+        sums[path.name] = sha256_file(path)
+    return sums
+
+
+def load_array(path: Path, mmap: bool = True) -> np.ndarray:
+    """Load one ``.npy`` without pickle (memory-mapped by default)."""
+    return np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+
+
+def replace_dir(tmp: Path, final: Path) -> None:
+    """Move a fully written temporary directory into place (the old one, if any, is removed)."""
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+
+
+def checksum_tree(root: Path, relative_dirs: list[str]) -> dict[str, str]:
+    """``{relative path: sha256}`` of every file under the given sub-directories of ``root``."""
+    sums = {}
+    for rel in relative_dirs:
+        base = root / rel
+        if not base.exists():
+            continue
+        for path in sorted(p for p in base.rglob("*") if p.is_file() and not p.name.startswith(".")):
+            sums[path.relative_to(root).as_posix()] = sha256_file(path)
+    return sums
+
+
+def verify_store(path: Path) -> list[str]:
+    """Every problem that makes ``path`` unusable as a store (empty list: it is sound).
+
+    Checks the manifest exists, parses, is complete and of this format version, and that every
+    file it lists exists with the recorded SHA-256.
+    """
+    path = Path(path)
+    manifest_path = path / MANIFEST
+    if not path.is_dir():
+        return [f"{path}: no store directory"]
+    if not manifest_path.is_file():
+        return [f"{manifest_path}: missing (store half-written or never built; run `graspdb store build`)"]
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        return [f"{manifest_path}: not valid JSON ({exc})"]
+    problems = []
+    if manifest.get("format_version") != FORMAT_VERSION:
+        problems.append(
+            f"{manifest_path}: format_version {manifest.get('format_version')!r}, this graspdb reads {FORMAT_VERSION}"
+        )
+    if manifest.get("complete") is not True:
+        problems.append(f"{manifest_path}: build not complete (resume it with `graspdb store build`)")
+    files = manifest.get("files")
+    if not isinstance(files, dict) or not files:
+        problems.append(f"{manifest_path}: no file checksums")
+        return problems
+    for rel, digest in sorted(files.items()):
+        file = path / rel
+        if not file.is_file():
+            problems.append(f"{file}: missing")
+        elif sha256_file(file) != digest:
+            problems.append(f"{file}: checksum mismatch (tampered or half-written)")
+    return problems
+
+
+class Store:
+    """A loaded, verified store (read-only).
+
+    Use :meth:`open`; arrays are memory-mapped on first access.
+    """
+
+    def __init__(self, path: Path, manifest: dict):
+        self.path = Path(path)
+        self.manifest = manifest
+        self._objects = {o["id"]: o for o in manifest["objects"]}
+        self._arrays: dict[str, np.ndarray] = {}
+
+    @classmethod
+    def open(cls, path: str | Path, *, verify: bool = True) -> "Store":
+        """Load the store at ``path``; with ``verify`` every checksum is checked first.
+
+        Raises
+        ------
+        StoreError
+            Naming the first problems found (missing, incomplete, tampered, wrong version).
+        """
+        path = Path(path)
+        problems = verify_store(path) if verify else []
+        if problems:
+            more = f" (+{len(problems) - 3} more)" if len(problems) > 3 else ""
+            raise StoreError("; ".join(problems[:3]) + more)
+        try:
+            manifest = json.loads((path / MANIFEST).read_text())
+        except FileNotFoundError as exc:
+            raise StoreError(f"{path / MANIFEST}: missing") from exc
+        return cls(path, manifest)
+
+    # -- catalog -------------------------------------------------------------------------
+    @property
+    def object_ids(self) -> list[str]:
+        return list(self._objects)
+
+    def object(self, object_id: str) -> dict:
+        """The catalog record of one object (KeyError if unknown)."""
+        return self._objects[object_id]
+
+    def mesh_path(self, object_id: str) -> Path:
+        """Path of the object's mesh file (PLY, object frame, metres)."""
+        return self.path / self._objects[object_id]["mesh"]
+
+    def load_mesh(self, object_id: str):
+        """The object's mesh as a ``trimesh.Trimesh`` (object frame)."""
+        import trimesh
+
+        return trimesh.load(self.mesh_path(object_id), force="mesh", process=False)
+
+    # -- arrays --------------------------------------------------------------------------
+    def array(self, name: str) -> np.ndarray:
+        """A consolidated array, e.g. ``"exemplars/label"`` (memory-mapped, read-only)."""
+        if name not in self._arrays:
+            file = self.path / f"{name}.npy"
+            if not file.is_file():
+                raise StoreError(f"{file}: missing")
+            self._arrays[name] = load_array(file)
+        return self._arrays[name]
+
+    def object_array(self, object_id: str, name: str) -> np.ndarray:
+        """A per-object array, e.g. ``object_array("mug-0003", "grasp_matrix")``."""
+        self.object(object_id)
+        return load_array(self.path / "objects" / object_id / f"{name}.npy")
+
+    # -- summary -------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """The ``graspdb store info --json`` document."""
+        m = self.manifest
+        objs = m["objects"]
+        counts = m["counts"]
+        return {
+            "path": str(self.path),
+            "format_version": m["format_version"],
+            "profile": m["profile"],
+            "seed": m["seed"],
+            "objects": len(objs),
+            "object_ids": [o["id"] for o in objs],
+            "categories": dict(sorted(Counter(o["category"] for o in objs).items())),
+            "sets": dict(sorted(Counter(o["set"] for o in objs).items())),
+            "splits": dict(sorted(Counter(o["split"] for o in objs).items())),
+            "grasps": counts["grasps"],
+            "positive_grasps": counts["positive_grasps"],
+            "positive_fraction": counts["positive_grasps"] / max(counts["grasps"], 1),
+            "templates": counts["templates"],
+            "views": counts["views"],
+            "feature_dim": counts["feature_dim"],
+            "standoffs": m["standoffs"],
+            "n_rolls": m["n_rolls"],
+            "gripper": m["gripper"],
+            "template": m["template"],
+            "labeller": m["labeller"],
+            "models": sorted(m.get("models", {})),
+        }

@@ -128,9 +128,11 @@ def build_object(obj: CatalogObject, index: int, config: BuildConfig) -> dict[st
         mesh_t.apply_transform(T_table_object)
         labeller = GraspLabeller(mesh_t, config.gripper, config.labeller)
         target = mesh_t.bounds.mean(axis=0)
+        # keep the table only as far out as a template at the object's rim can reach
+        crop = float(np.linalg.norm(mesh_t.extents[:2]) / 2 + config.template.diameter / 2 + 0.02)
         T_object_table = invert(T_table_object)
         for viewpoint in sample_viewpoints(prof.views_per_pose, rng, target=target):
-            view = render_view(mesh_t, viewpoint, target, rng, noise=config.noise)
+            view = render_view(mesh_t, viewpoint, target, rng, noise=config.noise, crop_radius=crop)
             candidates = np.flatnonzero(view.object_mask)
             if len(candidates) < 10:
                 continue  # the object is (nearly) out of sight from here: no templates to learn from
@@ -289,6 +291,29 @@ def model_stages() -> list[tuple[str, Stage]]:
     return STAGES
 
 
+def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest: dict, progress: bool) -> dict:
+    """Run one model stage, or reuse its output when its inputs are unchanged (resume).
+
+    The inputs are the build configuration, the catalog and the consolidated labels; the
+    stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
+    """
+    key = json.dumps([name, config.to_dict(), [o["id"] for o in manifest["objects"]],
+                      sha256_file(root / "exemplars" / "label.npy")], sort_keys=True, default=str)
+    input_hash = hashlib.sha256(key.encode()).hexdigest()
+    record_path = root / name / "stage.json"
+    if record_path.is_file():
+        record = json.loads(record_path.read_text())
+        files_ok = all((root / f).is_file() and sha256_file(root / f) == h for f, h in record["files"].items())
+        if record.get("input_hash") == input_hash and files_ok:
+            return record["info"]
+    if (root / name).exists():
+        shutil.rmtree(root / name)
+    info = stage(root, config, manifest, progress)
+    files = checksum_tree(root, [name])
+    write_json_atomic(record_path, {"input_hash": input_hash, "info": info, "files": files})
+    return info
+
+
 def load_gripper(gripper: Gripper | str | Path | None) -> Gripper:
     """A Gripper from an instance, a YAML/JSON file path, or the defaults."""
     if gripper is None or isinstance(gripper, Gripper):
@@ -297,7 +322,11 @@ def load_gripper(gripper: Gripper | str | Path | None) -> Gripper:
 
 
 def make_catalog(profile: Profile, meshes_dir: Path | None) -> list[CatalogObject]:
-    """Procedural objects of the profile, plus every mesh file under ``meshes_dir``."""
+    """Procedural objects of the profile, plus every mesh file under ``meshes_dir``.
+
+    Imported objects are split into train/validation/test among themselves, so adding a
+    user's meshes never reshuffles the procedural objects' splits (and the evaluations on them).
+    """
     objects = catalog_mod.make_catalog(profile.n_objects, seed=profile.seed)
     if meshes_dir is not None:
         from models_store.mesh_import import import_directory
@@ -376,7 +405,7 @@ def build_store(
         "models": {},
     }
     for name, stage in model_stages():
-        manifest["models"][name] = stage(root, config, manifest, progress)
+        manifest["models"][name] = run_stage(root, name, stage, config, manifest, progress)
     manifest["files"] = checksum_tree(root, ["objects", "exemplars", *manifest["models"]])
     manifest["complete"] = True
     manifest["build_seconds"] = round(time.time() - t0, 1)

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from workers.visibility import Visibility
@@ -101,9 +102,31 @@ def surface_channel(
         row = np.floor((v + spec.diameter / 2.0) / spec.cell_size).astype(np.int64)
         ok = (col >= 0) & (col < c) & (row >= 0) & (row < c) & (np.abs(t) <= h)
         np.maximum.at(out, (owner[ok] * c + row[ok]) * c + col[ok], t[ok])
-    out = out.reshape(g, c, c)
+    out = fill_gaps(out.reshape(g, c, c))
     out[:, ~spec.disk()] = -np.inf
     return np.where(np.isfinite(out), out, -h).astype(np.float32)
+
+
+def fill_gaps(heights: np.ndarray, min_neighbours: int = 5) -> np.ndarray:
+    """Fill empty cells (``-inf``) enclosed by observed ones with their neighbours' mean height.
+
+    A depth sensor samples a surface seen at a slant more sparsely than the 2.5 mm cells, which
+    leaves isolated empty rows inside an observed face; they are sampling artefacts, not free
+    space. An empty cell with at least ``min_neighbours`` of its 8 neighbours observed is
+    filled (one pass, so real boundaries move by at most a cell).
+
+    Parameters
+    ----------
+    heights : (g, c, c) float
+        Surface heights, ``-inf`` where empty.
+    """
+    known = np.isfinite(heights)
+    kernel = np.ones((1, 3, 3))
+    kernel[0, 1, 1] = 0.0
+    n = ndimage.convolve(known.astype(np.float64), kernel, mode="constant")
+    total = ndimage.convolve(np.where(known, heights, 0.0), kernel, mode="constant")
+    fill = ~known & (n >= min_neighbours)
+    return np.where(fill, total / np.maximum(n, 1.0), heights)
 
 
 def occlusion_channel(

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from graspdb.cli import CLIError
-from graspdb.settings import get_settings
+from graspdb.settings import REPO_ROOT, get_settings
 
 
 def _store_dir(arg: str | None, profile: str | None = None) -> Path:
@@ -81,6 +81,15 @@ def cmd_grasps(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from models_store.report import write_report
+    from models_store.store import Store
+
+    md = write_report(Store.open(_store_dir(args.dir)), Path(args.out))
+    print(f"wrote {md} and {md.with_name('store_grasps.png')}")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("store", help="build, inspect and verify the grasp-database store")
     sub = parser.add_subparsers(dest="store_command", required=True)
@@ -102,6 +111,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = sub.add_parser("verify", help="check every file against the manifest's SHA-256 (exit 1 on a problem)")
     p.add_argument("dir", nargs="?", help="store directory")
     p.set_defaults(func=cmd_verify)
+
+    p = sub.add_parser("report", help="label statistics and a grasp picture into docs/results/")
+    p.add_argument("dir", nargs="?", help="store directory")
+    p.add_argument("--out", default=str(REPO_ROOT / "docs" / "results"), help="output directory")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("grasps", help="an object's database grasps (object frame)")
     p.add_argument("object_id")

@@ -1,0 +1,86 @@
+"""The FastAPI gateway: ``create_app(settings=None)``; ``uvicorn --factory api.app:create_app``.
+
+Routes (DESIGN.md "Service"): health, store, cloud upload, one endpoint per algorithm kind
+(``KIND_MODULES``), and batch jobs over those same kinds. The OpenAPI document at
+``/openapi.json`` is the contract the tests drive.
+"""
+from __future__ import annotations
+
+import importlib
+from contextlib import asynccontextmanager
+
+import anyio.to_thread
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from api import auth, clouds, errors, health, jobs, store
+from api.context import Context, StoreHolder
+from api.kinds import Kind
+from graspdb.settings import Settings, get_settings
+from workers.celery_app import make_celery, redis_client
+from workers.jobstore import JobStore
+
+# One module per algorithm kind; each defines KIND and router (see api.kinds).
+KIND_MODULES = ("api.affordance",)
+
+# Algorithm endpoints block a thread while they wait for their answer (up to wait_max).
+THREAD_TOKENS = 200
+
+
+def load_kinds() -> tuple[dict[str, Kind], list]:
+    modules = [importlib.import_module(name) for name in KIND_MODULES]
+    return {m.KIND.name: m.KIND for m in modules}, [m.router for m in modules]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The app for ``settings`` (default: the process's ``GRASPDB_*`` environment)."""
+    settings = settings or get_settings()
+    redis = redis_client(settings)
+    ctx = Context(
+        settings=settings,
+        redis=redis,
+        jobs=JobStore(redis, settings.job_expiry),
+        celery=make_celery(settings),
+        store=StoreHolder(settings),
+    )
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI):
+        anyio.to_thread.current_default_thread_limiter().total_tokens = THREAD_TOKENS
+        yield
+
+    app = FastAPI(
+        title="graspdb",
+        version="1",
+        summary="Grasp planning against a precomputed grasp database",
+        max_body_size=settings.max_body_bytes,
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+    errors.install(app)
+    kinds, kind_routers = load_kinds()
+    for router in (health.router, store.router, clouds.router, *kind_routers,
+                   jobs.build_router(kinds, settings.max_batch_items)):
+        app.include_router(router)
+    api_key = settings.api_key.get_secret_value() if settings.api_key else ""
+    if api_key:
+        app.add_middleware(auth.APIKeyMiddleware, api_key=api_key)
+        _declare_security(app)
+    return app
+
+
+def _declare_security(app: FastAPI) -> None:
+    """Mark every /v1 operation as needing the X-API-Key header in the OpenAPI document."""
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            doc = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes)
+            doc.setdefault("components", {})["securitySchemes"] = auth.security_scheme()
+            for path, operations in doc["paths"].items():
+                if path.startswith(auth.PROTECTED_PREFIX):
+                    for operation in operations.values():
+                        operation["security"] = [{"ApiKey": []}]
+            app.openapi_schema = doc
+        return app.openapi_schema
+
+    app.openapi = openapi

@@ -1,0 +1,63 @@
+"""Per-app shared state: settings, the Redis client, job records, the Celery producer, the store.
+
+Created once by ``create_app`` and reached from a route with ``Depends(context)``. Nothing here
+connects at creation: Redis is dialled on first use and the store is opened (and verified) on
+first use, so an app starts even while Redis or the store is not there yet, and ``/readyz``
+says which is missing.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+from celery import Celery
+from fastapi import Request
+from redis import Redis
+
+from graspdb.settings import Settings
+from models_store.errors import StoreError
+from models_store.store import Store
+from workers.jobstore import JobStore
+
+STORE_RETRY_SECONDS = 10.0
+
+
+@dataclass
+class StoreHolder:
+    """The verified store, opened lazily; a failure is remembered and retried after 10 s."""
+
+    settings: Settings
+    _store: Store | None = None
+    _error: str | None = None
+    _failed_at: float = 0.0
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def get(self) -> Store:
+        """The store, or :class:`StoreError` saying why there is none."""
+        with self._lock:
+            if self._store is not None:
+                return self._store
+            if self._error is not None and time.monotonic() - self._failed_at < STORE_RETRY_SECONDS:
+                raise StoreError(self._error)
+            try:
+                self._store = Store.open(self.settings.store_path(), verify=True)
+                self._error = None
+            except StoreError as exc:
+                self._error, self._failed_at = str(exc), time.monotonic()
+                raise
+            return self._store
+
+
+@dataclass
+class Context:
+    settings: Settings
+    redis: Redis
+    jobs: JobStore
+    celery: Celery
+    store: StoreHolder
+
+
+def context(request: Request) -> Context:
+    """FastAPI dependency: the app's :class:`Context`."""
+    return request.app.state.ctx

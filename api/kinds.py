@@ -1,0 +1,237 @@
+"""The algorithm kinds the service runs, and what every algorithm endpoint shares.
+
+A kind is one route module ``api/<kind>.py`` (its request/response schemas, a ``to_payload``
+that decodes clouds into arrays, ``KIND = Kind(...)`` and ``router = algorithm_router(KIND)``)
+plus one handler in ``workers/tasks.py`` (``@kind("<name>")``). ``api.app.KIND_MODULES`` lists
+the route modules; the job item ``kind`` enum of ``POST /v1/jobs`` is built from them, so it
+only ever names kinds that exist.
+
+Every algorithm endpoint queues its request as a one-item job and waits up to ``?wait=``
+seconds (default ``wait_default``, at most ``wait_max``): done in time → ``200`` with the
+answer; not yet → ``202`` with ``Location: /v1/jobs/{id}`` and ``Retry-After``.
+"""
+
+import hashlib
+import json
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Callable, Literal
+
+from fastapi import APIRouter, Body, Depends, Header, Query
+from fastapi.responses import JSONResponse
+from pydantic import Field
+
+from api.base import MessageBody, Schema, ValidationErrorBody
+from api.context import Context, context
+from api.errors import error_response, field_loc
+from models_store.errors import InputError
+from workers.celery_app import enqueue
+from workers.jobstore import IdempotencyConflict, JobRecord, events_channel
+
+JobState = Literal["queued", "running", "done", "cancelled"]
+
+
+@dataclass(frozen=True)
+class Kind:
+    """One algorithm the workers run.
+
+    Attributes
+    ----------
+    name : str
+        The job item ``kind`` and the worker handler's name.
+    path : str
+        Its endpoint, e.g. ``/v1/affordance``.
+    request_model, response_model : pydantic models
+        The endpoint's body and answer (the job item's ``request`` and result).
+    to_payload : callable ``(request_model, Context) -> dict``
+        Decodes the request's clouds into numpy arrays (``api.clouds``); raises InputError
+        naming the field relative to the request body.
+    summary : str
+        One line for the OpenAPI document.
+    """
+
+    name: str
+    path: str
+    request_model: type[Schema]
+    response_model: type[Schema]
+    to_payload: Callable[[Schema, Context], dict]
+    summary: str
+
+
+class JobAccepted(Schema):
+    """A queued job (202): poll ``location``."""
+
+    id: str
+    state: JobState
+    location: str
+
+
+RETRY_AFTER_SECONDS = 1
+
+IDEMPOTENCY_HEADER = Header(
+    default=None,
+    alias="Idempotency-Key",
+    max_length=200,
+    description="Same key and same body → the same job; same key, different body → 422",
+)
+
+
+def iso(ts: float | None) -> datetime | None:
+    return None if ts is None else datetime.fromtimestamp(ts, tz=timezone.utc)
+
+
+def body_digest(kinds_requests: list[tuple[Kind, Schema]]) -> str:
+    """SHA-256 of the canonical JSON of the validated requests (key order, spacing ignored)."""
+    doc = [[k.name, r.model_dump(mode="json")] for k, r in kinds_requests]
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def submit(
+    ctx: Context,
+    kinds_requests: list[tuple[Kind, Schema]],
+    idempotency_key: str | None,
+    field_prefix: Callable[[int], str] = lambda i: "",
+) -> str:
+    """Decode, record and enqueue a job; returns its id.
+
+    Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud and
+    IdempotencyConflict when the key was used with another body. A replayed key returns the
+    first job and re-enqueues its items if the first request died before enqueuing them (tasks
+    are idempotent, so an item enqueued twice runs once).
+    """
+    payloads = []
+    for i, (kind, request) in enumerate(kinds_requests):
+        try:
+            payloads.append(kind.to_payload(request, ctx))
+        except InputError as exc:
+            raise InputError(field_prefix(i) + exc.field, exc.message) from None
+    digest = body_digest(kinds_requests)
+    if idempotency_key is not None:
+        job_id, new = ctx.jobs.reserve_idempotency(idempotency_key, digest)
+        if not new:
+            record = ctx.jobs.get(job_id)
+            if record is not None and not record.enqueued:
+                enqueue(ctx.celery, job_id, ctx.jobs.missing(job_id, record.total))
+                ctx.jobs.mark_enqueued(job_id)
+            return job_id
+    else:
+        job_id = uuid.uuid4().hex
+    ctx.jobs.create(job_id, [k.name for k, _ in kinds_requests], payloads, digest)
+    enqueue(ctx.celery, job_id, range(len(payloads)))
+    ctx.jobs.mark_enqueued(job_id)
+    return job_id
+
+
+def wait_for(ctx: Context, job_id: str, timeout: float) -> JobRecord | None:
+    """The job with its results once done or cancelled, or None after ``timeout`` seconds.
+
+    Subscribes to the job's completion channel before looking, so a result written between
+    the look and the wait still wakes it; it re-looks at least once a second regardless.
+    """
+    if timeout <= 0:
+        return None
+    deadline = time.monotonic() + timeout
+    pubsub = ctx.redis.pubsub(ignore_subscribe_messages=True)
+    try:
+        pubsub.subscribe(events_channel(job_id))
+        while True:
+            record = ctx.jobs.get(job_id, with_results=True)
+            if record is None:
+                return None
+            if record.state in ("done", "cancelled"):
+                return record
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            pubsub.get_message(timeout=min(remaining, 1.0))
+    finally:
+        pubsub.close()
+
+
+def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:
+    location = f"/v1/jobs/{job_id}"
+    return JSONResponse(
+        JobAccepted(id=job_id, state=state, location=location).model_dump(),
+        status_code=202,
+        headers={"Location": location, "Retry-After": str(RETRY_AFTER_SECONDS)},
+    )
+
+
+def item_response(result: dict | None):
+    """An item's stored result as the endpoint's HTTP answer."""
+    if result is None:
+        return error_response(409, "the job was cancelled before this item ran")
+    error = result.get("error")
+    if error is None:
+        return result
+    if error.get("type") == "input_error":
+        return JSONResponse(
+            {"detail": [{"loc": field_loc(error["field"]), "msg": error["message"], "type": "value_error"}]},
+            status_code=422,
+        )
+    if error.get("type") == "store_error":
+        return error_response(503, f"store unavailable: {error.get('message')}", {"Retry-After": "10"})
+    return error_response(500, error.get("message", "internal error"))
+
+
+COMMON_RESPONSES = {
+    202: {"model": JobAccepted, "description": "Not done within ?wait=: poll Location"},
+    401: {"model": MessageBody},
+    409: {"model": MessageBody, "description": "The job was cancelled"},
+    413: {"model": MessageBody},
+    422: {"model": ValidationErrorBody},
+    503: {"model": MessageBody, "description": "Redis or the store is unavailable"},
+}
+
+
+def wait_query(ctx: Context, wait: float | None) -> float:
+    return min(ctx.settings.wait_default if wait is None else wait, ctx.settings.wait_max)
+
+
+WAIT_QUERY = Query(
+    default=None,
+    ge=0,
+    le=3600,
+    description="Seconds to wait for the answer before replying 202 (default wait_default, capped at wait_max)",
+)
+
+
+def algorithm_router(kind: Kind) -> APIRouter:
+    """The ``POST kind.path`` route: queue one item, answer inline when it is done in time."""
+    router = APIRouter(tags=[kind.name])
+    request_model = kind.request_model
+
+    def endpoint(
+        body: request_model = Body(...),  # type: ignore[valid-type]
+        wait: float | None = WAIT_QUERY,
+        idempotency_key: str | None = IDEMPOTENCY_HEADER,
+        ctx: Context = Depends(context),
+    ):
+        job_id = submit(ctx, [(kind, body)], idempotency_key)
+        record = wait_for(ctx, job_id, wait_query(ctx, wait))
+        if record is None:
+            return accepted(job_id)
+        return item_response(record.results[0])
+
+    router.add_api_route(
+        kind.path,
+        endpoint,
+        methods=["POST"],
+        response_model=kind.response_model,
+        responses=COMMON_RESPONSES,
+        summary=kind.summary,
+        name=kind.name,
+    )
+    return router
+
+
+class Progress(Schema):
+    done: int = Field(ge=0)
+    total: int = Field(ge=0)
+
+
+def progress_of(record: JobRecord) -> Progress:
+    return Progress(done=record.done, total=record.total)
+

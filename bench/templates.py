@@ -1,0 +1,175 @@
+"""Template extraction and grasp labelling speed (issue 2, "Must show").
+
+Compares, in one run on one rendered view of a catalog object:
+
+- ``naive``: the straightforward per-template loop — for every template, for every cell, the
+  points falling in that cell and a march along the cell's normal line in half-cell steps,
+  testing each sample against the z-buffer (the method of seed-000 §IV-A done directly;
+  seed-000 quotes ~80 ms a template unoptimised);
+- ``vectorised, one at a time``: :func:`workers.templates.extract_templates` called per template;
+- ``vectorised, batched``: one call for all templates of the view (what the build and the
+  service do);
+
+and reports the analytic labeller's grasps per second (nominal and with robustness
+perturbations). Prints a table, writes ``docs/results/bench_templates.md`` and ``.json``.
+
+Usage: ``python bench/templates.py [--naive N] [--templates N]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from models_store.catalog import generate_object
+from models_store.labeller import GraspLabeller, LabelParams
+from models_store.sensor import render_view, sample_viewpoints, stable_poses
+from workers.cloud import estimate_normals
+from workers.geometry import frames_from_normals, grasp_poses
+from workers.gripper import Gripper
+from workers.templates import TemplateSpec, extract_templates
+from workers.visibility import Visibility
+
+OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
+
+
+def naive_template(points, tree, origin, frame, vis: Visibility, spec: TemplateSpec) -> np.ndarray:
+    """One template, cell by cell, with a sampled march for the occlusion channel."""
+    c, h, cs = spec.cells, spec.height, spec.cell_size
+    normal = -frame[:, 2]
+    near = points[tree.query_ball_point(origin, float(np.hypot(spec.diameter / 2, h)))]
+    local = (near - origin) @ frame
+    out = np.zeros((3, c, c), dtype=np.float32)
+    ts = np.arange(h, -h - 1e-12, -cs / 2)
+    disk = spec.disk()
+    centres = spec.cell_centres()
+    for row in range(c):
+        for col in range(c):
+            if not disk[row, col]:
+                out[:, row, col] = (-h, -h, 0.0)
+                continue
+            u, v = centres[row, col]
+            inside = (np.abs(local[:, 0] - u) <= cs / 2) & (np.abs(local[:, 1] - v) <= cs / 2) & (np.abs(local[:, 2]) <= h)
+            surface = float(np.max(-local[inside, 2])) if inside.any() else -h
+            line = origin + u * frame[:, 0] + v * frame[:, 1] + ts[:, None] * normal
+            hidden = np.flatnonzero(vis.hidden(line))
+            occlusion = float(ts[hidden[0]]) if len(hidden) else -h
+            free = spec.free_value if (surface <= -h and occlusion <= -h) else 0.0
+            out[:, row, col] = (surface, occlusion, free)
+    return out
+
+
+def scene(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    mesh, _ = generate_object("mug", rng)
+    T, _ = stable_poses(mesh, 1, rng)[0]
+    mesh.apply_transform(T)
+    target = mesh.bounds.mean(axis=0)
+    view = render_view(mesh, sample_viewpoints(1, rng, target=target)[0], target, rng)
+    return mesh, view, rng
+
+
+def timed(fn, repeat: int = 1) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--naive", type=int, default=5, help="templates extracted by the naive loop")
+    ap.add_argument("--templates", type=int, default=400, help="templates extracted by the vectorised paths")
+    ap.add_argument("--grasps", type=int, default=4000, help="grasps labelled")
+    args = ap.parse_args()
+
+    mesh, view, rng = scene()
+    points = view.points.astype(np.float64)
+    normals = estimate_normals(points, view.viewpoint)
+    idx = rng.choice(np.flatnonzero(view.object_mask), size=args.templates, replace=True)
+    origins, frames = points[idx], frames_from_normals(normals[idx])
+    spec = TemplateSpec()
+    t_vis = timed(lambda: Visibility(points, view.viewpoint), repeat=3)
+    vis = Visibility(points, view.viewpoint)
+    tree = cKDTree(points)
+
+    t_naive = timed(lambda: [naive_template(points, tree, origins[i], frames[i], vis, spec) for i in range(args.naive)])
+    n_single = min(args.templates, 100)
+    t_single = timed(lambda: [extract_templates(points, origins[i:i + 1], frames[i:i + 1], vis, spec, tree) for i in range(n_single)], 2)
+    t_batch = timed(lambda: extract_templates(points, origins, frames, vis, spec, tree), 3)
+    # the naive and vectorised paths compute the same channels: report how closely they agree
+    a = np.stack([naive_template(points, tree, origins[i], frames[i], vis, spec) for i in range(2)])
+    b = extract_templates(points, origins[:2], frames[:2], vis, spec, tree)
+    agree = float(np.mean(np.abs(a - b) <= spec.cell_size / 2 + 1e-6))
+
+    gripper = Gripper()
+    labeller = GraspLabeller(mesh, gripper, LabelParams())
+    n_pts = max(1, args.grasps // 16)
+    poses = grasp_poses(origins[:n_pts], frames[:n_pts], np.array([0.008, 0.020]), 8).reshape(-1, 4, 4)
+    t_eval = timed(lambda: labeller.evaluate(poses), 2)
+    t_label = timed(lambda: labeller.label(poses, np.random.default_rng(1)), 1)
+
+    per = {
+        "naive_ms_per_template": 1e3 * t_naive / args.naive,
+        "vectorised_single_ms_per_template": 1e3 * t_single / n_single,
+        "vectorised_batched_ms_per_template": 1e3 * t_batch / args.templates,
+    }
+    result = {
+        "machine": f"{platform.machine()}, {platform.python_version()}",
+        "points_in_view": int(len(points)),
+        "visibility_build_ms": 1e3 * t_vis,
+        **per,
+        "speedup_batched_vs_naive": per["naive_ms_per_template"] / per["vectorised_batched_ms_per_template"],
+        "speedup_single_vs_naive": per["naive_ms_per_template"] / per["vectorised_single_ms_per_template"],
+        "naive_vs_vectorised_cells_within_half_cell": agree,
+        "labeller_faces": int(len(mesh.faces)),
+        "labeller_grasps": int(len(poses)),
+        "labeller_nominal_grasps_per_s": len(poses) / t_eval,
+        "labeller_robust_grasps_per_s": len(poses) / t_label,
+        "labeller_perturbations": LabelParams().n_perturbations,
+    }
+    rows = [
+        ("naive per-template loop", f"{per['naive_ms_per_template']:.1f} ms", "1×"),
+        ("vectorised, one template a call", f"{per['vectorised_single_ms_per_template']:.2f} ms",
+         f"{result['speedup_single_vs_naive']:.0f}×"),
+        (f"vectorised, batch of {args.templates}", f"{per['vectorised_batched_ms_per_template']:.3f} ms",
+         f"{result['speedup_batched_vs_naive']:.0f}×"),
+    ]
+    lines = [
+        "# Template extraction and labelling speed",
+        "",
+        f"`python bench/templates.py` on {result['machine']}; one rendered view of a procedural mug "
+        f"({result['points_in_view']} points, object + table), templates 48×48, D = 0.12 m. "
+        "Times are the best of repeated runs in one process; the visibility (range-surface) build, "
+        f"{result['visibility_build_ms']:.1f} ms, is paid once per view and excluded from the per-template times.",
+        "",
+        "| extractor | per template | vs naive |",
+        "|---|---|---|",
+        *[f"| {a} | {b} | {c} |" for a, b, c in rows],
+        "",
+        f"seed-000 quotes ~80 ms per template unoptimised. The naive loop and the vectorised extractor agree on "
+        f"{100 * agree:.1f} % of cells to within half a cell (they differ where the marched samples straddle the "
+        "shadow boundary, which the vectorised ray cast locates exactly).",
+        "",
+        "| labeller | grasps/s |",
+        "|---|---|",
+        f"| nominal (collision, contacts, friction cone, wrench) | {result['labeller_nominal_grasps_per_s']:.0f} |",
+        f"| robust label (nominal + {result['labeller_perturbations']} perturbations) | {result['labeller_robust_grasps_per_s']:.0f} |",
+        "",
+        f"Labeller on a {result['labeller_faces']}-face mesh, {result['labeller_grasps']} grasps.",
+    ]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "bench_templates.md").write_text("\n".join(lines) + "\n")
+    (OUT / "bench_templates.json").write_text(json.dumps(result, indent=1) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

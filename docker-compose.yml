@@ -1,0 +1,77 @@
+# Scale-out deployment: one Redis, one or more API replicas, N workers, one store volume.
+#   docker compose up -d --scale worker=4
+# The `store` service builds the store into the volume once (resumable) before api/worker start.
+name: graspdb
+
+x-graspdb: &graspdb
+  build: .
+  image: graspdb:latest
+  environment:
+    GRASPDB_REDIS_URL: redis://redis:6379/0
+    GRASPDB_STORE: /data/store
+    GRASPDB_PROFILE: ${GRASPDB_PROFILE:-small}
+    GRASPDB_API_KEY: ${GRASPDB_API_KEY:-}
+  volumes:
+    - store:/data
+  restart: unless-stopped
+
+services:
+  redis:
+    image: redis:7
+    # AOF with fsync on every write: a job the API accepted survives a Redis crash.
+    # noeviction: a full Redis refuses new jobs (503) instead of silently dropping queued ones.
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "always",
+              "--maxmemory-policy", "noeviction", "--save", ""]
+    volumes:
+      - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+    restart: unless-stopped
+
+  store:
+    <<: *graspdb
+    # Verify is seconds; a build only happens on an empty (or damaged) volume, and resumes.
+    command: ["sh", "-c", "graspdb store verify /data/store || graspdb store build --profile \"$${GRASPDB_PROFILE}\" --out /data/store --workers 2"]
+    restart: "no"
+
+  api:
+    <<: *graspdb
+    command: ["graspdb", "serve", "--workers", "0", "--host", "0.0.0.0", "--port", "8000", "--no-build"]
+    ports:
+      - "${GRASPDB_PORT:-8000}:8000"
+    depends_on:
+      redis:
+        condition: service_healthy
+      store:
+        condition: service_completed_successfully
+    healthcheck:
+      test: ["CMD", "curl", "-fsS", "http://127.0.0.1:8000/readyz"]
+      interval: 10s
+      timeout: 5s
+      retries: 6
+      start_period: 30s
+
+  worker:
+    <<: *graspdb
+    command: ["graspdb", "worker", "--concurrency", "${GRASPDB_WORKER_CONCURRENCY:-1}"]
+    depends_on:
+      redis:
+        condition: service_healthy
+      store:
+        condition: service_completed_successfully
+    # Warm shutdown lets the running item finish; after this, SIGKILL (its item is re-delivered).
+    stop_grace_period: 60s
+    # Healthy while this container's worker heartbeat is in Redis (written every 5 s).
+    healthcheck:
+      test: ["CMD", "python", "-c", "import os, redis, sys; r = redis.Redis.from_url(os.environ['GRASPDB_REDIS_URL']); sys.exit(0 if any(r.scan_iter(match='graspdb:worker:*@' + os.environ['HOSTNAME'])) else 1)"]
+      interval: 15s
+      timeout: 10s
+      retries: 4
+      start_period: 60s
+
+volumes:
+  store:
+  redis-data:

@@ -1,0 +1,205 @@
+"""A small typed Python client for the graspdb service (httpx).
+
+Clouds go as base64 little-endian float32 (12 bytes a point, ~3× smaller and far faster to
+parse than JSON numbers); endpoint calls that come back ``202`` are followed to their job and
+waited on; batch jobs show a tqdm progress bar; any 4xx/5xx is raised as :class:`ServiceError`
+with the server's message, e.g. ``422 body.object.points_b64: malformed base64``.
+
+Example::
+
+    from graspdb.client import Client
+    with Client("http://127.0.0.1:8000") as gdb:
+        answer = gdb.affordance(points, history=[{"position": p, "force": f, "torque": t, "success": True}])
+        job = gdb.submit([{"kind": "affordance", "request": gdb.affordance_request(points)}] * 100)
+        results = gdb.wait(job)["results"]
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import httpx
+import numpy as np
+from tqdm import tqdm
+
+from api.clouds import encode_b64_points
+
+
+class ServiceError(Exception):
+    """An HTTP error answer: ``status`` and the server's ``detail`` (string or list of errors)."""
+
+    def __init__(self, status: int, detail: Any, method: str = "", url: str = ""):
+        self.status = status
+        self.detail = detail
+        super().__init__(f"{status} {method} {url}: {self.describe(detail)}".replace("  ", " "))
+
+    @staticmethod
+    def describe(detail: Any) -> str:
+        if isinstance(detail, list):
+            parts = []
+            for err in detail:
+                loc = ".".join(str(p) for p in err.get("loc", []))
+                parts.append(f"{loc}: {err.get('msg')}")
+            return "; ".join(parts)
+        return str(detail)
+
+
+class JobTimeout(TimeoutError):
+    """A job did not finish within the client's timeout (it keeps running on the server)."""
+
+
+def _listify(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {k: _listify(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_listify(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def cloud(points: np.ndarray | str, frame_id: str = "", **extra: Any) -> dict:
+    """A request cloud: an (n, 3) array as ``points_b64``, or an uploaded cloud's id."""
+    if isinstance(points, str):
+        return {"cloud_id": points, "frame_id": frame_id, **_listify(extra)}
+    return {"points_b64": encode_b64_points(np.asarray(points, dtype=np.float64)), "frame_id": frame_id,
+            **_listify(extra)}
+
+
+class Client:
+    """Client of one graspdb service.
+
+    Parameters
+    ----------
+    base_url : str
+        e.g. ``http://127.0.0.1:8000``.
+    api_key : str, optional
+        Sent as ``X-API-Key``.
+    timeout : float
+        Seconds per HTTP request (waiting on a job has its own timeout).
+    transport : httpx transport, optional
+        For tests (e.g. ``httpx.ASGITransport(app)``).
+    """
+
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None,
+                 timeout: float = 60.0, transport: httpx.BaseTransport | None = None):
+        headers = {"X-API-Key": api_key} if api_key else {}
+        self.http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout, transport=transport)
+
+    def close(self) -> None:
+        self.http.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- plumbing ------------------------------------------------------------------------
+    def _request(self, method: str, url: str, **kwargs) -> httpx.Response:
+        response = self.http.request(method, url, **kwargs)
+        if response.status_code >= 400:
+            try:
+                detail = response.json().get("detail", response.text)
+            except ValueError:
+                detail = response.text
+            raise ServiceError(response.status_code, detail, method, url)
+        return response
+
+    def _json(self, method: str, url: str, **kwargs) -> Any:
+        return self._request(method, url, **kwargs).json()
+
+    # -- health and store ----------------------------------------------------------------
+    def health(self) -> dict:
+        return self._json("GET", "/healthz")
+
+    def ready(self) -> dict:
+        """The readiness document; raises ServiceError(503) while the service is not ready."""
+        return self._json("GET", "/readyz")
+
+    def store(self) -> dict:
+        return self._json("GET", "/v1/store")
+
+    def objects(self, offset: int = 0, limit: int = 50, **filters: str) -> dict:
+        return self._json("GET", "/v1/store/objects", params={"offset": offset, "limit": limit, **filters})
+
+    def object(self, object_id: str) -> dict:
+        return self._json("GET", f"/v1/store/objects/{object_id}")
+
+    def mesh(self, object_id: str, out: str | Path | None = None) -> bytes:
+        """The object's PLY mesh bytes (also written to ``out`` when given)."""
+        data = self._request("GET", f"/v1/store/objects/{object_id}/mesh").content
+        if out is not None:
+            Path(out).write_bytes(data)
+        return data
+
+    def upload_cloud(self, path: str | Path) -> str:
+        """Upload a PLY or PCD file; returns the ``cloud_id`` to use in requests."""
+        path = Path(path)
+        with open(path, "rb") as fh:
+            return self._json("POST", "/v1/clouds", files={"file": (path.name, fh)})["cloud_id"]
+
+    # -- algorithm endpoints -------------------------------------------------------------
+    def call(self, path: str, body: dict, wait: float | None = None, timeout: float = 300.0) -> dict:
+        """POST an algorithm request; follow a 202 to its job; return the answer."""
+        params = {} if wait is None else {"wait": wait}
+        response = self._request("POST", path, json=_listify(body), params=params)
+        if response.status_code == 202:
+            job = self.wait(response.json()["id"], timeout=timeout, progress=False)
+            result = job["results"][0]
+            if result is None:
+                raise ServiceError(409, "the job was cancelled", "POST", path)
+            if "error" in result:
+                err = result["error"]
+                if err.get("type") == "input_error":
+                    raise ServiceError(422, [{"loc": ["body", err["field"]], "msg": err["message"]}], "POST", path)
+                raise ServiceError(500, err.get("message"), "POST", path)
+            return result
+        return response.json()
+
+    @staticmethod
+    def affordance_request(object_points: np.ndarray | str, history: Iterable[Mapping] = (),
+                           query_points: np.ndarray | None = None, frame_id: str = "") -> dict:
+        """The ``POST /v1/affordance`` body (also a job item's ``request``)."""
+        body = {"object": cloud(object_points, frame_id), "history": _listify(list(history))}
+        if query_points is not None:
+            body["query_points"] = _listify(np.asarray(query_points, dtype=float))
+        return body
+
+    def affordance(self, object_points: np.ndarray | str, history: Iterable[Mapping] = (),
+                   query_points: np.ndarray | None = None, frame_id: str = "", wait: float | None = None) -> dict:
+        """Suction-grasp affordance (seed-001): probabilities, centre of mass, mass, next point."""
+        return self.call("/v1/affordance", self.affordance_request(object_points, history, query_points, frame_id), wait)
+
+    # -- jobs ----------------------------------------------------------------------------
+    def submit(self, items: list[dict], idempotency_key: str | None = None) -> str:
+        """Queue a batch ``[{"kind", "request"}, …]``; returns the job id."""
+        headers = {"Idempotency-Key": idempotency_key} if idempotency_key else {}
+        return self._json("POST", "/v1/jobs", json={"items": _listify(items)}, headers=headers)["id"]
+
+    def job(self, job_id: str) -> dict:
+        return self._json("GET", f"/v1/jobs/{job_id}")
+
+    def jobs(self, offset: int = 0, limit: int = 50) -> dict:
+        return self._json("GET", "/v1/jobs", params={"offset": offset, "limit": limit})
+
+    def cancel(self, job_id: str) -> dict:
+        return self._json("DELETE", f"/v1/jobs/{job_id}")
+
+    def wait(self, job_id: str, timeout: float | None = None, poll: float = 0.25, progress: bool = True) -> dict:
+        """Poll until the job is done or cancelled (progress bar of items); returns the job."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        job = self.job(job_id)
+        with tqdm(total=job["progress"]["total"], desc=f"job {job_id[:8]}", unit="item",
+                  disable=not progress) as bar:
+            while True:
+                bar.update(job["progress"]["done"] - bar.n)
+                if job["state"] in ("done", "cancelled"):
+                    return job
+                if deadline is not None and time.monotonic() > deadline:
+                    raise JobTimeout(f"job {job_id} not done after {timeout:.0f}s ({job['progress']})")
+                time.sleep(poll)
+                job = self.job(job_id)

@@ -1,0 +1,83 @@
+"""Batch jobs at the API: validation, idempotency, paging, cancel, records outliving the app."""
+from __future__ import annotations
+
+import uuid
+
+from tests.api.test_affordance import GOOD
+
+ITEM = {"kind": "affordance", "request": GOOD}
+
+
+def test_batch_is_202_with_location_and_queued_items(client):
+    response = client.post("/v1/jobs", json={"items": [ITEM] * 3})
+    assert response.status_code == 202
+    job = client.get(response.headers["location"]).json()
+    assert job["progress"] == {"done": 0, "total": 3}
+    assert job["results"] == [None, None, None]
+
+
+def test_unknown_kind_is_422_on_kind(client):
+    response = client.post("/v1/jobs", json={"items": [{"kind": "teleport", "request": {}}]})
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"][:4] == ["body", "items", 0, "kind"]
+
+
+def test_bad_item_request_names_the_item(client):
+    bad = {"kind": "affordance", "request": {"object": {"points_b64": "%%%"}}}
+    response = client.post("/v1/jobs", json={"items": [ITEM, bad]})
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "items", 1, "request", "object", "points_b64"]
+
+
+def test_batch_size_limit(make_client):
+    client = make_client(max_batch_items=2)
+    response = client.post("/v1/jobs", json={"items": [ITEM] * 3})
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "items"]
+
+
+def test_empty_batch_is_422(client):
+    assert client.post("/v1/jobs", json={"items": []}).status_code == 422
+
+
+def test_idempotency_key_same_body_same_job_other_body_422(client):
+    key = uuid.uuid4().hex
+    first = client.post("/v1/jobs", json={"items": [ITEM]}, headers={"Idempotency-Key": key})
+    # Same content, other key order and spacing: still the same body.
+    again = client.post("/v1/jobs", content='{"items":[{"request":%s,"kind":"affordance"}]}' % (
+        '{"history": [], "object": {"frame_id": "table", "points": [[0, 0, 0], [0.04, 0, 0]]}}'),
+        headers={"Idempotency-Key": key, "content-type": "application/json"})
+    other = client.post("/v1/jobs", json={"items": [ITEM, ITEM]}, headers={"Idempotency-Key": key})
+    assert first.status_code == again.status_code == 202
+    assert first.json()["id"] == again.json()["id"]
+    assert other.status_code == 422
+    assert other.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
+
+
+def test_unknown_job_is_404_and_malformed_id_422(client):
+    assert client.get(f"/v1/jobs/{uuid.uuid4().hex}").status_code == 404
+    assert client.delete(f"/v1/jobs/{uuid.uuid4().hex}").status_code == 404
+    assert client.get("/v1/jobs/not-a-job").status_code == 422
+
+
+def test_cancel_marks_the_job_cancelled(client):
+    job_id = client.post("/v1/jobs", json={"items": [ITEM] * 2}).json()["id"]
+    response = client.delete(f"/v1/jobs/{job_id}")
+    assert response.status_code == 200
+    assert response.json()["state"] == "cancelled"
+    assert client.get(f"/v1/jobs/{job_id}").json()["state"] == "cancelled"
+
+
+def test_list_is_paged_newest_first(client):
+    ids = [client.post("/v1/jobs", json={"items": [ITEM]}).json()["id"] for _ in range(3)]
+    page = client.get("/v1/jobs", params={"offset": 0, "limit": 2}).json()
+    assert [j["id"] for j in page["items"]] == ids[::-1][:2]
+    assert page["total"] >= 3 and page["limit"] == 2
+    second = client.get("/v1/jobs", params={"offset": 2, "limit": 1}).json()
+    assert second["items"][0]["id"] == ids[0]
+
+
+def test_job_record_outlives_the_app(make_client):
+    job_id = make_client().post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
+    job = make_client().get(f"/v1/jobs/{job_id}")  # a new app: new process state, same Redis
+    assert job.status_code == 200 and job.json()["id"] == job_id

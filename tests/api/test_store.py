@@ -1,0 +1,47 @@
+"""The store endpoints against the real tiny store."""
+from __future__ import annotations
+
+from models_store.store import Store
+
+
+def test_summary_matches_the_manifest(client, tiny_store):
+    store = Store.open(tiny_store)
+    body = client.get("/v1/store").json()
+    assert body["objects"] == len(store.object_ids) >= 12
+    assert body["object_ids"] == store.object_ids
+    assert body["profile"] == "tiny"
+    assert sum(body["categories"].values()) == body["objects"]
+
+
+def test_objects_are_paged_and_filtered(client, tiny_store):
+    store = Store.open(tiny_store)
+    first = client.get("/v1/store/objects", params={"limit": 5}).json()
+    rest = client.get("/v1/store/objects", params={"offset": 5, "limit": 500}).json()
+    assert first["total"] == len(store.object_ids)
+    assert [o["id"] for o in first["items"] + rest["items"]] == store.object_ids
+    category = store.object(store.object_ids[0])["category"]
+    only = client.get("/v1/store/objects", params={"category": category, "limit": 500}).json()
+    assert only["items"] and all(o["category"] == category for o in only["items"])
+
+
+def test_object_record_and_mesh(client, tiny_store):
+    store = Store.open(tiny_store)
+    object_id = store.object_ids[0]
+    record = client.get(f"/v1/store/objects/{object_id}").json()
+    assert record["mass"] == store.object(object_id)["mass"]
+    mesh = client.get(record["mesh_url"])
+    assert mesh.status_code == 200
+    assert mesh.content == store.mesh_path(object_id).read_bytes()
+    assert mesh.content.startswith(b"ply")
+
+
+def test_unknown_object_is_404(client):
+    assert client.get("/v1/store/objects/no-such-thing").status_code == 404
+    assert client.get("/v1/store/objects/no-such-thing/mesh").status_code == 404
+
+
+def test_missing_store_is_503_naming_it(make_client, tmp_path):
+    client = make_client(store=tmp_path / "nowhere")
+    response = client.get("/v1/store")
+    assert response.status_code == 503
+    assert "nowhere" in response.json()["detail"]

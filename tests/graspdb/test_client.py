@@ -1,0 +1,30 @@
+"""The client's request building and error messages (the live round trip is in tests/integration)."""
+from __future__ import annotations
+
+import base64
+
+import numpy as np
+
+from graspdb.client import Client, ServiceError, cloud
+
+
+def test_arrays_travel_as_base64_float32():
+    points = np.array([[0.0, 0.1, 0.2], [1.0, 2.0, 3.0]])
+    body = cloud(points, frame_id="camera")
+    assert body["frame_id"] == "camera"
+    assert base64.b64decode(body["points_b64"]) == points.astype("<f4").tobytes()
+    assert cloud("ab" * 16) == {"cloud_id": "ab" * 16, "frame_id": ""}
+
+
+def test_affordance_request_lists_history_arrays():
+    body = Client.affordance_request(np.zeros((2, 3)), history=[{"position": np.ones(3), "force": np.zeros(3),
+                                                                 "torque": np.zeros(3), "success": True}],
+                                     query_points=np.zeros((1, 3)))
+    assert body["history"][0]["position"] == [1.0, 1.0, 1.0]
+    assert body["query_points"] == [[0.0, 0.0, 0.0]]
+
+
+def test_validation_errors_read_as_field_and_message():
+    error = ServiceError(422, [{"loc": ["body", "object", "points_b64"], "msg": "malformed base64"}], "POST", "/v1/affordance")
+    assert str(error) == "422 POST /v1/affordance: body.object.points_b64: malformed base64"
+    assert error.status == 422

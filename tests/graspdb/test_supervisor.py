@@ -1,0 +1,65 @@
+"""The supervisor restarts a child killed with SIGKILL and stops everything it started."""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+
+from graspdb.supervisor import Child, Supervisor
+
+SLEEPER = [sys.executable, "-c", "import time; time.sleep(120)"]
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_killed_child_is_restarted_with_a_new_pid():
+    child = Child("sleeper", SLEEPER)
+    supervisor = Supervisor([child], grace=5)
+    supervisor.start()
+    try:
+        first = child.pid
+        os.kill(first, signal.SIGKILL)
+        deadline = time.monotonic() + 10
+        while child.restarts == 0:
+            supervisor.poll()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert child.history == [-signal.SIGKILL]
+        assert child.pid != first and alive(child.pid)
+    finally:
+        supervisor.stop()
+    assert child.process.poll() is not None
+
+
+def test_backoff_doubles_on_a_crash_loop():
+    child = Child("crasher", [sys.executable, "-c", "raise SystemExit(3)"])
+    supervisor = Supervisor([child], grace=5)
+    supervisor.start()
+    deadline = time.monotonic() + 10
+    while child.restarts < 2:
+        supervisor.poll()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    supervisor.stop()
+    assert child.history[:2] == [3, 3]
+    assert child.backoff == 2.0  # 0.5 → 1 → 2 after three exits
+
+
+def test_sigterm_to_the_supervisor_stops_all_children_in_reverse_order():
+    children = [Child("a", SLEEPER), Child("b", SLEEPER)]
+    supervisor = Supervisor(children, grace=5)
+    supervisor.start()
+    pids = [c.pid for c in children]
+    threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    supervisor.run(interval=0.05)
+    assert all(c.process.poll() is not None for c in children)
+    assert not any(alive(p) for p in pids)
+    assert all(c.restarts == 0 for c in children)

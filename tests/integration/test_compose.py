@@ -1,0 +1,65 @@
+"""docker-compose.yml and Dockerfile, checked structurally (no Docker engine or compose plugin
+runs here, so ``docker compose config`` cannot; this pins what it would and what we rely on)."""
+from __future__ import annotations
+
+import re
+import shlex
+
+import yaml
+
+from graspdb.cli import build_parser
+from tests.integration.servers import REPO
+
+COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+SERVICES = COMPOSE["services"]
+
+
+def command_of(service: str) -> list[str]:
+    command = SERVICES[service]["command"]
+    return shlex.split(command) if isinstance(command, str) else command
+
+
+def test_services_volumes_and_scalable_worker():
+    assert set(SERVICES) == {"redis", "store", "api", "worker"}
+    assert set(COMPOSE["volumes"]) == {"store", "redis-data"}
+    for name in ("store", "api", "worker"):
+        assert "store:/data" in SERVICES[name]["volumes"]
+        assert SERVICES[name]["environment"]["GRASPDB_REDIS_URL"] == "redis://redis:6379/0"
+    # --scale worker=N needs no fixed container name or host port on the worker.
+    assert "container_name" not in SERVICES["worker"] and "ports" not in SERVICES["worker"]
+
+
+def test_redis_is_durable_and_never_evicts():
+    command = " ".join(command_of("redis"))
+    assert "--appendonly yes" in command and "--maxmemory-policy noeviction" in command
+    assert "redis-data:/data" in SERVICES["redis"]["volumes"]
+
+
+def test_every_long_running_service_has_a_healthcheck_and_waits_for_its_dependencies():
+    for name in ("redis", "api", "worker"):
+        assert SERVICES[name]["healthcheck"]["test"]
+    assert "/readyz" in " ".join(SERVICES["api"]["healthcheck"]["test"])
+    for name in ("api", "worker"):
+        assert SERVICES[name]["depends_on"] == {
+            "redis": {"condition": "service_healthy"},
+            "store": {"condition": "service_completed_successfully"},
+        }
+
+
+def test_commands_are_real_graspdb_cli_invocations():
+    parser = build_parser()
+    for name in ("api", "worker"):
+        argv = [re.sub(r"\$\{[A-Z_]+:-([^}]*)\}", r"\1", a) for a in command_of(name)]
+        assert argv[0] == "graspdb"
+        parser.parse_args(argv[1:])  # exits (fails the test) on an unknown option
+    store_script = command_of("store")[-1]
+    for part in store_script.split("||"):
+        words = shlex.split(part.replace("$${GRASPDB_PROFILE}", "small"))
+        parser.parse_args(words[1:])
+
+
+def test_dockerfile_installs_the_package_and_exposes_the_api():
+    dockerfile = (REPO / "Dockerfile").read_text()
+    assert "pip install" in dockerfile and "EXPOSE 8000" in dockerfile
+    for package in ("api", "workers", "models_store", "graspdb"):
+        assert f"COPY {package} {package}" in dockerfile

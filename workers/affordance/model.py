@@ -1,0 +1,139 @@
+"""The history-conditioned suction affordance model and its three seed-001 §IV-C variants.
+
+Learner: scikit-learn's HistGradientBoostingClassifier on the fused per-point features of
+:mod:`workers.affordance.features`. seed-001 trains a CNN end to end on 2,868 real images;
+here the image encoders are replaced by explicit rotation-invariant shape and support
+descriptors, which leaves a small tabular problem (≈ 40 features, ≈ 20k rows) where
+gradient boosting is the strong, fast and deterministic choice: it fits in seconds on two
+cores, handles the missing support classes (NaN) natively — seed-001 zeroes them — and
+needs no torch (not installed; it would add gigabytes for no gain at this size). It is
+trained with the binary cross-entropy of seed-001 eq. 1 (``loss="log_loss"``), with
+explicit ``random_state`` and no early stopping, so a fit is reproducible.
+
+Variants (seed-001 §IV-C): ``baseline`` — query features only (no history);
+``image`` — plus the positive/negative support pooling (positions and outcomes);
+``force_torque`` — plus the physics of the wrist readings. The service uses
+``force_torque``; k = 0 falls back to its learned shape prior, as every training set
+contains histories with k = 0.
+
+The booster runs on one OpenMP thread: on the shared two-core machine OpenMP's spinning
+threads made a fit 20× slower than one thread; parallelism comes from processes (Celery
+workers, one per core) instead.
+
+The fitted model is saved without pickle: the booster as ``model.skops`` (loaded with an
+explicit list of trusted types) and everything else as ``model.json``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import skops.io as sio
+import sklearn
+from sklearn.ensemble import HistGradientBoostingClassifier
+from threadpoolctl import threadpool_limits
+
+from models_store.errors import StoreError
+from workers.affordance.com import ComEstimate, PhysicsPrior
+from workers.affordance.features import GROUPS, Observation, feature_matrix
+from workers.affordance.history import History, HistoryBatch
+
+VARIANTS: dict[str, tuple[str, ...]] = {
+    "baseline": ("query",),
+    "image": ("query", "support"),
+    "force_torque": ("query", "support", "physics"),
+}
+ALL_GROUPS = VARIANTS["force_torque"]
+BOOSTER_PARAMS = {
+    "max_iter": 300,
+    "learning_rate": 0.06,
+    "max_leaf_nodes": 31,
+    "min_samples_leaf": 40,
+    "l2_regularization": 1.0,
+    "early_stopping": False,
+}
+FORMAT = "graspdb-affordance-1"
+TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",)
+MODEL_FILE, META_FILE = "model.skops", "model.json"
+
+
+def n_columns(variant: str) -> int:
+    """Width of a variant's feature matrix (its groups lead the full matrix, in order)."""
+    return sum(len(GROUPS[g]) for g in VARIANTS[variant])
+
+
+def fit_booster(X: np.ndarray, y: np.ndarray, seed: int,
+                params: dict | None = None) -> HistGradientBoostingClassifier:
+    """Fit the gradient-boosted classifier on feature rows ``X (r, f)`` and outcomes ``y (r,)``."""
+    booster = HistGradientBoostingClassifier(
+        loss="log_loss", random_state=seed, **(params or BOOSTER_PARAMS))
+    with threadpool_limits(limits=1, user_api="openmp"):
+        return booster.fit(X, y)
+
+
+@dataclass
+class AffordanceModel:
+    """A fitted affordance model: booster, variant and the physics prior of its features."""
+
+    variant: str
+    booster: HistGradientBoostingClassifier
+    prior: PhysicsPrior
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        return VARIANTS[self.variant]
+
+    @property
+    def feature_names(self) -> list[str]:
+        return [name for g in self.groups for name in GROUPS[g]]
+
+    def predict_rows(self, obs: Observation, batch: HistoryBatch, hist_index: np.ndarray,
+                     queries: np.ndarray, query_index: np.ndarray,
+                     estimate: ComEstimate | None = None) -> np.ndarray:
+        """Success probability for (history, query) rows, ``(r,)`` (see ``feature_matrix``)."""
+        X = feature_matrix(obs, batch, hist_index, queries, query_index, self.prior,
+                           self.groups, estimate)
+        with threadpool_limits(limits=1, user_api="openmp"):
+            return self.booster.predict_proba(X)[:, 1]
+
+    def predict(self, obs: Observation, history: History, queries: np.ndarray) -> np.ndarray:
+        """Success probability of top-down suction grasps at ``queries (m, 2)``, ``(m,)``."""
+        m = len(queries)
+        return self.predict_rows(obs, HistoryBatch.from_histories([history]),
+                                 np.zeros(m, dtype=int), queries, np.arange(m))
+
+    def save(self, directory: Path) -> list[Path]:
+        """Write ``model.skops`` and ``model.json`` into ``directory``; returns both paths."""
+        directory.mkdir(parents=True, exist_ok=True)
+        sio.dump(self.booster, directory / MODEL_FILE)
+        meta = {
+            "format": FORMAT,
+            "variant": self.variant,
+            "feature_names": self.feature_names,
+            "prior": self.prior.to_dict(),
+            "booster_params": self.booster.get_params(),
+            "sklearn_version": sklearn.__version__,
+        }
+        (directory / META_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        return [directory / MODEL_FILE, directory / META_FILE]
+
+    @classmethod
+    def load(cls, directory: Path) -> AffordanceModel:
+        """Read a model written by :meth:`save`; refuses unknown formats and untrusted types."""
+        try:
+            meta = json.loads((directory / META_FILE).read_text())
+            untrusted = sio.get_untrusted_types(file=directory / MODEL_FILE)
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"affordance model in {directory} is unreadable: {exc}") from exc
+        if meta.get("format") != FORMAT or meta.get("variant") not in VARIANTS:
+            raise StoreError(f"{directory / META_FILE}: not a {FORMAT} model")
+        unexpected = sorted(set(untrusted) - set(TRUSTED_TYPES))
+        if unexpected:
+            raise StoreError(f"{directory / MODEL_FILE}: refuses to load types {unexpected}")
+        booster = sio.load(directory / MODEL_FILE, trusted=list(untrusted))
+        model = cls(meta["variant"], booster, PhysicsPrior(**meta["prior"]))
+        if model.feature_names != meta["feature_names"]:
+            raise StoreError(f"{directory / META_FILE}: features differ from this version's")
+        return model

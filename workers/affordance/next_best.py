@@ -1,0 +1,102 @@
+"""The next most informative grasp to try (beyond seed-001, which samples attempts at random).
+
+Definition
+----------
+Let E be up to 160 graspable object points (farthest-point sampled from the points within
+40 % of the maximum edge distance, the region the attempts are drawn from), p_j the model's
+current success probability at e_j, and h(p) = −p ln p − (1 − p) ln(1 − p). The uncertainty
+about success is U = Σ_j h(p_j) (nats). For a candidate x (the first 48 points of the same
+sampling, so C ⊂ E), trying x has outcome success with probability p_x; each outcome extends
+the history with the reading it would give:
+
+* success — F = (0, 0, −m̂ g), τ = (ĉ − x) × F from the current mass and centre-of-mass
+  estimates (what the sensor would read if those were right);
+* failure — F = τ = 0 (the object dropped).
+
+The expected reduction of uncertainty is
+
+    G(x) = U − [p_x U(history + success at x) + (1 − p_x) U(history + failure at x)]
+
+and ``next_best`` is the candidate with the largest G (the first on ties). This is the
+one-step expected information gain in the model's own predictive distribution. The
+alternative criterion, the expected drop of the centre-of-mass covariance trace, is
+almost position-independent here — every lift yields the same two torque equations
+wherever it is made, so it would just pick the likeliest success — which is why the
+success-entropy criterion is used.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from workers.affordance.com import GRAVITY, estimate_com
+from workers.affordance.features import Observation
+from workers.affordance.history import History, HistoryBatch
+from workers.affordance.model import AffordanceModel
+
+N_CANDIDATES = 48
+N_EVALUATION = 160
+
+
+def farthest_point_order(xy: np.ndarray, m: int) -> np.ndarray:
+    """Indices of up to ``m`` points of ``xy (n, 2)`` by farthest-point sampling.
+
+    Starts at the point nearest the centroid; deterministic. Returns ``(min(m, n),)`` int.
+    """
+    m = min(m, len(xy))
+    chosen = [int(np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))]
+    dist = np.linalg.norm(xy - xy[chosen[0]], axis=1)
+    for _ in range(m - 1):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(xy - xy[nxt], axis=1))
+    return np.asarray(chosen)
+
+
+def binary_entropy(p: np.ndarray) -> np.ndarray:
+    """h(p) in nats, elementwise (0 at p ∈ {0, 1})."""
+    p = np.clip(p, 1e-12, 1 - 1e-12)
+    return -(p * np.log(p) + (1 - p) * np.log1p(-p))
+
+
+def expected_entropy_reduction(model: AffordanceModel, obs: Observation, history: History,
+                               candidates: np.ndarray, evaluation: np.ndarray) -> np.ndarray:
+    """G(x) of the module docstring for each candidate.
+
+    Parameters
+    ----------
+    model : AffordanceModel
+    obs : Observation
+    history : History, table frame of ``obs``
+    candidates : (C, 3) float, metres — points that could be tried next
+    evaluation : (E, 3) float, metres — points whose success uncertainty is summed
+
+    Returns
+    -------
+    (C,) float, nats
+    """
+    est = estimate_com(obs.xy, obs.z_top, HistoryBatch.from_histories([history]), model.prior)
+    weight = np.array([0.0, 0.0, -est.mass[0] * GRAVITY])
+    hypotheses = [history]
+    hypotheses += [history.plus(x, weight, np.cross(est.com[0] - x, weight), True)
+                   for x in candidates]
+    hypotheses += [history.plus(x, np.zeros(3), np.zeros(3), False) for x in candidates]
+    batch = HistoryBatch.from_histories(hypotheses)
+    C, E = len(candidates), len(evaluation)
+    queries = np.vstack([evaluation[:, :2], candidates[:, :2]])
+    hist_index = np.concatenate([np.zeros(E + C, dtype=int), np.repeat(np.arange(1, 2 * C + 1), E)])
+    query_index = np.concatenate([np.arange(E + C), np.tile(np.arange(E), 2 * C)])
+    p = model.predict_rows(obs, batch, hist_index, queries, query_index)
+    now = binary_entropy(p[:E]).sum()
+    p_x = p[E:E + C]
+    after = binary_entropy(p[E + C:]).reshape(2 * C, E).sum(axis=1)
+    return now - (p_x * after[:C] + (1 - p_x) * after[C:])
+
+
+def next_best(model: AffordanceModel, obs: Observation, history: History) -> np.ndarray:
+    """The graspable object point with the largest expected entropy reduction, ``(3,)`` metres."""
+    region = np.flatnonzero(obs.graspable())
+    order = region[farthest_point_order(obs.xy[region], N_EVALUATION)]
+    evaluation = obs.points[order]
+    candidates = evaluation[:N_CANDIDATES]
+    gain = expected_entropy_reduction(model, obs, history, candidates, evaluation)
+    return candidates[int(np.argmax(gain))].astype(float)

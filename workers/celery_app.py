@@ -1,0 +1,150 @@
+"""The Celery application: broker and reliability settings, worker start-up and housekeeping.
+
+Reliability choices (issue 4, DESIGN.md "Service"):
+
+- ``task_acks_late`` + ``task_reject_on_worker_lost``: a message is acknowledged only after its
+  item's result is written, so a worker killed mid-item leaves it to be re-delivered (kombu's
+  Redis transport re-delivers unacknowledged messages after ``visibility_timeout``).
+- ``worker_prefetch_multiplier=1``: a worker holds one message per pool process, so a crash
+  strands at most that many and a long item never hides short ones behind it.
+- JSON only (no pickle on the wire); task arguments are ``(job_id, index)`` — the request
+  itself, with its arrays, lives in Redis (``workers.payloads``).
+- Results are not kept by Celery (``task_ignore_result``): each item's result is written into
+  its job record (``workers.jobstore``), which expires after ``job_expiry``; that record is
+  the result store and ``result_expires`` is set to the same horizon for anything Celery keeps.
+- A housekeeping thread in each worker's main process writes a heartbeat (so ``/readyz`` can
+  count workers) and, under a Redis lock, re-enqueues the missing items of jobs that made no
+  progress for ``requeue_after`` seconds: the safety net for a message lost between the
+  broker and a worker (Redis restarted without the last write, a crash inside kombu's
+  delivery). Tasks are idempotent, so a re-enqueued item that already ran is a no-op.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+
+import redis as redis_lib
+from celery import Celery, signals
+
+from graspdb.settings import Settings, get_settings
+
+log = logging.getLogger("graspdb.worker")
+
+DEFAULT_REDIS_URL = "redis://127.0.0.1:6379/0"
+QUEUE = "graspdb"
+TASK_NAME = "graspdb.run_item"
+HEARTBEAT_PREFIX = "graspdb:worker:"
+HEARTBEAT_EVERY = 5.0
+SWEEP_LOCK = "graspdb:sweep-lock"
+
+
+def redis_url(settings: Settings) -> str:
+    """The configured Redis URL, or the conventional local default."""
+    return settings.redis_url or DEFAULT_REDIS_URL
+
+
+def make_celery(settings: Settings) -> Celery:
+    """A Celery app configured from ``settings``."""
+    url = redis_url(settings)
+    app = Celery("graspdb", broker=url, include=["workers.tasks"])
+    app.conf.update(
+        task_serializer="json",
+        accept_content=["json"],
+        result_serializer="json",
+        task_acks_late=True,
+        task_reject_on_worker_lost=True,
+        worker_prefetch_multiplier=1,
+        task_ignore_result=True,
+        result_expires=settings.job_expiry,
+        task_default_queue=QUEUE,
+        broker_transport_options={"visibility_timeout": settings.visibility_timeout},
+        broker_connection_retry_on_startup=True,
+        broker_connection_max_retries=None,
+        worker_cancel_long_running_tasks_on_connection_loss=True,
+        # Publishing fails fast when Redis is down, so the API can answer 503 in about a second.
+        task_publish_retry_policy={
+            "max_retries": 2,
+            "interval_start": 0.0,
+            "interval_step": 0.3,
+            "interval_max": 0.5,
+        },
+        broker_pool_limit=20,
+        worker_hijack_root_logger=False,
+    )
+    return app
+
+
+app = make_celery(get_settings())
+
+
+def redis_client(settings: Settings) -> redis_lib.Redis:
+    """A sync Redis client with short timeouts (a dead Redis must not hang anyone)."""
+    return redis_lib.Redis.from_url(
+        redis_url(settings),
+        socket_connect_timeout=2,
+        socket_timeout=10,
+        health_check_interval=15,
+        retry_on_timeout=False,
+    )
+
+
+def enqueue(celery: Celery, job_id: str, indices) -> None:
+    """Publish one task per item index (by name: the API never imports the algorithms)."""
+    for index in indices:
+        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE)
+
+
+class Housekeeper(threading.Thread):
+    """Heartbeat and stalled-job sweep, running in a worker's main process."""
+
+    def __init__(self, settings: Settings, hostname: str):
+        super().__init__(name="graspdb-housekeeper", daemon=True)
+        self.settings = settings
+        self.hostname = hostname
+        self.stopping = threading.Event()
+
+    def run(self) -> None:
+        from workers.jobstore import JobStore
+
+        client = redis_client(self.settings)
+        jobs = JobStore(client, self.settings.job_expiry)
+        while True:
+            try:
+                client.set(HEARTBEAT_PREFIX + self.hostname, os.getpid(), ex=int(3 * HEARTBEAT_EVERY))
+                if client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY)):
+                    for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
+                        log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
+                                    job_id, self.settings.requeue_after, len(missing))
+                        enqueue(app, job_id, missing)
+            except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
+                log.warning("housekeeping skipped: %s", exc)
+            if self.stopping.wait(HEARTBEAT_EVERY):
+                return
+
+
+_housekeeper: Housekeeper | None = None
+
+
+@signals.worker_init.connect
+def _load_resources(**_) -> None:
+    """Load and verify the store once, in the main process, before the pool forks."""
+    from workers.resources import load_resources
+
+    load_resources(get_settings())
+
+
+@signals.worker_ready.connect
+def _start_housekeeper(sender=None, **_) -> None:
+    global _housekeeper
+    hostname = getattr(sender, "hostname", None) or socket.gethostname()
+    _housekeeper = Housekeeper(get_settings(), hostname)
+    _housekeeper.start()
+
+
+@signals.worker_shutdown.connect
+def _stop_housekeeper(**_) -> None:
+    if _housekeeper is not None:
+        _housekeeper.stopping.set()

@@ -1,0 +1,136 @@
+"""Celery tasks: one generic task runs any job item; one handler per algorithm kind.
+
+The task is thin (DESIGN.md): load the item's request from Redis (arrays included), call the
+kind's pure function, encode its answer as JSON and write it into the job record once.
+A handler is ``handler(resources, request) -> dict`` registered with :func:`kind`; the API
+side of the same kind lives in ``api/<kind>.py``.
+
+Outcomes of an item:
+
+- the function's answer (JSON, finite numbers only);
+- ``{"error": {"type": "input_error", "field", "message"}}`` when the function raised
+  :class:`InputError` (the API answers 422 naming the field);
+- ``{"error": {"type": "store_error", "message"}}`` when the store lacks the kind's model (503);
+- ``{"error": {"type": "internal_error", "message"}}`` for anything else (a bug; logged with its
+  traceback; the API answers 500) — it is recorded, not retried, because it would fail again;
+- Redis unreachable: retried with exponential back-off (``task_max_retries``); after that the
+  message is dropped and the job's stalled-item sweep re-enqueues the item later.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from typing import Any, Callable
+
+import numpy as np
+import redis as redis_lib
+
+from graspdb.settings import get_settings
+from models_store.errors import InputError, StoreError
+from workers.celery_app import TASK_NAME, app, redis_client
+from workers.jobstore import JobStore
+from workers.resources import Resources, get_resources
+
+log = logging.getLogger("graspdb.worker")
+
+Handler = Callable[[Resources, dict], dict]
+HANDLERS: dict[str, Handler] = {}
+
+
+def kind(name: str) -> Callable[[Handler], Handler]:
+    """Register the handler of job item kind ``name``."""
+
+    def register(fn: Handler) -> Handler:
+        HANDLERS[name] = fn
+        return fn
+
+    return register
+
+
+def to_jsonable(value: Any) -> Any:
+    """numpy arrays and scalars to lists and Python numbers, recursively."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    return value
+
+
+def input_error(exc: InputError) -> dict:
+    """The result document of an item whose request was refused."""
+    return {"error": {"type": "input_error", "field": exc.field, "message": exc.message}}
+
+
+def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
+    """The item's result document (never raises for input or algorithm errors)."""
+    try:
+        answer = HANDLERS[kind_name](resources, request)
+        json.dumps(to_jsonable(answer), allow_nan=False)  # refuse NaN/inf before it is stored
+        return to_jsonable(answer)
+    except InputError as exc:
+        return input_error(exc)
+    except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
+        log.error("%s item: %s", kind_name, exc)
+        return {"error": {"type": "store_error", "message": str(exc)}}
+    except (redis_lib.RedisError, OSError):
+        raise
+    except Exception as exc:  # a bug: record it so the job finishes, keep the traceback in the log
+        log.exception("%s item failed", kind_name)
+        return {"error": {"type": "internal_error", "message": f"{type(exc).__name__}: {exc}"}}
+
+
+_jobs: JobStore | None = None
+
+
+def job_store() -> JobStore:
+    global _jobs
+    if _jobs is None:
+        settings = get_settings()
+        _jobs = JobStore(redis_client(settings), settings.job_expiry)
+    return _jobs
+
+
+@app.task(
+    name=TASK_NAME,
+    bind=True,
+    autoretry_for=(redis_lib.ConnectionError, redis_lib.TimeoutError),
+    retry_backoff=1,
+    retry_backoff_max=30,
+    retry_jitter=True,
+    max_retries=get_settings().task_max_retries,
+)
+def run_item(self, job_id: str, index: int) -> None:
+    """Run item ``index`` of job ``job_id`` unless it is done, cancelled or expired."""
+    jobs = job_store()
+    record = jobs.get(job_id)
+    if record is None or record.cancelled or jobs.has_result(job_id, index):
+        return
+    jobs.mark_started(job_id)
+    try:
+        request = jobs.load_item(job_id, index)
+    except InputError as exc:  # an uploaded cloud it names expired
+        result = input_error(exc)
+    else:
+        if request is None:
+            return
+        result = run_handler(record.kinds[index], get_resources(get_settings()), request)
+    if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False)):
+        log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
+
+
+# -- kinds ---------------------------------------------------------------------------------
+
+
+@kind("affordance")
+def affordance(resources: Resources, request: dict) -> dict:
+    """``POST /v1/affordance``: seed-001 affordance from an exploration history."""
+    from workers.affordance.artifacts import load_affordance_model
+    from workers.affordance.service import predict_affordance
+
+    model = resources.model("affordance", lambda store: load_affordance_model(store.path))
+    answer = predict_affordance(model, request["object_points"], request["history"], request["query_points"])
+    return {**answer, "frame_id": request["frame_id"]}

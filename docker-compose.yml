@@ -1,8 +1,8 @@
 # Scale-out deployment: one Redis, one or more API replicas, N workers, one store volume.
 #   docker compose up -d --scale worker=4
 # The `store` service builds the store into the volume once (resumable) before api/worker start.
-name: graspdb
-
+# Project name: the directory's, or `docker compose -p NAME` (no top-level `name:`, so the file
+# validates with Compose v2 and with the Compose-spec v1.29 `docker-compose` alike).
 x-graspdb: &graspdb
   build: .
   image: graspdb:latest
@@ -64,9 +64,9 @@ services:
         condition: service_completed_successfully
     # Warm shutdown lets the running item finish; after this, SIGKILL (its item is re-delivered).
     stop_grace_period: 60s
-    # Healthy while this container's worker heartbeat is in Redis (written every 5 s).
+    # Healthy while this container's worker heartbeat in Redis is fresh (written every 5 s).
     healthcheck:
-      test: ["CMD", "python", "-c", "import os, redis, sys; r = redis.Redis.from_url(os.environ['GRASPDB_REDIS_URL']); sys.exit(0 if any(r.scan_iter(match='graspdb:worker:*@' + os.environ['HOSTNAME'])) else 1)"]
+      test: ["CMD", "python", "-c", "import os, sys, redis; from workers.celery_app import live_workers; r = redis.Redis.from_url(os.environ['GRASPDB_REDIS_URL']); sys.exit(0 if any(n.endswith('@' + os.environ['HOSTNAME']) for n in live_workers(r)) else 1)"]
       interval: 15s
       timeout: 10s
       retries: 4

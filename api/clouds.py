@@ -25,6 +25,7 @@ from pydantic import Field, model_validator
 
 from api.base import MAX_MAGNITUDE, FrameId, MessageBody, Schema, ValidationErrorBody, Vec3
 from api.context import Context, context
+from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points  # noqa: F401 (encode: re-exported)
 from models_store.errors import InputError
 from workers.payloads import ArrayRef, array_key, put_array
 
@@ -76,14 +77,10 @@ def decode_b64_points(text: str, field: str, max_points: int) -> np.ndarray:
         raw = base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError) as exc:
         raise InputError(field, f"malformed base64 ({exc})") from None
-    if len(raw) % 12:
-        raise InputError(field, f"{len(raw)} bytes is not a whole number of float32 x, y, z points (12 bytes each)")
-    return check_points(np.frombuffer(raw, dtype="<f4").reshape(-1, 3), field, max_points)
-
-
-def encode_b64_points(points: np.ndarray) -> str:
-    """(n, 3) float → base64 little-endian float32 (what :func:`decode_b64_points` reads)."""
-    return base64.b64encode(np.ascontiguousarray(points, dtype="<f4").tobytes()).decode()
+    if len(raw) % BYTES_PER_POINT:
+        raise InputError(field, f"{len(raw)} bytes is not a whole number of float32 x, y, z points "
+                                f"({BYTES_PER_POINT} bytes each)")
+    return check_points(np.frombuffer(raw, dtype=WIRE_DTYPE).reshape(-1, 3), field, max_points)
 
 
 def decode_cloud(cloud: CloudIn, field: str, ctx: Context) -> np.ndarray | ArrayRef:

@@ -10,7 +10,7 @@ import redis as redis_lib
 from api.base import Schema
 from api.context import Context, context
 from models_store.errors import StoreError
-from workers.celery_app import HEARTBEAT_PREFIX
+from workers.celery_app import live_workers
 
 router = APIRouter(tags=["health"])
 
@@ -49,7 +49,7 @@ def readyz(ctx: Context = Depends(context)):
         ctx.redis.ping()
         broker = "ok"
         # Informational: the workers' heartbeats (queued work waits for one to appear).
-        workers = sum(1 for _ in ctx.redis.scan_iter(match=HEARTBEAT_PREFIX + "*", count=100))
+        workers = len(live_workers(ctx.redis))
     except (redis_lib.RedisError, OSError) as exc:
         ready, broker = False, f"unreachable: {exc}"
     body = Readiness(status="ready" if ready else "not ready", store=store_state, broker=broker, workers=workers)

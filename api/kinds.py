@@ -28,7 +28,7 @@ from api.context import Context, context
 from api.errors import error_response, field_loc
 from models_store.errors import InputError
 from workers.celery_app import enqueue
-from workers.jobstore import IdempotencyConflict, JobRecord, events_channel
+from workers.jobstore import JobRecord, events_channel
 
 JobState = Literal["queued", "running", "done", "cancelled"]
 
@@ -98,8 +98,8 @@ def submit(
 
     Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud and
     IdempotencyConflict when the key was used with another body. A replayed key returns the
-    first job and re-enqueues its items if the first request died before enqueuing them (tasks
-    are idempotent, so an item enqueued twice runs once).
+    first job; if the first request died before writing or enqueuing it, this one does so
+    (tasks are idempotent, so an item enqueued twice runs once).
     """
     payloads = []
     for i, (kind, request) in enumerate(kinds_requests):
@@ -108,18 +108,21 @@ def submit(
         except InputError as exc:
             raise InputError(field_prefix(i) + exc.field, exc.message) from None
     digest = body_digest(kinds_requests)
-    if idempotency_key is not None:
-        job_id, new = ctx.jobs.reserve_idempotency(idempotency_key, digest)
-        if not new:
-            record = ctx.jobs.get(job_id)
-            if record is not None and not record.enqueued:
-                enqueue(ctx.celery, job_id, ctx.jobs.missing(job_id, record.total))
-                ctx.jobs.mark_enqueued(job_id)
-            return job_id
-    else:
+    kinds = [k.name for k, _ in kinds_requests]
+    if idempotency_key is None:
         job_id = uuid.uuid4().hex
-    ctx.jobs.create(job_id, [k.name for k, _ in kinds_requests], payloads, digest)
-    enqueue(ctx.celery, job_id, range(len(payloads)))
+        ctx.jobs.create(job_id, kinds, payloads, digest)
+        pending = range(len(payloads))
+    else:
+        job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest)
+        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True):
+            pending = range(len(payloads))
+        else:
+            record = ctx.jobs.get(job_id)
+            if record is None or record.enqueued:
+                return job_id
+            pending = ctx.jobs.missing(job_id, record.total)
+    enqueue(ctx.celery, job_id, pending)
     ctx.jobs.mark_enqueued(job_id)
     return job_id
 

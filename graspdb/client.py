@@ -1,9 +1,18 @@
-"""A small typed Python client for the graspdb service (httpx).
+"""A small typed Python client for the graspdb service (httpx; imports nothing of the server).
 
-Clouds go as base64 little-endian float32 (12 bytes a point, ~3× smaller and far faster to
-parse than JSON numbers); endpoint calls that come back ``202`` are followed to their job and
-waited on; batch jobs show a tqdm progress bar; any 4xx/5xx is raised as :class:`ServiceError`
-with the server's message, e.g. ``422 body.object.points_b64: malformed base64``.
+Clouds go as base64 little-endian float32 (``graspdb.wire``: 12 bytes a point, ~3× smaller and
+far faster to parse than JSON numbers); an endpoint call that comes back ``202`` is followed to
+its job and waited on; batch jobs show a tqdm progress bar while they run; every failure is an
+exception whose message says what went wrong:
+
+- :class:`ServiceError` for an HTTP error answer (``status``, ``detail``), e.g.
+  ``422 POST /v1/affordance: body.object.points_b64: malformed base64``, and likewise for an
+  item that failed inside a job (its error mapped to the status the endpoint would have given);
+- :class:`ServiceUnreachable` when nothing answers at the URL;
+- :class:`JobTimeout` when a job is not done within the client's ``timeout``.
+
+Waiting rides out a short outage: while the service answers ``503`` (Redis restarting) or
+cannot be reached, polling goes on until the wait's deadline.
 
 Example::
 
@@ -23,7 +32,19 @@ import httpx
 import numpy as np
 from tqdm import tqdm
 
-from api.clouds import encode_b64_points
+from graspdb.wire import encode_b64_points
+
+# The algorithm endpoints by job item kind (DESIGN.md "Service").
+KIND_PATHS = {
+    "classify": "/v1/grasps/classify",
+    "retrieve": "/v1/shapes/retrieve",
+    "prototypes": "/v1/prototypes/fit",
+    "plan": "/v1/grasps/plan",
+    "affordance": "/v1/affordance",
+}
+
+# What the endpoint answers for an item error of each type (api.kinds.item_response).
+ITEM_ERROR_STATUS = {"input_error": 422, "store_error": 503}
 
 
 class ServiceError(Exception):
@@ -32,7 +53,7 @@ class ServiceError(Exception):
     def __init__(self, status: int, detail: Any, method: str = "", url: str = ""):
         self.status = status
         self.detail = detail
-        super().__init__(f"{status} {method} {url}: {self.describe(detail)}".replace("  ", " "))
+        super().__init__(" ".join(p for p in (str(status), method, url) if p) + f": {self.describe(detail)}")
 
     @staticmethod
     def describe(detail: Any) -> str:
@@ -43,6 +64,10 @@ class ServiceError(Exception):
                 parts.append(f"{loc}: {err.get('msg')}")
             return "; ".join(parts)
         return str(detail)
+
+
+class ServiceUnreachable(ConnectionError):
+    """Nothing answered at the service URL (not running, wrong address, network down)."""
 
 
 class JobTimeout(TimeoutError):
@@ -69,6 +94,17 @@ def cloud(points: np.ndarray | str, frame_id: str = "", **extra: Any) -> dict:
             **_listify(extra)}
 
 
+def item_error(result: dict, method: str = "", url: str = "") -> ServiceError:
+    """The exception for a job item's ``{"error": …}`` result, with the endpoint's status."""
+    err = result["error"]
+    status = ITEM_ERROR_STATUS.get(err.get("type"), 500)
+    if status == 422:
+        detail: Any = [{"loc": ["body", err.get("field", "")], "msg": err.get("message")}]
+    else:
+        detail = err.get("message", "internal error")
+    return ServiceError(status, detail, method, url)
+
+
 class Client:
     """Client of one graspdb service.
 
@@ -87,6 +123,7 @@ class Client:
     def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None,
                  timeout: float = 60.0, transport: httpx.BaseTransport | None = None):
         headers = {"X-API-Key": api_key} if api_key else {}
+        self.base_url = base_url
         self.http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout, transport=transport)
 
     def close(self) -> None:
@@ -100,17 +137,31 @@ class Client:
 
     # -- plumbing ------------------------------------------------------------------------
     def _request(self, method: str, url: str, **kwargs) -> httpx.Response:
-        response = self.http.request(method, url, **kwargs)
+        try:
+            response = self.http.request(method, url, **kwargs)
+        except httpx.TransportError as exc:
+            raise ServiceUnreachable(f"{method} {self.base_url}{url}: {type(exc).__name__}: {exc}") from exc
         if response.status_code >= 400:
             try:
                 detail = response.json().get("detail", response.text)
-            except ValueError:
+            except (ValueError, AttributeError):
                 detail = response.text
             raise ServiceError(response.status_code, detail, method, url)
         return response
 
     def _json(self, method: str, url: str, **kwargs) -> Any:
         return self._request(method, url, **kwargs).json()
+
+    def _poll(self, url: str, deadline: float | None) -> dict:
+        """GET ``url``, retrying through 503s and connection failures until ``deadline``."""
+        while True:
+            try:
+                return self._json("GET", url)
+            except (ServiceUnreachable, ServiceError) as exc:
+                transient = isinstance(exc, ServiceUnreachable) or exc.status == 503
+                if not transient or (deadline is not None and time.monotonic() > deadline):
+                    raise
+                time.sleep(1.0)
 
     # -- health and store ----------------------------------------------------------------
     def health(self) -> dict:
@@ -143,22 +194,23 @@ class Client:
             return self._json("POST", "/v1/clouds", files={"file": (path.name, fh)})["cloud_id"]
 
     # -- algorithm endpoints -------------------------------------------------------------
+    def run(self, kind: str, request: dict, wait: float | None = None, timeout: float = 300.0) -> dict:
+        """Run one request of ``kind`` (see :data:`KIND_PATHS`) at its endpoint; the answer."""
+        return self.call(KIND_PATHS[kind], request, wait=wait, timeout=timeout)
+
     def call(self, path: str, body: dict, wait: float | None = None, timeout: float = 300.0) -> dict:
         """POST an algorithm request; follow a 202 to its job; return the answer."""
         params = {} if wait is None else {"wait": wait}
         response = self._request("POST", path, json=_listify(body), params=params)
-        if response.status_code == 202:
-            job = self.wait(response.json()["id"], timeout=timeout, progress=False)
-            result = job["results"][0]
-            if result is None:
-                raise ServiceError(409, "the job was cancelled", "POST", path)
-            if "error" in result:
-                err = result["error"]
-                if err.get("type") == "input_error":
-                    raise ServiceError(422, [{"loc": ["body", err["field"]], "msg": err["message"]}], "POST", path)
-                raise ServiceError(500, err.get("message"), "POST", path)
-            return result
-        return response.json()
+        if response.status_code != 202:
+            return response.json()
+        job = self.wait(response.json()["id"], timeout=timeout, progress=False)
+        result = job["results"][0]
+        if result is None:
+            raise ServiceError(409, "the job was cancelled before this item ran", "POST", path)
+        if "error" in result:
+            raise item_error(result, "POST", path)
+        return result
 
     @staticmethod
     def affordance_request(object_points: np.ndarray | str, history: Iterable[Mapping] = (),
@@ -172,7 +224,7 @@ class Client:
     def affordance(self, object_points: np.ndarray | str, history: Iterable[Mapping] = (),
                    query_points: np.ndarray | None = None, frame_id: str = "", wait: float | None = None) -> dict:
         """Suction-grasp affordance (seed-001): probabilities, centre of mass, mass, next point."""
-        return self.call("/v1/affordance", self.affordance_request(object_points, history, query_points, frame_id), wait)
+        return self.run("affordance", self.affordance_request(object_points, history, query_points, frame_id), wait)
 
     # -- jobs ----------------------------------------------------------------------------
     def submit(self, items: list[dict], idempotency_key: str | None = None) -> str:
@@ -190,9 +242,13 @@ class Client:
         return self._json("DELETE", f"/v1/jobs/{job_id}")
 
     def wait(self, job_id: str, timeout: float | None = None, poll: float = 0.25, progress: bool = True) -> dict:
-        """Poll until the job is done or cancelled (progress bar of items); returns the job."""
+        """Poll until the job is done or cancelled (progress bar of items); returns the job.
+
+        Raises :class:`JobTimeout` after ``timeout`` seconds (None: no limit).
+        """
         deadline = None if timeout is None else time.monotonic() + timeout
-        job = self.job(job_id)
+        url = f"/v1/jobs/{job_id}"
+        job = self._poll(url, deadline)
         with tqdm(total=job["progress"]["total"], desc=f"job {job_id[:8]}", unit="item",
                   disable=not progress) as bar:
             while True:
@@ -202,4 +258,20 @@ class Client:
                 if deadline is not None and time.monotonic() > deadline:
                     raise JobTimeout(f"job {job_id} not done after {timeout:.0f}s ({job['progress']})")
                 time.sleep(poll)
-                job = self.job(job_id)
+                job = self._poll(url, deadline)
+
+    def results(self, items: list[dict], timeout: float | None = None, progress: bool = True,
+                idempotency_key: str | None = None) -> list[dict]:
+        """Submit a batch, wait for it and return its results in item order; a failed item
+        raises its :class:`ServiceError` (``.index`` says which)."""
+        job = self.wait(self.submit(items, idempotency_key), timeout=timeout, progress=progress)
+        out = []
+        for i, result in enumerate(job["results"]):
+            if result is None:
+                raise ServiceError(409, f"job {job['id']} was cancelled before item {i} ran")
+            if "error" in result:
+                error = item_error(result, "item", str(i))
+                error.index = i
+                raise error
+            out.append(result)
+        return out

@@ -5,4 +5,8 @@ the store; :func:`models_store.build.build_store` checksums those files into the
 """
 from __future__ import annotations
 
-STAGES: list = []
+from workers.affordance.artifacts import affordance_stage
+
+STAGES: list = [
+    ("affordance", affordance_stage),
+]

@@ -55,8 +55,9 @@ has decayed over the 18 cm lift); the cup is rigid once sealed (no tilt changes 
 arm); objects always rest on their back cover (no flips), so poses are a yaw and a
 translation on the table; the observation is the ideal segmented top surface (a regular
 grid of points at 4 mm pitch — depth-camera noise is seed-000's sensor model, not studied
-here). The 40 % distance-transform rule keeps every contact at least 12 mm from an edge,
-beyond the 8.75 mm cup radius, so seed-001's seal-failure reset never occurs here.
+here). The 40 % distance-transform rule keeps every contact at least 11 mm from an edge
+(the transform is measured to the nearest background pixel centre, half a 2 mm pixel beyond
+the edge), beyond the 8.75 mm cup radius, so seed-001's seal-failure reset never occurs here.
 """
 from __future__ import annotations
 
@@ -640,7 +641,8 @@ def simulate_dataset(
         attempt_success=cat["success"],
         attempt_vacuum=cat["vacuum"],
         attempt_lift_accel=cat["lift_accel"],
-        parameters={
+        # through JSON, so the parameters in memory equal those loaded back (tuples -> lists)
+        parameters=json.loads(json.dumps({
             "seed": seed,
             "attempts_per_config": attempts_per_config,
             "configs_per_shape": configs_per_shape,
@@ -649,7 +651,7 @@ def simulate_dataset(
             "sensor": asdict(sensor),
             "observation_pitch": OBSERVATION_PITCH,
             "height": HEIGHT,
-        },
+        })),
     )
 
 

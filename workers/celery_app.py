@@ -12,16 +12,17 @@ Reliability choices (issue 4, DESIGN.md "Service"):
 - Results are not kept by Celery (``task_ignore_result``): each item's result is written into
   its job record (``workers.jobstore``), which expires after ``job_expiry``; that record is
   the result store and ``result_expires`` is set to the same horizon for anything Celery keeps.
-- A housekeeping thread in each worker's main process writes a heartbeat (so ``/readyz`` can
-  count workers) and, under a Redis lock, re-enqueues the missing items of jobs that made no
-  progress for ``requeue_after`` seconds: the safety net for a message lost between the
-  broker and a worker (Redis restarted without the last write, a crash inside kombu's
-  delivery). Tasks are idempotent, so a re-enqueued item that already ran is a no-op.
+- A housekeeping thread in each worker's main process writes a heartbeat (the sorted set
+  ``graspdb:workers``, so ``/readyz`` counts live workers in one call) and, under a Redis lock,
+  re-enqueues the missing items of jobs that made no progress for ``requeue_after`` seconds
+  while the queue is empty: the safety net for a message lost between the broker and a worker
+  (Redis restarted without the last write, a crash inside kombu's delivery). With messages
+  still queued nothing is lost yet, and re-enqueuing a backlog would only grow it. Tasks are
+  idempotent, so a re-enqueued item that already ran is a no-op.
 """
 from __future__ import annotations
 
 import logging
-import os
 import socket
 import threading
 import time
@@ -36,8 +37,9 @@ log = logging.getLogger("graspdb.worker")
 DEFAULT_REDIS_URL = "redis://127.0.0.1:6379/0"
 QUEUE = "graspdb"
 TASK_NAME = "graspdb.run_item"
-HEARTBEAT_PREFIX = "graspdb:worker:"
+WORKERS_KEY = "graspdb:workers"  # sorted set: worker node name -> last heartbeat (unix s)
 HEARTBEAT_EVERY = 5.0
+HEARTBEAT_TTL = 3 * HEARTBEAT_EVERY
 SWEEP_LOCK = "graspdb:sweep-lock"
 
 
@@ -91,6 +93,15 @@ def redis_client(settings: Settings) -> redis_lib.Redis:
     )
 
 
+def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]:
+    """Node names of workers whose heartbeat is fresh (stale entries are pruned)."""
+    now = time.time() if now is None else now
+    pipe = client.pipeline(transaction=False)
+    pipe.zremrangebyscore(WORKERS_KEY, "-inf", now - HEARTBEAT_TTL)
+    pipe.zrangebyscore(WORKERS_KEY, now - HEARTBEAT_TTL, "+inf")
+    return [name.decode() for name in pipe.execute()[1]]
+
+
 def enqueue(celery: Celery, job_id: str, indices) -> None:
     """Publish one task per item index (by name: the API never imports the algorithms)."""
     for index in indices:
@@ -113,8 +124,9 @@ class Housekeeper(threading.Thread):
         jobs = JobStore(client, self.settings.job_expiry)
         while True:
             try:
-                client.set(HEARTBEAT_PREFIX + self.hostname, os.getpid(), ex=int(3 * HEARTBEAT_EVERY))
-                if client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY)):
+                client.zadd(WORKERS_KEY, {self.hostname: time.time()})
+                if (client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY))
+                        and client.llen(QUEUE) == 0):
                     for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
                         log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
                                     job_id, self.settings.requeue_after, len(missing))
@@ -122,6 +134,10 @@ class Housekeeper(threading.Thread):
             except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
                 log.warning("housekeeping skipped: %s", exc)
             if self.stopping.wait(HEARTBEAT_EVERY):
+                try:  # a clean stop leaves the count at once
+                    client.zrem(WORKERS_KEY, self.hostname)
+                except (redis_lib.RedisError, OSError):
+                    pass
                 return
 
 

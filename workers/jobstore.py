@@ -9,11 +9,16 @@ Keys (all expire ``job_expiry`` seconds after the job was created)::
     graspdb:jobs                sorted set of job ids by creation time (listing, paging)
     graspdb:jobs:active         set of unfinished job ids (the re-enqueue sweep)
     graspdb:idem:<key>          "<job id> <body digest>" for Idempotency-Key
-    graspdb:job:<id>:events     pub/sub channel: "done" when the last item is written
+    graspdb:job:<id>:events     pub/sub channel: "done" when the last item is written,
+                                "cancelled" on DELETE
 
 Results are written with HSETNX, so an item that is delivered twice (its worker died after
 computing, before acknowledging) is reported once: the first write wins and progress is the
-number of fields, never a counter that a re-delivery could bump twice.
+number of fields, never a counter that a re-delivery could bump twice. The write, the progress
+stamp and, for the last item, ``finished_at`` + leaving the active set + the ``done`` message
+are one Lua script: a worker dying half-way cannot leave a finished job that looks unfinished.
+Updates of a job hash happen only while it exists, so a late write never resurrects an expired
+job as a partial record.
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ import uuid
 from dataclasses import dataclass, field
 
 from redis import Redis
+from redis.exceptions import WatchError
 
 from workers.payloads import pack, unpack
 
@@ -82,6 +88,29 @@ class IdempotencyConflict(Exception):
     """The Idempotency-Key was used before with a different body."""
 
 
+# KEYS[1] the job hash; ARGV: command and its arguments.
+_IF_EXISTS = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+redis.call(ARGV[1], KEYS[1], unpack(ARGV, 2))
+return 1
+"""
+
+# KEYS: results hash, job hash, active set, events channel; ARGV: index, result, expiry, now, id.
+_PUT_RESULT = """
+if redis.call('EXISTS', KEYS[2]) == 0 then return 0 end
+if redis.call('HSETNX', KEYS[1], ARGV[1], ARGV[2]) == 0 then return 0 end
+redis.call('EXPIRE', KEYS[1], ARGV[3])
+redis.call('HSET', KEYS[2], 'last_progress_at', ARGV[4])
+local total = tonumber(redis.call('HGET', KEYS[2], 'total'))
+if total ~= nil and redis.call('HLEN', KEYS[1]) >= total then
+  redis.call('HSETNX', KEYS[2], 'finished_at', ARGV[4])
+  redis.call('SREM', KEYS[3], ARGV[5])
+  redis.call('PUBLISH', KEYS[4], 'done')
+end
+return 1
+"""
+
+
 def _float(value: bytes | None) -> float | None:
     return float(value) if value not in (None, b"") else None
 
@@ -100,60 +129,78 @@ class JobStore:
     def __init__(self, redis: Redis, expiry: int):
         self.redis = redis
         self.expiry = int(expiry)
+        self._if_exists = redis.register_script(_IF_EXISTS)
+        self._put_result = redis.register_script(_PUT_RESULT)
 
     # -- creation ------------------------------------------------------------------------
     def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
-        """Claim ``key`` for a new job, or find the job it already names.
+        """The job id ``key`` names: claimed now for a new job, or the one it already names.
 
         Returns ``(job_id, new)``; raises :class:`IdempotencyConflict` when the key was used
-        with another body. A key whose job has vanished (its creation failed) is reclaimed.
+        with another body. The job itself may not exist yet (the first request is still writing
+        it, or died before it did): the caller creates it with :meth:`create` ``if_absent``, so
+        concurrent requests with one key and one body end up with one job.
         """
         rkey = idempotency_key(key)
-        job_id = uuid.uuid4().hex
-        for _ in range(3):
+        while True:
+            job_id = uuid.uuid4().hex
             if self.redis.set(rkey, f"{job_id} {digest}", nx=True, ex=self.expiry):
                 return job_id, True
             existing = self.redis.get(rkey)
-            if existing is None:
+            if existing is None:  # expired between SET NX and GET: claim it again
                 continue
             other_id, other_digest = existing.decode().split(" ", 1)
             if other_digest != digest:
                 raise IdempotencyConflict(key)
-            if self.redis.exists(job_key(other_id)):
-                return other_id, False
-            # The first request claimed the key and failed before writing its job.
-            self.redis.delete(rkey)
-        raise IdempotencyConflict(key)
+            return other_id, False
 
-    def create(self, job_id: str, kinds: list[str], requests: list, digest: str = "") -> None:
-        """Write the job record and its packed item requests in one transaction."""
+    def create(self, job_id: str, kinds: list[str], requests: list, digest: str = "",
+               if_absent: bool = False) -> bool:
+        """Write the job record and its packed item requests in one transaction.
+
+        With ``if_absent`` nothing is written when the job exists already (WATCH/MULTI), and
+        the return value says whether this call created it.
+        """
         now = time.time()
-        pipe = self.redis.pipeline(transaction=True)
-        array_keys: list[str] = []
-        packed = {}
-        for i, request in enumerate(requests):
-            packed[i], keys = pack(self.redis, request, self.expiry, pipe=pipe)
-            array_keys.extend(keys)
-        pipe.hset(items_key(job_id), mapping=packed)
-        pipe.hset(
-            job_key(job_id),
-            mapping={
-                "total": len(kinds),
-                "kinds": json.dumps(kinds),
-                "created_at": now,
-                "enqueued": 0,
-                "cancelled": 0,
-                "digest": digest,
-            },
-        )
-        for key in (job_key(job_id), items_key(job_id), *array_keys):
-            pipe.expire(key, self.expiry)
-        pipe.zadd(JOBS_INDEX, {job_id: now})
-        pipe.sadd(ACTIVE, job_id)
-        pipe.execute()
+        with self.redis.pipeline(transaction=True) as pipe:
+            if if_absent:
+                pipe.watch(job_key(job_id))
+                if pipe.exists(job_key(job_id)):
+                    return False
+                pipe.multi()
+            array_keys: list[str] = []
+            packed = {}
+            for i, request in enumerate(requests):
+                packed[i], keys = pack(self.redis, request, self.expiry, pipe=pipe)
+                array_keys.extend(keys)
+            pipe.hset(items_key(job_id), mapping=packed)
+            pipe.hset(
+                job_key(job_id),
+                mapping={
+                    "total": len(kinds),
+                    "kinds": json.dumps(kinds),
+                    "created_at": now,
+                    "enqueued": 0,
+                    "cancelled": 0,
+                    "digest": digest,
+                },
+            )
+            for key in (job_key(job_id), items_key(job_id), *array_keys):
+                pipe.expire(key, self.expiry)
+            pipe.zadd(JOBS_INDEX, {job_id: now})
+            pipe.sadd(ACTIVE, job_id)
+            try:
+                pipe.execute()
+            except WatchError:  # another request created it between WATCH and EXEC
+                return False
+        return True
 
     def mark_enqueued(self, job_id: str) -> None:
-        self.redis.hset(job_key(job_id), mapping={"enqueued": 1, "last_progress_at": time.time()})
+        self._update(job_key(job_id), "HSET", "enqueued", 1, "last_progress_at", time.time())
+
+    def _update(self, key: str, command: str, *args) -> bool:
+        """Run ``command key *args`` only if the job hash ``key`` exists (never resurrect it)."""
+        return bool(self._if_exists(keys=[key], args=[command, *args]))
 
     # -- reading -------------------------------------------------------------------------
     def get(self, job_id: str, with_results: bool = False) -> JobRecord | None:
@@ -165,7 +212,7 @@ class JobStore:
             pipe.hgetall(results_key(job_id))
         out = pipe.execute()
         raw = out[0]
-        if not raw:
+        if b"total" not in raw:  # unknown, expired (or a stray partial hash)
             return None
         record = JobRecord(
             id=job_id,
@@ -208,38 +255,27 @@ class JobStore:
     # -- updates -------------------------------------------------------------------------
     def cancel(self, job_id: str) -> JobRecord | None:
         """Mark cancelled (items not yet run are skipped); None when the job is unknown."""
-        if not self.redis.exists(job_key(job_id)):
+        if not self._update(job_key(job_id), "HSET", "cancelled", 1):
             return None
-        self.redis.hset(job_key(job_id), "cancelled", 1)
-        self.redis.srem(ACTIVE, job_id)
+        pipe = self.redis.pipeline(transaction=False)
+        pipe.srem(ACTIVE, job_id)
+        pipe.publish(events_channel(job_id), "cancelled")  # wake requests waiting on it
+        pipe.execute()
         return self.get(job_id)
 
     def mark_started(self, job_id: str) -> None:
-        self.redis.hsetnx(job_key(job_id), "started_at", time.time())
+        self._update(job_key(job_id), "HSETNX", "started_at", time.time())
 
     def put_result(self, job_id: str, index: int, result_json: str) -> bool:
-        """Record item ``index``'s result once; returns False when it was already recorded.
+        """Record item ``index``'s result once; returns False when it was already recorded
+        (or the job has expired).
 
         The write that completes the job sets ``finished_at``, leaves the active set and
-        publishes ``done`` to waiting requests.
+        publishes ``done`` to waiting requests, in the same atomic script.
         """
-        now = time.time()
-        pipe = self.redis.pipeline(transaction=True)
-        pipe.hsetnx(results_key(job_id), index, result_json)
-        pipe.expire(results_key(job_id), self.expiry)
-        pipe.hlen(results_key(job_id))
-        pipe.hget(job_key(job_id), "total")
-        written, _, done, total = pipe.execute()
-        if not written:
-            return False
-        self.redis.hset(job_key(job_id), "last_progress_at", now)
-        if total is not None and done >= int(total):
-            pipe = self.redis.pipeline(transaction=True)
-            pipe.hsetnx(job_key(job_id), "finished_at", now)
-            pipe.srem(ACTIVE, job_id)
-            pipe.publish(events_channel(job_id), "done")
-            pipe.execute()
-        return True
+        keys = [results_key(job_id), job_key(job_id), ACTIVE, events_channel(job_id)]
+        args = [index, result_json, self.expiry, time.time(), job_id]
+        return bool(self._put_result(keys=keys, args=args))
 
     def stalled(self, now: float, after: float) -> list[tuple[str, list[int], list[str]]]:
         """Unfinished, uncancelled jobs with no progress for ``after`` seconds.

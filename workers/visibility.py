@@ -31,9 +31,10 @@ from scipy.spatial import cKDTree
 
 from workers.geometry import normalize
 
-#: Far range (metres) given to pixels through which the sensor saw nothing: the mesh still
-#: closes there, and lines near the object never reach it.
-FAR_RANGE = 10.0
+#: Depth (metres) beyond the farthest observed point given to pixels through which the sensor
+#: saw nothing: the mesh still closes there, and template lines (within h + D/2 ≈ 0.09 m of an
+#: observed point) never reach it. Kept short because long sliver triangles slow the BVH.
+FAR_MARGIN = 0.25
 #: Hidden means beyond the observed depth by more than this (metres): absorbs sensor noise.
 DEPTH_TOLERANCE = 0.004
 
@@ -142,18 +143,22 @@ def range_surface(depth: np.ndarray, camera: VirtualCamera) -> tuple[np.ndarray,
     Returns
     -------
     vertices : (h*w, 3) float32
-        Pixel centres back-projected to their depth (``FAR_RANGE`` along the ray where nothing
-        was seen), cloud frame.
-    triangles : (2*(h-1)*(w-1), 3) uint32
-        Two triangles per 2×2 pixel block, depth jumps included (they are the shadow walls).
+        Pixel centres back-projected to their depth (``FAR_MARGIN`` beyond the farthest
+        observed depth along the ray where nothing was seen), cloud frame.
+    triangles : (m, 3) uint32
+        Two triangles per 2×2 pixel block, depth jumps included (they are the shadow walls);
+        blocks wholly unseen are left out (no template line reaches that far).
     """
     h, w = depth.shape
-    far = FAR_RANGE * np.ones_like(depth)
-    vertices = camera.pixel_points(np.where(np.isfinite(depth), depth, far)).reshape(-1, 3)
+    seen = np.isfinite(depth)
+    far = (depth[seen].max() if seen.any() else 0.0) + FAR_MARGIN
+    vertices = camera.pixel_points(np.where(seen, depth, far)).reshape(-1, 3)
     idx = np.arange(h * w).reshape(h, w)
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
     c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    triangles = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)])
+    flat = seen.ravel()
+    lower, upper = flat[a] | flat[c] | flat[b], flat[b] | flat[c] | flat[d]
+    triangles = np.concatenate([np.stack([a, c, b], 1)[lower], np.stack([b, c, d], 1)[upper]])
     return vertices.astype(np.float32), triangles.astype(np.uint32)
 
 

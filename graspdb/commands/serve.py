@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import fcntl
 import logging
 import os
 import sys
@@ -78,6 +79,18 @@ def ensure_store(settings, build: bool) -> None:
     Store.open(path, verify=True)
 
 
+def claim(data_dir) -> object:
+    """Lock the embedded Redis's data directory: two servers on one AOF would corrupt it."""
+    lock = open(data_dir / "serve.lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise CLIError(f"another graspdb serve runs the embedded Redis in {data_dir}; "
+                       "stop it, or set GRASPDB_REDIS_DIR (or GRASPDB_REDIS_URL)") from None
+    return lock
+
+
 def run_serve(args: argparse.Namespace) -> int:
     from graspdb.embedded_redis import EmbeddedRedis, wait_ready
     from graspdb.settings import get_settings
@@ -94,6 +107,7 @@ def run_serve(args: argparse.Namespace) -> int:
     children: list[Child] = []
     env = dict(os.environ, GRASPDB_STORE=str(settings.store_path()))
     redis: EmbeddedRedis | None = None
+    lock = None
     if settings.redis_url:
         url = settings.redis_url
     elif n_workers == 0:
@@ -102,13 +116,14 @@ def run_serve(args: argparse.Namespace) -> int:
         redis = EmbeddedRedis(settings.redis_dir)
         url = redis.url
         redis.data_dir.mkdir(parents=True, exist_ok=True)
+        lock = claim(redis.data_dir)  # held (open) until serve returns
         children.append(Child("redis", redis.argv, env, ready=lambda: wait_ready(url)))
     env["GRASPDB_REDIS_URL"] = url
     python = sys.executable
     for i in range(n_workers):
         children.append(Child(
             f"worker-{i + 1}",
-            [python, "-m", "graspdb.cli", "worker", f"--concurrency={concurrency}", f"--hostname=worker-{i + 1}@%h"],
+            [python, "-m", "graspdb", "worker", f"--concurrency={concurrency}", f"--hostname=worker-{i + 1}@%h"],
             env,
         ))
     children.append(Child(
@@ -125,4 +140,6 @@ def run_serve(args: argparse.Namespace) -> int:
     print(f"graspdb: serving http://{host}:{port} (docs /docs) with {n_workers} worker(s); Ctrl-C stops",
           file=sys.stderr)
     supervisor.run()
+    if lock is not None:
+        lock.close()
     return 0

@@ -11,12 +11,6 @@ from fastapi.testclient import TestClient
 from api.app import create_app
 from graspdb.embedded_redis import EmbeddedRedis
 from graspdb.settings import Settings
-from tests.integration.servers import tiny_store_path
-
-
-@pytest.fixture(scope="session")
-def tiny_store():
-    return tiny_store_path()
 
 
 @pytest.fixture(scope="session")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from api.clouds import encode_b64_points
+from graspdb.wire import encode_b64_points
 
 GOOD = {"object": {"points": [[0.0, 0.0, 0.0], [0.04, 0.0, 0.0]], "frame_id": "table"}, "history": []}
 

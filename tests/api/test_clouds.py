@@ -6,9 +6,8 @@ import base64
 import numpy as np
 import pytest
 
-from api.clouds import (
-    check_points, decode_b64_points, encode_b64_points, read_cloud_file, read_pcd, read_ply,
-)
+from api.clouds import check_points, decode_b64_points, read_cloud_file, read_pcd, read_ply
+from graspdb.wire import encode_b64_points
 from models_store.errors import InputError
 
 POINTS = np.array([[0.0, 0.0, 0.0], [0.1, -0.2, 0.3], [1.5, 2.5, -3.5]])

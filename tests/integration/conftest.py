@@ -6,16 +6,11 @@ import httpx
 import pytest
 
 from graspdb.embedded_redis import EmbeddedRedis
-from tests.integration.servers import ApiProcess, WorkerProcess, service_env, tiny_store_path
+from tests.integration.servers import ApiProcess, WorkerProcess, service_env
 
 # Re-delivery and the stalled-job sweep are minutes in production; seconds here so the
 # crash tests finish quickly.
 FAST_RECOVERY = {"visibility_timeout": 6, "requeue_after": 6, "wait_default": 10}
-
-
-@pytest.fixture(scope="session")
-def tiny_store():
-    return tiny_store_path()
 
 
 @pytest.fixture(scope="session")

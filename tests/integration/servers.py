@@ -22,6 +22,7 @@ from graspdb.embedded_redis import free_port
 from graspdb.settings import Settings
 from models_store.errors import StoreError
 from models_store.store import Store
+from workers.celery_app import live_workers
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -59,9 +60,10 @@ def service_env(redis_url: str, store: Path, **extra: str) -> dict[str, str]:
 
 
 def heartbeats(redis_url: str) -> set[str]:
+    """Node names of the workers with a fresh heartbeat."""
     client = redis_lib.Redis.from_url(redis_url)
     try:
-        return {k.decode() for k in client.scan_iter(match="graspdb:worker:*")}
+        return set(live_workers(client))
     finally:
         client.close()
 
@@ -76,12 +78,12 @@ class WorkerProcess:
     def start(self, timeout: float = 60.0) -> "WorkerProcess":
         out = open(self.log, "ab")
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "graspdb.cli", "worker", "--concurrency=1", f"--pool={self.pool}",
+            [sys.executable, "-m", "graspdb", "worker", "--concurrency=1", f"--pool={self.pool}",
              f"--hostname={self.name}@%h", "--loglevel=INFO"],
             env=self.env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True, cwd=REPO,
         )
         deadline = time.monotonic() + timeout
-        while not any(k.startswith(f"graspdb:worker:{self.name}@") for k in heartbeats(self.env["GRASPDB_REDIS_URL"])):
+        while not any(k.startswith(f"{self.name}@") for k in heartbeats(self.env["GRASPDB_REDIS_URL"])):
             if self.process.poll() is not None:
                 raise RuntimeError(f"worker exited with {self.process.returncode}; see {self.log}")
             if time.monotonic() > deadline:

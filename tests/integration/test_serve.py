@@ -39,7 +39,7 @@ def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_s
     env = {k: v for k, v in os.environ.items() if not k.startswith("GRASPDB_")}
     env.update(GRASPDB_STORE=str(tiny_store), GRASPDB_REDIS_DIR=str(tmp_path / "redis"), GRASPDB_PORT=str(port))
     log = tmp_path / "serve.log"
-    serve = subprocess.Popen([sys.executable, "-m", "graspdb.cli", "serve"], env=env, cwd=REPO,
+    serve = subprocess.Popen([sys.executable, "-m", "graspdb", "serve"], env=env, cwd=REPO,
                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from api.clouds import encode_b64_points
+from graspdb.wire import encode_b64_points
 from tests.integration.servers import ApiProcess, heartbeats, wait_job
 
 pytestmark = pytest.mark.integration

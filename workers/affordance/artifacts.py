@@ -1,17 +1,26 @@
 """The affordance part of the store: simulated suction dataset and the serving model.
 
-``graspdb store build`` calls :func:`write_affordance_artifacts`; the service loads the
-model back with :func:`load_affordance_model`. Files, under ``<store>/affordance/``:
+``graspdb store build`` runs :func:`affordance_stage` (the ``"affordance"`` entry of
+``models_store.stages.STAGES``), which calls :func:`write_affordance_artifacts`; the service
+loads the model back with :func:`load_affordance_model`. Files, under ``<store>/affordance/``:
 
 * ``dataset.npz`` — the simulated seed-001 §III dataset (:class:`SuctionDataset`),
 * ``model.skops`` + ``model.json`` — the ``force_torque`` model fitted on all of it.
 
-Profiles (wall time on one core of the shared two-core machine, measured):
+Profiles (wall time of the stage on one core of the shared two-core machine, measured):
 
-* ``full`` — the whole §III dataset: 92 configurations × 50 attempts, 4 histories per query;
-* ``small`` — all 92 configurations × 30 attempts, 3 histories per query;
+* ``full`` — the whole §III dataset: 92 configurations × 50 attempts, 4 histories per query
+  (9 s);
+* ``small`` — all 92 configurations × 30 attempts, 3 histories per query (6 s);
 * ``tiny`` — 3 configurations per shape (the empty one, one 1-cell, one 2-cell: 27) × 20
-  attempts, 2 histories per query, 100 boosting rounds (tests).
+  attempts, 2 histories per query, 100 boosting rounds (under 1 s; tests and CI).
+
+A store profile of another name (a custom :class:`models_store.profiles.Profile`) gets the
+``small`` settings: the whole set of configurations at a few seconds' cost.
+
+Determinism: ``dataset.npz`` and ``model.json`` are byte-identical for a seed, and so are the
+model's predictions; ``model.skops`` is not byte-identical, because skops names its entries
+by Python object ids.
 """
 from __future__ import annotations
 
@@ -38,7 +47,7 @@ PROFILES: dict[str, dict] = {
 
 
 def write_affordance_artifacts(store_dir: Path, *, profile: str, seed: int,
-                               progress: bool = True) -> list[str]:
+                               progress: bool = True) -> dict:
     """Simulate the suction dataset, fit the serving model, write both under the store.
 
     Parameters
@@ -50,7 +59,9 @@ def write_affordance_artifacts(store_dir: Path, *, profile: str, seed: int,
 
     Returns
     -------
-    list of str — the written files, relative to ``store_dir`` (POSIX separators)
+    dict — the manifest's ``models["affordance"]`` entry: ``profile``, ``seed``, ``variant``,
+    ``configurations``, ``attempts``, ``success_rate`` and ``files`` (relative to
+    ``store_dir``, POSIX separators)
     """
     if profile not in PROFILES:
         raise StoreError(f"unknown affordance profile {profile!r}; expected one of {list(PROFILES)}")
@@ -68,7 +79,30 @@ def write_affordance_artifacts(store_dir: Path, *, profile: str, seed: int,
             booster_params={**BOOSTER_PARAMS, "max_iter": p["boosting_rounds"]})
         written = [out / DATASET_FILE, *model.save(out)]
         bar.update()
-    return sorted(path.relative_to(store_dir).as_posix() for path in written)
+    return {
+        "profile": profile,
+        "seed": seed,
+        "variant": model.variant,
+        "configurations": dataset.n_configs,
+        "attempts": int(len(dataset.attempt_success)),
+        "success_rate": round(float(dataset.attempt_success.mean()), 4),
+        "files": sorted(path.relative_to(store_dir).as_posix() for path in written),
+    }
+
+
+def affordance_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
+    """The store-build stage (``models_store.build.Stage``): the suction dataset and model.
+
+    Parameters
+    ----------
+    root : Path — the store being built; files go under ``root/affordance/``
+    config : models_store.build.BuildConfig — its profile's name picks :data:`PROFILES`
+        (another name gets ``small``) and its seed seeds the simulation and the fit
+    manifest : dict — the manifest so far (unused: the dataset does not depend on the catalog)
+    progress : bool — show a progress bar
+    """
+    name = config.profile.name if config.profile.name in PROFILES else "small"
+    return write_affordance_artifacts(root, profile=name, seed=config.seed, progress=progress)
 
 
 def load_affordance_model(store_dir: Path) -> AffordanceModel:

@@ -35,7 +35,9 @@ from workers.affordance.history import HistoryBatch
 
 BOUNDARY_RADIUS_SPACINGS = 2.5
 BOUNDARY_GAP = np.deg2rad(120.0)
-OCCUPANCY_RADII = (0.02, 0.04, 0.08)
+# half a millimetre off the grid: on a regular (4 mm, or any whole-mm) grid, points exactly at
+# the radius would flip in or out with rounding and make the counts depend on the pose
+OCCUPANCY_RADII = (0.0205, 0.0405, 0.0805)
 SUPPORT_KERNELS = (0.015, 0.04)
 GRASPABLE_DT_FRACTION = 0.6  # seed-001 §III-C: within 40 % of the maximum distance transform
 

@@ -1,20 +1,51 @@
 """The history-conditioned suction affordance model and its three seed-001 §IV-C variants.
 
-Learner: scikit-learn's HistGradientBoostingClassifier on the fused per-point features of
-:mod:`workers.affordance.features`. seed-001 trains a CNN end to end on 2,868 real images;
-here the image encoders are replaced by explicit rotation-invariant shape and support
-descriptors, which leaves a small tabular problem (≈ 40 features, ≈ 20k rows) where
-gradient boosting is the strong, fast and deterministic choice: it fits in seconds on two
-cores, handles the missing support classes (NaN) natively — seed-001 zeroes them — and
-needs no torch (not installed; it would add gigabytes for no gain at this size). It is
-trained with the binary cross-entropy of seed-001 eq. 1 (``loss="log_loss"``), with
-explicit ``random_state`` and no early stopping, so a fit is reproducible.
+How it maps to seed-001's guided network (§II-C, Fig. 1)
+--------------------------------------------------------
+==================================  ===================================================
+seed-001 (CNN, end to end)          here
+==================================  ===================================================
+visual query encoder (11×11×64      ``query`` features per object point: edge distance,
+grid of the query image)            centroid distance, principal-axis coordinates, local
+                                    occupancy (:func:`~workers.affordance.features.query_features`)
+visual exploration encoder +        each support is described *at its grasp point* (its
+late fusion (grasp mask × support   edge distance, centroid distance) and *relative to the
+feature map → one 64-d vector)      query point* (distance, Gaussian kernel weights)
+physical exploration encoder        ``physics`` features: instead of an MLP on raw readings,
+(MLP on the force/torque)           the centre of mass and mass solved from τ = r × F
+                                    (:mod:`workers.affordance.com`) and the gravity moment
+                                    a grasp at the query would have to hold
+split by outcome, average per       every support descriptor is pooled separately over the
+class → positive and negative       successes and the failures (count, mean, min, kernel
+representations                     sum, class centroid); an empty class is NaN, where
+                                    seed-001 zeroes the representation
+tile and merge with the query by    the booster's trees split jointly on query, positive,
+1-d convolutions, decode, σ         negative and physics columns of each row: the fusion
+                                    and decoder, trained with seed-001 eq. 1
+==================================  ===================================================
+
+So the model conditions on the attempts exactly as the guided network does — one positive
+and one negative representation, pooled over the supports and fused with each query point's
+own features — with the learned encoders replaced by explicit descriptors. Why: seed-001
+learns from 2,868 real images; our observation is an exactly known top surface, so what the
+CNN would have to learn from pixels (how far the query is from a success, where it sits on
+the shape) can be written down, and what is left is a small tabular problem (≈ 50 features,
+≈ 20k rows). On that, gradient boosting is the strong, fast and deterministic choice: it
+fits in seconds on two cores, handles the missing classes (NaN) natively and needs no torch
+(not installed; it would add gigabytes for no gain at this size). The physics branch is
+solved rather than learned because the relation is known exactly (seed-001 hopes the MLP
+finds it); the learner still decides how much to trust it.
+
+Learner: scikit-learn's HistGradientBoostingClassifier, binary cross-entropy (seed-001
+eq. 1, ``loss="log_loss"``), explicit ``random_state`` and no early stopping, so a fit is
+reproducible. seed-001 trains at k = 5; here each training row draws k ∈ {0…8}
+(:mod:`workers.affordance.training`), so one model serves every k and k = 0 falls back to
+the learned shape prior (seed-001's Fig. 8 zeroes the support representations instead).
 
 Variants (seed-001 §IV-C): ``baseline`` — query features only (no history);
 ``image`` — plus the positive/negative support pooling (positions and outcomes);
 ``force_torque`` — plus the physics of the wrist readings. The service uses
-``force_torque``; k = 0 falls back to its learned shape prior, as every training set
-contains histories with k = 0.
+``force_torque``.
 
 The booster runs on one OpenMP thread: on the shared two-core machine OpenMP's spinning
 threads made a fit 20× slower than one thread; parallelism comes from processes (Celery

@@ -1,0 +1,58 @@
+"""Store build pipeline: determinism, per-object resume, refusal of half-written stores."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from models_store.build import BuildConfig, build_object, build_store
+from models_store.catalog import make_catalog
+from models_store.errors import GripperError, StoreError
+from models_store.profiles import get_profile
+from models_store.store import MANIFEST, Store
+
+
+def test_one_object_builds_identically_twice_for_a_seed():
+    config = BuildConfig(profile=get_profile("tiny"))
+    obj = make_catalog(4, seed=0)[3]
+    first, second = build_object(obj, 3, config), build_object(obj, 3, config)
+    assert first.keys() == second.keys()
+    for name in first:
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+
+
+def test_grasps_sit_on_the_template_axis_at_the_standoffs():
+    config = BuildConfig(profile=get_profile("tiny"))
+    arrays = build_object(make_catalog(1, seed=0)[0], 0, config)
+    pose = arrays["view_pose"][arrays["view_pose_index"][arrays["template_view"]]]  # (p, 4, 4) table<-object
+    tcp_table = np.einsum("pij,prsj->prsi", pose[:, :3, :3], arrays["grasp_matrix"][..., :3, 3]) + pose[:, None, None, :3, 3]
+    depth = np.einsum("prsi,pi->prs", tcp_table - arrays["template_origin"][:, None, None],
+                      arrays["template_frame"][..., 2])  # template z = approach = -normal
+    np.testing.assert_allclose(depth.mean(axis=(0, 1)), config.standoffs, atol=1e-5)
+    assert set(np.unique(arrays["grasp_label"])) <= {0, 1}
+
+
+def test_resume_rebuilds_only_the_missing_object_and_gives_the_same_store(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy)
+    before = json.loads((copy / MANIFEST).read_text())["files"]
+    victim = Store.open(copy).object_ids[2]
+    shutil.rmtree(copy / "objects" / victim)
+    (copy / MANIFEST).unlink()  # as if the build had been killed: the store is refused ...
+    with pytest.raises(StoreError):
+        Store.open(copy)
+    untouched = (copy / "objects" / Store.open(tiny_store).object_ids[0] / "done.json").stat().st_mtime_ns
+    build_store(copy, "tiny", progress=False)  # ... and the next build resumes it
+    after = json.loads((copy / MANIFEST).read_text())["files"]
+    assert after == before
+    assert (copy / "objects" / Store.open(tiny_store).object_ids[0] / "done.json").stat().st_mtime_ns == untouched
+
+
+def test_a_bad_gripper_file_stops_the_build_before_anything_is_written(tmp_path):
+    hand = tmp_path / "hand.json"
+    hand.write_text(json.dumps({"max_aperture": 0.085}))
+    with pytest.raises(GripperError, match="missing gripper dimension"):
+        build_store(tmp_path / "store", "tiny", gripper=hand, progress=False)
+    assert not (tmp_path / "store" / "objects").exists()

@@ -1,0 +1,32 @@
+"""Fixtures of the affordance tests: a simulated suction dataset and a model fitted on it.
+
+The model is fitted on every shape but the T (held out, so tests can check generalisation to
+an unseen shape), with a reduced budget that keeps the fit near a second.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models_store.suction import SHAPE_NAMES, SuctionDataset, simulate_dataset
+from workers.affordance.model import BOOSTER_PARAMS, AffordanceModel
+from workers.affordance.training import fit_affordance_model
+
+HELD_OUT_SHAPE = "T"
+
+
+@pytest.fixture(scope="session")
+def suction_dataset() -> SuctionDataset:
+    return simulate_dataset(seed=0, attempts_per_config=30)
+
+
+@pytest.fixture(scope="session")
+def held_out_configs(suction_dataset) -> np.ndarray:
+    return np.flatnonzero(suction_dataset.config_shape == SHAPE_NAMES.index(HELD_OUT_SHAPE))
+
+
+@pytest.fixture(scope="session")
+def affordance_model(suction_dataset, held_out_configs) -> AffordanceModel:
+    train = np.setdiff1d(np.arange(suction_dataset.n_configs), held_out_configs)
+    return fit_affordance_model(suction_dataset, train, seed=0, per_query=2,
+                                booster_params={**BOOSTER_PARAMS, "max_iter": 120})

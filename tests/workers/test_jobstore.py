@@ -1,0 +1,156 @@
+"""Job records in a real Redis: exactly-once results, completion, idempotency, the stalled sweep."""
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+import redis
+
+from graspdb.embedded_redis import EmbeddedRedis
+from workers.jobstore import (
+    ACTIVE, IdempotencyConflict, JobStore, events_channel, job_key, results_key,
+)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    with EmbeddedRedis(tmp_path_factory.mktemp("redis"), fsync="everysec") as s:
+        yield s
+
+
+@pytest.fixture
+def client(server):
+    c = redis.Redis.from_url(server.url)
+    yield c
+    c.close()
+
+
+@pytest.fixture
+def jobs(client):
+    return JobStore(client, expiry=60)
+
+
+def new_job(jobs: JobStore, n: int = 3, kinds: list[str] | None = None) -> str:
+    job_id = uuid.uuid4().hex
+    jobs.create(job_id, kinds or ["affordance"] * n, [{"i": i, "points": np.full((2, 3), i, np.float32)} for i in range(n)])
+    return job_id
+
+
+def test_created_job_is_queued_with_its_items_readable(jobs):
+    job_id = new_job(jobs, 2)
+    record = jobs.get(job_id, with_results=True)
+    assert (record.state, record.total, record.done, record.results) == ("queued", 2, 0, [None, None])
+    item = jobs.load_item(job_id, 1)
+    assert item["i"] == 1
+    np.testing.assert_array_equal(item["points"], np.ones((2, 3), np.float32))
+    assert item["points"].dtype == np.float32
+
+
+def test_a_redelivered_result_is_recorded_once(jobs):
+    job_id = new_job(jobs, 2)
+    assert jobs.put_result(job_id, 0, json.dumps({"answer": "first"}))
+    assert not jobs.put_result(job_id, 0, json.dumps({"answer": "second"}))
+    record = jobs.get(job_id, with_results=True)
+    assert record.done == 1 and record.state == "running"
+    assert record.results == [{"answer": "first"}, None]
+
+
+def test_last_result_finishes_the_job_and_wakes_waiters(jobs, client):
+    job_id = new_job(jobs, 2)
+    pubsub = client.pubsub(ignore_subscribe_messages=True)
+    pubsub.subscribe(events_channel(job_id))
+    jobs.put_result(job_id, 1, "{}")
+    assert client.sismember(ACTIVE, job_id) and jobs.get(job_id).finished_at is None
+    jobs.put_result(job_id, 0, "{}")
+    record = jobs.get(job_id)
+    assert record.state == "done" and record.finished_at is not None
+    assert not client.sismember(ACTIVE, job_id)
+    deadline = time.monotonic() + 2
+    message = None
+    while message is None and time.monotonic() < deadline:
+        message = pubsub.get_message(timeout=0.2)
+    assert message["data"] == b"done"
+    pubsub.close()
+
+
+def test_writes_after_expiry_do_not_resurrect_the_job(jobs, client):
+    job_id = new_job(jobs, 1)
+    client.delete(job_key(job_id))  # what expiry does
+    assert not jobs.put_result(job_id, 0, "{}")
+    jobs.mark_started(job_id)
+    jobs.mark_enqueued(job_id)
+    assert jobs.cancel(job_id) is None
+    assert not client.exists(job_key(job_id)) and not client.exists(results_key(job_id))
+    assert jobs.get(job_id) is None
+
+
+def test_cancel_marks_and_leaves_the_active_set(jobs, client):
+    job_id = new_job(jobs, 2)
+    record = jobs.cancel(job_id)
+    assert record.state == "cancelled" and not client.sismember(ACTIVE, job_id)
+
+
+def test_every_key_of_a_job_expires(jobs, client):
+    job_id = new_job(jobs, 1)
+    jobs.put_result(job_id, 0, "{}")
+    for key in (job_key(job_id), f"graspdb:job:{job_id}:items", results_key(job_id)):
+        assert 0 < client.ttl(key) <= 60
+    array_ref = json.loads(client.hget(f"graspdb:job:{job_id}:items", 0))["points"]["$array"]
+    assert 0 < client.ttl(f"graspdb:array:{array_ref}") <= 60
+
+
+def test_idempotency_key_same_body_same_id_other_body_conflicts(jobs):
+    key = uuid.uuid4().hex
+    job_id, new = jobs.reserve_idempotency(key, "digest-a")
+    again, again_new = jobs.reserve_idempotency(key, "digest-a")
+    assert new and not again_new and again == job_id
+    with pytest.raises(IdempotencyConflict):
+        jobs.reserve_idempotency(key, "digest-b")
+
+
+def test_create_if_absent_writes_once(jobs):
+    job_id = uuid.uuid4().hex
+    assert jobs.create(job_id, ["a"], [{"v": 1}], if_absent=True)
+    assert not jobs.create(job_id, ["a", "b"], [{"v": 2}, {"v": 3}], if_absent=True)
+    assert jobs.get(job_id).total == 1 and jobs.load_item(job_id, 0) == {"v": 1}
+
+
+def test_concurrent_requests_with_one_key_make_one_job(jobs, client):
+    key, created, ids = uuid.uuid4().hex, [], []
+    lock = threading.Lock()
+    start = threading.Barrier(8)
+
+    def request():
+        start.wait()
+        job_id, _ = jobs.reserve_idempotency(key, "same-body")
+        made = jobs.create(job_id, ["a"], [{"v": 1}], if_absent=True)
+        with lock:
+            ids.append(job_id)
+            created.append(made)
+
+    threads = [threading.Thread(target=request) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(ids)) == 1 and created.count(True) == 1
+
+
+def test_stalled_sweep_returns_missing_items_once_per_period(jobs):
+    job_id = new_job(jobs, 3)
+    jobs.put_result(job_id, 1, "{}")
+    now = time.time() + 1000  # the job made no progress for 1000 s
+    stalled = {j: (missing, kinds) for j, missing, kinds in jobs.stalled(now, after=100)}
+    assert stalled[job_id] == ([0, 2], ["affordance"] * 3)
+    assert job_id not in {j for j, _, _ in jobs.stalled(now + 50, after=100)}  # touched
+    assert job_id in {j for j, _, _ in jobs.stalled(now + 150, after=100)}
+
+
+def test_list_is_newest_first_and_pages(jobs):
+    ids = [new_job(jobs, 1) for _ in range(3)]
+    total, page = jobs.list(0, 2)
+    assert [r.id for r in page] == ids[::-1][:2] and total >= 3

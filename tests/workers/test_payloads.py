@@ -1,0 +1,55 @@
+"""Arrays travel by Redis key: packed documents are small JSON, arrays come back bit-exact."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import redis
+
+from graspdb.embedded_redis import EmbeddedRedis
+from models_store.errors import InputError
+from workers.payloads import ArrayRef, array_key, get_array, pack, put_array, unpack
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with EmbeddedRedis(tmp_path_factory.mktemp("redis"), fsync="everysec") as server:
+        c = redis.Redis.from_url(server.url)
+        yield c
+        c.close()
+
+
+def test_pack_moves_arrays_out_and_unpack_restores_them(client):
+    cloud = np.random.default_rng(0).normal(size=(5000, 3)).astype(np.float32)
+    doc = {"object": cloud, "history": [{"f": np.array([0.0, 0.0, -2.0])}], "frame_id": "camera", "k": 3}
+    text, keys = pack(client, doc, expiry=30)
+    assert len(text) < 300 and len(keys) == 2  # references, not 60 kB of numbers
+    back = unpack(client, text)
+    np.testing.assert_array_equal(back["object"], cloud)
+    assert back["object"].dtype == np.float32
+    np.testing.assert_array_equal(back["history"][0]["f"], [0.0, 0.0, -2.0])
+    assert (back["frame_id"], back["k"]) == ("camera", 3)
+    assert all(0 < client.ttl(k) <= 30 for k in keys)
+
+
+def test_an_uploaded_array_is_referenced_not_copied(client):
+    array_id = put_array(client, np.eye(3), expiry=30)
+    text, keys = pack(client, {"object": ArrayRef(array_id)}, expiry=30)
+    assert json.loads(text) == {"object": {"$array": array_id}} and keys == [array_key(array_id)]
+    np.testing.assert_array_equal(unpack(client, text)["object"], np.eye(3))
+
+
+def test_expired_array_is_an_input_error(client):
+    with pytest.raises(InputError, match="expired"):
+        unpack(client, json.dumps({"object": {"$array": "0" * 32}}))
+    with pytest.raises(InputError, match="unknown or expired") as err:
+        get_array(client, "f" * 32, "object.cloud_id")
+    assert err.value.field == "object.cloud_id"
+
+
+def test_nan_and_object_arrays_are_refused(client):
+    with pytest.raises(ValueError):
+        pack(client, {"x": float("nan")}, expiry=30)
+    with pytest.raises(TypeError, match="pickle"):
+        pack(client, {"x": np.array([object()])}, expiry=30)

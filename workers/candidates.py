@@ -1,0 +1,134 @@
+"""Grasp candidates of a scene: template origins and frames, and the hand poses linked to them.
+
+Two sources (DESIGN.md "Template classification"):
+
+- *sampled*: origins drawn uniformly from the object clusters' observed points — as the store
+  build draws them from each view, so the classifier sees the candidate distribution it was
+  trained on — with frames from the normals oriented to the viewpoint and roll 0 fixed by the
+  table normal (the store's roll 0 is fixed by the table's +z); each origin gives ``n_rolls ×
+  n_standoffs`` grasps (:func:`workers.geometry.grasp_poses`: TCP ``standoff`` along the
+  template's +z behind the origin);
+- *client poses*: a hand pose at closing is linked to the template whose origin is where its
+  approach axis first meets the observed surface (seed-000 §IV-A: "at the intersection of
+  hand approach and object model"), whose frame is the hand's (its roll is the pose's own),
+  scored by the forest of the store stand-off nearest its TCP depth behind that origin.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models_store.errors import InputError
+from workers.geometry import frames_from_normals, grasp_poses
+from workers.scene import MIN_TEMPLATE_POINTS, Segmentation
+
+
+@dataclass(frozen=True)
+class SampledCandidates:
+    """Candidates sampled on a scene's objects.
+
+    Attributes
+    ----------
+    index : (g,) int64
+        Cloud indices of the template origins.
+    origins : (g, 3) float, metres
+    frames : (g, 3, 3) float
+        Base (roll 0) template frames, columns x, y, z = approach = −normal.
+    poses : (g, n_rolls, s, 4, 4) float
+        Hand frames at closing per roll and stand-off.
+    """
+
+    index: np.ndarray
+    origins: np.ndarray
+    frames: np.ndarray
+    poses: np.ndarray
+
+
+@dataclass(frozen=True)
+class ClientTemplates:
+    """Templates linked to client hand poses.
+
+    Attributes
+    ----------
+    origins : (k, 3) float, metres
+        Where each approach axis meets the observed surface.
+    frames : (k, 3, 3) float
+        The hand's axes (columns x closing, y, z approach).
+    depth : (k,) float, metres
+        TCP depth behind the origin along +z (negative: the TCP is short of the surface).
+    standoff : (k,) int
+        Index of the store stand-off nearest ``depth``.
+    """
+
+    origins: np.ndarray
+    frames: np.ndarray
+    depth: np.ndarray
+    standoff: np.ndarray
+
+
+def sample_candidates(
+    points: np.ndarray, normals: np.ndarray, scene: Segmentation, n: int, standoffs: np.ndarray,
+    n_rolls: int, rng: np.random.Generator,
+) -> SampledCandidates:
+    """``min(n, object points)`` template origins drawn uniformly from the clusters, with their grasps.
+
+    Parameters
+    ----------
+    points, normals : (n, 3) float
+        The cloud (metres) and its outward unit normals (oriented to the viewpoint).
+    scene : Segmentation
+        Its table and object clusters.
+    n : int
+        Most template origins.
+    standoffs : (s,) float, metres
+    n_rolls : int
+    rng : numpy Generator
+    """
+    objects = scene.object_points
+    index = np.sort(rng.choice(objects, size=min(int(n), len(objects)), replace=False))
+    frames = frames_from_normals(normals[index], up=scene.table.normal)
+    origins = points[index]
+    return SampledCandidates(index=index, origins=origins, frames=frames,
+                             poses=grasp_poses(origins, frames, np.asarray(standoffs), n_rolls))
+
+
+def client_templates(
+    points: np.ndarray, poses: np.ndarray, standoffs: np.ndarray, *, reach: float, axis_radius: float
+) -> ClientTemplates:
+    """Link client hand poses to templates on the observed surface.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres
+        The observed cloud, the poses' frame.
+    poses : (k, 4, 4) float
+        Hand frames at closing (TCP origin, +z approach).
+    standoffs : (s,) float, metres
+        The store's TCP depths.
+    reach : float, metres
+        The axis is searched for the surface within ``±reach`` of the TCP (the template height).
+    axis_radius : float, metres
+        Points this close to the approach axis count as on it.
+
+    Raises
+    ------
+    InputError
+        ``grasps.{i}``: the approach axis meets no observed point within reach, or too few
+        observed points lie around the origin for a template.
+    """
+    origins, depth = np.empty((len(poses), 3)), np.empty(len(poses))
+    for i, T in enumerate(poses):
+        local = (points - T[:3, 3]) @ T[:3, :3]
+        on_axis = (np.hypot(local[:, 0], local[:, 1]) <= axis_radius) & (np.abs(local[:, 2]) <= reach)
+        if not on_axis.any():
+            raise InputError(f"grasps.{i}", f"the approach axis meets no observed point within {reach:g} m of the TCP")
+        first = local[on_axis, 2].min()  # the surface the approaching hand meets first
+        origins[i] = T[:3, 3] + first * T[:3, 2]
+        depth[i] = -first
+        near = np.linalg.norm(points - origins[i], axis=1) <= reach
+        if near.sum() < MIN_TEMPLATE_POINTS:
+            raise InputError(f"grasps.{i}", f"{int(near.sum())} observed points around its template origin; "
+                                            f"a template needs at least {MIN_TEMPLATE_POINTS}")
+    standoff = np.argmin(np.abs(depth[:, None] - np.asarray(standoffs)[None, :]), axis=1)
+    return ClientTemplates(origins=origins, frames=poses[:, :3, :3].copy(), depth=depth, standoff=standoff)

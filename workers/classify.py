@@ -1,0 +1,283 @@
+"""Template classification of a scene: ranked grasps with their success probability (seed-000 §III, §IV).
+
+For an observed cloud and its viewpoint: candidates (:mod:`workers.candidates`) on the objects
+the table segmentation finds (:mod:`workers.scene`), or the client's own hand poses; one base
+template per origin (:func:`workers.templates.extract_templates`, vectorised, rolls by rotated
+probes); probe features Φ (eq. 5–7); ``y = p(l(Φ_g) = 1 | g, O)`` (eq. 2) from the forest of
+the grasp's stand-off (eq. 8, :func:`workers.forest.positive_probability`); grasps ranked by
+``y`` (eq. 3: the first is ``g*``).
+
+Every returned grasp is what a robot executes (DESIGN.md): ``pose`` (hand frame at closing),
+``pregrasp`` (backed off along −z so the finger tips clear the surface,
+:meth:`workers.gripper.Gripper.pregrasp`) and ``width``, the jaw opening to command at the
+pre-grasp. The width is the hand's full aperture: the store's labels are for the fully open
+hand approaching and closing until contact, so a narrower opening would be another grasp
+than the one scored.
+
+:func:`classify_cloud` is the one function behind ``graspdb classify``, the ``classify``
+worker task and ``POST /v1/grasps/classify``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+from sklearn.ensemble import RandomForestClassifier
+
+from models_store.errors import InputError, StoreError
+from models_store.store import Store
+from workers.candidates import client_templates, sample_candidates
+from workers.cloud import estimate_normals
+from workers.forest import ExemplarTable, exemplar_table, load_forest, positive_probability
+from workers.forest_stage import STAGE, forest_file, leaf_dir
+from workers.geometry import matrix_to_pose, pose_to_matrix
+from workers.gripper import Gripper
+from workers.leaf_index import LeafIndex, load_leaf_index
+from workers.probes import probe_features
+from workers.scene import check_cloud, segment_scene
+from workers.templates import TemplateSpec, extract_templates
+from workers.visibility import Visibility
+
+#: Template origins extracted per batch: bounds the surface channel's neighbour lists.
+TEMPLATE_CHUNK = 128
+#: Relative deviation from 1 of a client quaternion's norm that is renormalised, not refused.
+QUATERNION_TOLERANCE = 0.01
+
+
+@dataclass
+class TemplateClassifier:
+    """What classification and retrieval serve from, loaded from a store's ``forests`` stage.
+
+    Attributes
+    ----------
+    store : Store
+    forests : list of RandomForestClassifier
+        One per stand-off.
+    leaves : list of LeafIndex
+        The leaf → exemplar index of each forest.
+    exemplars : ExemplarTable
+        The store's exemplar records (object, category, set, view, grasps, labels).
+    standoffs : (s,) float, metres
+    n_rolls : int
+    pairs : (n, 2, 2) float
+        Probe pairs of the manifest.
+    spec : TemplateSpec
+    gripper : Gripper
+    """
+
+    store: Store
+    forests: list[RandomForestClassifier]
+    leaves: list[LeafIndex]
+    exemplars: ExemplarTable
+    standoffs: np.ndarray
+    n_rolls: int
+    pairs: np.ndarray
+    spec: TemplateSpec
+    gripper: Gripper
+    _meshes: dict = field(default_factory=dict, repr=False)
+
+    def mesh(self, object_index: int):
+        """The trimesh of object ``object_index`` (manifest order), object frame; loaded once."""
+        if object_index not in self._meshes:
+            self._meshes[object_index] = self.store.load_mesh(str(self.exemplars.object_ids[object_index]))
+        return self._meshes[object_index]
+
+
+def load_classifier(store: Store) -> TemplateClassifier:
+    """The served classifier of ``store``.
+
+    Raises
+    ------
+    StoreError
+        The store was built without the ``forests`` stage.
+    """
+    manifest = store.manifest
+    if STAGE not in manifest.get("models", {}):
+        raise StoreError(f"{store.path}: no template classifier (rebuild the store with `graspdb store build`)")
+    n_standoffs = len(manifest["standoffs"])
+    return TemplateClassifier(
+        store=store,
+        forests=[load_forest(forest_file(store.path, s)) for s in range(n_standoffs)],
+        leaves=[load_leaf_index(leaf_dir(store.path, s)) for s in range(n_standoffs)],
+        exemplars=exemplar_table(store),
+        standoffs=np.asarray(manifest["standoffs"], dtype=np.float64),
+        n_rolls=int(manifest["n_rolls"]),
+        pairs=np.asarray(manifest["probe_pairs"], dtype=np.float64),
+        spec=TemplateSpec(**manifest["template"]),
+        gripper=Gripper.from_dict(manifest["gripper"]),
+    )
+
+
+@dataclass(frozen=True)
+class ScoredGrasps:
+    """Every candidate grasp of a scene with its probability (unranked).
+
+    Attributes
+    ----------
+    poses : (m, 4, 4) float
+        Hand frames at closing, the cloud's frame.
+    standoff : (m,) int
+        Stand-off index (which forest scored it).
+    roll : (m,) int
+        Roll index of a sampled candidate; −1 for a client pose (its roll is its own).
+    depth : (m,) float, metres
+        TCP depth behind the template origin.
+    features : (q, 3n) float32
+        Probe features of the distinct (template, roll) pairs.
+    feature_row : (m,) int
+        Row of ``features`` of each grasp.
+    probability : (m,) float
+        ``p(l = 1 | g, O)`` (seed-000 eq. 2).
+    """
+
+    poses: np.ndarray
+    standoff: np.ndarray
+    roll: np.ndarray
+    depth: np.ndarray
+    features: np.ndarray
+    feature_row: np.ndarray
+    probability: np.ndarray
+
+    def ranked(self) -> np.ndarray:
+        """Grasp indices by probability, best first (ties: candidate order), seed-000 eq. 3."""
+        return np.lexsort((np.arange(len(self.probability)), -self.probability))
+
+
+def pose_matrices(grasps: list[dict]) -> np.ndarray:
+    """Client poses ``[{"position": [x, y, z], "orientation": [x, y, z, w]}, …]`` as ``(k, 4, 4)``.
+
+    Raises
+    ------
+    InputError
+        ``grasps``: empty; ``grasps.{i}.orientation``: not a unit quaternion.
+    """
+    if not len(grasps):
+        raise InputError("grasps", "empty: give at least one pose, or leave grasps out to sample candidates")
+    q = np.asarray([g["orientation"] for g in grasps], dtype=np.float64).reshape(-1, 4)
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
+    if len(bad):
+        raise InputError(f"grasps.{bad[0]}.orientation", f"not a unit quaternion [x, y, z, w] (norm {norm[bad[0]]:.4g})")
+    position = np.asarray([g["position"] for g in grasps], dtype=np.float64).reshape(-1, 3)
+    if not (np.isfinite(position).all() and np.isfinite(q).all()):
+        raise InputError("grasps", "poses must be finite numbers")
+    return pose_to_matrix(position, q / norm[:, None])
+
+
+def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray, visibility: Visibility,
+                    spec: TemplateSpec) -> np.ndarray:
+    """Base templates ``(g, 3, cells, cells)`` of many origins, extracted in batches of ``TEMPLATE_CHUNK``."""
+    tree = cKDTree(points)
+    parts = [extract_templates(points, origins[i:i + TEMPLATE_CHUNK], frames[i:i + TEMPLATE_CHUNK], visibility, spec, tree)
+             for i in range(0, len(origins), TEMPLATE_CHUNK)]
+    return np.concatenate(parts) if parts else np.empty((0, 3, spec.cells, spec.cells), dtype=np.float32)
+
+
+def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray,
+                  max_candidates: int, seed: int) -> ScoredGrasps:
+    """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
+    scene = segment_scene(points, viewpoint, seed)
+    normals = estimate_normals(points, viewpoint)
+    cand = sample_candidates(points, normals, scene, max_candidates, model.standoffs, model.n_rolls,
+                             np.random.default_rng([seed, 1]))
+    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec)
+    g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
+    features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
+    probability = np.stack([positive_probability(f, features) for f in model.forests], axis=1)  # (g·r, s)
+    grid = np.indices((g, r, s)).reshape(3, -1)
+    return ScoredGrasps(
+        poses=cand.poses.reshape(-1, 4, 4),
+        standoff=grid[2],
+        roll=grid[1],
+        depth=model.standoffs[grid[2]],
+        features=features,
+        feature_row=grid[0] * r + grid[1],
+        probability=probability.reshape(-1),
+    )
+
+
+def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, grasps: list[dict]) -> ScoredGrasps:
+    """Score client hand poses, each by the forest of its nearest stand-off."""
+    poses = pose_matrices(grasps)
+    linked = client_templates(points, poses, model.standoffs, reach=model.spec.height,
+                              axis_radius=2 * model.spec.cell_size)
+    templates = scene_templates(points, linked.origins, linked.frames, Visibility(points, viewpoint), model.spec)
+    features = probe_features(templates, model.pairs, 1)[:, 0]
+    probability = np.empty(len(poses))
+    for s, forest in enumerate(model.forests):
+        mine = linked.standoff == s
+        if mine.any():
+            probability[mine] = positive_probability(forest, features[mine])
+    return ScoredGrasps(poses=poses, standoff=linked.standoff, roll=np.full(len(poses), -1), depth=linked.depth,
+                        features=features, feature_row=np.arange(len(poses)), probability=probability)
+
+
+def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
+                grasps: list[dict] | None = None, max_candidates: int = 200, seed: int = 0) -> ScoredGrasps:
+    """All candidate grasps of a scene, scored (sampled ones, or the client's ``grasps``).
+
+    Parameters
+    ----------
+    model : TemplateClassifier
+    points : (n, 3) float, metres
+        The observed cloud (objects and table), any frame.
+    viewpoint : (3,) float, metres
+        The sensor origin, same frame.
+    grasps : list of {"position", "orientation"}, optional
+        Client hand poses at closing to score instead of sampling.
+    max_candidates : int
+        Template origins sampled on the objects (each gives ``n_rolls × s`` grasps).
+    seed : int
+        Seed of the RANSAC hypotheses and the origin sampling.
+
+    Raises
+    ------
+    InputError
+        Naming the field (see :mod:`workers.scene` and :mod:`workers.candidates`).
+    """
+    points, viewpoint = check_cloud(points, viewpoint)
+    if grasps is not None:
+        return score_client(model, points, viewpoint, grasps)
+    if int(max_candidates) < 1:
+        raise InputError("max_candidates", f"must be at least 1, got {max_candidates}")
+    return score_sampled(model, points, viewpoint, int(max_candidates), seed)
+
+
+def pose_doc(T: np.ndarray) -> dict:
+    """A 4×4 pose as ``{"position": [x, y, z], "orientation": [x, y, z, w]}``."""
+    position, orientation = matrix_to_pose(T)
+    return {"position": position.tolist(), "orientation": orientation.tolist()}
+
+
+def grasp_doc(model: TemplateClassifier, scored: ScoredGrasps, i: int) -> dict:
+    """The wire form of grasp ``i``: pose, pre-grasp, width, score, stand-off, roll."""
+    pose = scored.poses[i]
+    return {
+        "pose": pose_doc(pose),
+        "pregrasp": pose_doc(model.gripper.pregrasp(pose, scored.depth[i])),
+        "width": model.gripper.max_aperture,
+        "score": float(scored.probability[i]),
+        "standoff": int(scored.standoff[i]),
+        "roll": None if scored.roll[i] < 0 else int(scored.roll[i]),
+    }
+
+
+def classify_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = 10,
+                   max_candidates: int = 200, grasps: list[dict] | None = None, seed: int = 0,
+                   frame_id: str = "") -> dict:
+    """The ``top_k`` best grasps of a scene (seed-000 eq. 3), as ``graspdb classify --json`` prints them.
+
+    Parameters are those of :func:`score_scene`, plus ``top_k`` (grasps returned) and
+    ``frame_id`` (echoed).
+
+    Returns
+    -------
+    dict
+        ``{"grasps": [{"pose", "pregrasp", "width", "score", "standoff", "roll"}, …], "frame_id"}``,
+        best first; positions in metres in the cloud's frame.
+    """
+    if int(top_k) < 1:
+        raise InputError("top_k", f"must be at least 1, got {top_k}")
+    scored = score_scene(model, points, viewpoint, grasps=grasps, max_candidates=max_candidates, seed=seed)
+    return {"grasps": [grasp_doc(model, scored, i) for i in scored.ranked()[: int(top_k)]], "frame_id": frame_id}

@@ -1,0 +1,203 @@
+"""Shape retrieval: the training exemplars locally similar to a query grasp (seed-000 §IV-D, eq. 4, 9).
+
+A query template Φ_g reaches one leaf ``b_{m*,t}`` per tree; the retrieved set is the union
+of their training exemplars, ``S = ∪_t L_{m*,t}`` (eq. 9, the forest's adaptive
+nearest-neighbour set of eq. 4). Each exemplar ``e`` carries
+
+- ``weight_e = |{t : e ∈ L_{m*,t}}| / T``, the fraction of the trees whose leaf holds it
+  (DESIGN.md: "weighted by how many trees it shares"; ``Σ_e weight_e = Σ_t |L_{m*,t}| / T``);
+- its object's mesh placed in the query's frame by ``T_query_object = T_query_grasp ·
+  inv(T_object_grasp)``: the exemplar's grasp, in its object's frame, laid onto the query
+  grasp (seed-000 §V-D-1: "all the object models … transformed into the same coordinate frame
+  relative to the grasp");
+- its object's category, set, view, its label and success probability at the query's stand-off.
+
+From S: the category distribution (weights summed per category, normalised), and optionally
+points sampled from the shape distribution — the mixture of the placed meshes with the
+exemplars' weights — and the positive-only filter of seed-000 Fig. 9 (only exemplars whose
+grasp label is 1).
+
+:func:`retrieve_cloud` is the one function behind ``graspdb retrieve``, the ``retrieve``
+worker task and ``POST /v1/shapes/retrieve``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from sklearn.ensemble import RandomForestClassifier
+
+from models_store.errors import InputError
+from workers.classify import ScoredGrasps, TemplateClassifier, grasp_doc, score_scene
+from workers.geometry import invert, transform_points
+from workers.leaf_index import LeafIndex
+
+#: Exemplars listed per result by default (the category distribution and the sampled points
+#: always use the whole retrieved set; a pure negative leaf can hold thousands).
+MAX_EXEMPLARS = 500
+
+
+def retrieved_set(forest: RandomForestClassifier, index: LeafIndex, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """S of one query (seed-000 eq. 9) and each member's weight.
+
+    Parameters
+    ----------
+    forest : RandomForestClassifier
+    index : LeafIndex
+        ``forest``'s leaf index.
+    features : (f,) float
+        The query's probe features Φ_g.
+
+    Returns
+    -------
+    exemplar : (k,) int64
+        Store exemplar rows, ascending.
+    weight : (k,) float
+        Fraction of the trees whose reached leaf holds each.
+    """
+    leaves = forest.apply(np.asarray(features, dtype=np.float32).reshape(1, -1))[0]
+    exemplar, shared = index.retrieve(leaves)
+    return exemplar, shared / index.n_trees
+
+
+def exemplar_transforms(query: np.ndarray, exemplar_grasps: np.ndarray) -> np.ndarray:
+    """``T_query_object = T_query_grasp · inv(T_object_grasp)`` per exemplar.
+
+    Parameters
+    ----------
+    query : (4, 4) float
+        The query grasp, the cloud's frame.
+    exemplar_grasps : (k, 4, 4) float
+        Each exemplar's grasp in its object's frame.
+
+    Returns
+    -------
+    (k, 4, 4) float
+        Maps the exemplar object's mesh (object frame) into the cloud's frame.
+    """
+    return np.asarray(query, dtype=np.float64) @ invert(np.asarray(exemplar_grasps, dtype=np.float64))
+
+
+def category_distribution(categories: np.ndarray, weights: np.ndarray) -> dict[str, float]:
+    """``{category: Σ weight / Σ all weights}``, largest first (empty for an empty set)."""
+    total = float(np.sum(weights))
+    if total <= 0:
+        return {}
+    names, inverse = np.unique(np.asarray(categories), return_inverse=True)
+    mass = np.bincount(inverse, weights=weights) / total
+    order = np.lexsort((names, -mass))
+    return {str(names[i]): float(mass[i]) for i in order}
+
+
+def sample_shape(meshes: list[trimesh.Trimesh], transforms: np.ndarray, weights: np.ndarray, n: int,
+                 rng: np.random.Generator) -> np.ndarray:
+    """``n`` points from the shape distribution: the placed meshes mixed by ``weights``.
+
+    Parameters
+    ----------
+    meshes : list of k trimesh.Trimesh
+        Each exemplar's object mesh, object frame.
+    transforms : (k, 4, 4) float
+        :func:`exemplar_transforms`.
+    weights : (k,) float
+    n : int
+    rng : numpy Generator
+
+    Returns
+    -------
+    (n, 3) float, metres, the query's frame
+        Area-uniform surface samples; exemplar ``e`` contributes a multinomial share ∝ weight_e.
+    """
+    if n <= 0 or not len(meshes):
+        return np.empty((0, 3))
+    counts = rng.multinomial(n, np.asarray(weights, dtype=np.float64) / np.sum(weights))
+    parts = []
+    for mesh, T, c in zip(meshes, transforms, counts):
+        if c:
+            local, _ = trimesh.sample.sample_surface(mesh, int(c), seed=int(rng.integers(2**31)))
+            parts.append(transform_points(T, np.asarray(local)))
+    return np.concatenate(parts)
+
+
+def retrieve_grasp(model: TemplateClassifier, scored: ScoredGrasps, i: int, *, positive_only: bool = False,
+                   sample_points: int = 0, max_exemplars: int = MAX_EXEMPLARS,
+                   rng: np.random.Generator | None = None) -> dict:
+    """The retrieval result of grasp ``i`` of a scored scene.
+
+    Returns
+    -------
+    dict
+        ``{"grasp", "exemplars": [{"object_id", "category", "set", "view", "weight", "label",
+        "probability", "transform"}, …] (by weight, at most max_exemplars), "n_exemplars",
+        "categories", "points"}``.
+    """
+    s = int(scored.standoff[i])
+    table = model.exemplars
+    exemplar, weight = retrieved_set(model.forests[s], model.leaves[s], scored.features[scored.feature_row[i]])
+    label = np.asarray(table.label[exemplar, s])
+    if positive_only:
+        keep = label == 1
+        exemplar, weight, label = exemplar[keep], weight[keep], label[keep]
+    objects = np.asarray(table.object[exemplar])
+    transforms = exemplar_transforms(scored.poses[i], table.grasp_matrix[exemplar, s])
+    order = np.lexsort((exemplar, -weight))[: int(max_exemplars)]
+    probability = np.asarray(table.probability[exemplar, s])
+    views = np.asarray(table.view[exemplar])
+    listed = [{
+        "object_id": str(table.object_ids[objects[j]]),
+        "category": str(table.object_category[objects[j]]),
+        "set": str(table.object_set[objects[j]]),
+        "view": int(views[j]),
+        "weight": float(weight[j]),
+        "label": int(label[j]),
+        "probability": float(probability[j]),
+        "transform": transforms[j].tolist(),
+    } for j in order]
+    rng = np.random.default_rng(0) if rng is None else rng
+    points = sample_shape([model.mesh(int(o)) for o in objects], transforms, weight, int(sample_points), rng)
+    return {
+        "grasp": grasp_doc(model, scored, i),
+        "exemplars": listed,
+        "n_exemplars": int(len(exemplar)),
+        "categories": category_distribution(table.object_category[objects], weight),
+        "points": points.tolist(),
+    }
+
+
+def retrieve_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
+                   grasps: list[dict] | None = None, positive_only: bool = False, sample_points: int = 0,
+                   max_exemplars: int = MAX_EXEMPLARS, max_candidates: int = 200, seed: int = 0,
+                   frame_id: str = "") -> dict:
+    """Retrieval for the client's grasps, or for the scene's top classified grasp.
+
+    Parameters
+    ----------
+    model : TemplateClassifier
+    points : (n, 3) float, metres
+    viewpoint : (3,) float, metres
+    grasps : list of {"position", "orientation"}, optional
+        Hand poses at closing; default: the best grasp of :func:`workers.classify.classify_cloud`.
+    positive_only : bool
+        Keep only exemplars with a positive grasp label (seed-000 Fig. 9).
+    sample_points : int
+        Points to sample from each result's shape distribution (0: none).
+    max_exemplars : int
+        Exemplars listed per result.
+    max_candidates, seed
+        As :func:`workers.classify.score_scene` (used when ``grasps`` is None).
+    frame_id : str
+        Echoed.
+
+    Returns
+    -------
+    dict
+        ``{"results": [retrieve_grasp(…) per grasp], "frame_id"}``.
+    """
+    for name, value in (("sample_points", sample_points), ("max_exemplars", max_exemplars)):
+        if int(value) < 0:
+            raise InputError(name, f"must be at least 0, got {value}")
+    scored = score_scene(model, points, viewpoint, grasps=grasps, max_candidates=max_candidates, seed=seed)
+    which = range(len(scored.poses)) if grasps is not None else scored.ranked()[:1]
+    rng = np.random.default_rng([seed, 2])
+    results = [retrieve_grasp(model, scored, int(i), positive_only=positive_only, sample_points=sample_points,
+                              max_exemplars=max_exemplars, rng=rng) for i in which]
+    return {"results": results, "frame_id": frame_id}

@@ -7,11 +7,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Before numpy loads: on a 2-core machine OpenBLAS's threads fight open3d's and the worker pool.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from models_store.errors import GraspdbError
 
-COMMAND_MODULES = ("store", "classify", "affordance", "serve", "evaluate")
+COMMAND_MODULES = ("store", "classify", "retrieve", "affordance", "serve", "evaluate")
 
 
 class CLIError(Exception):

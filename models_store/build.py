@@ -57,6 +57,10 @@ from workers.templates import TemplateSpec, extract_templates
 from workers.visibility import Visibility
 
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
+#: Revision of the code that computes a store's content (catalog, sensor, templates, labeller).
+#: Bump it with any change that alters what a build writes: resume and the test-store cache
+#: compare it, so a store built by older code is rebuilt rather than silently mixed.
+BUILD_REVISION = 2
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
 N_PROBE_PAIRS = 300
@@ -91,7 +95,8 @@ class BuildConfig:
 
     def object_hash(self, obj: CatalogObject, mesh_sha: str) -> str:
         """Hash of what one object's output depends on (resume key)."""
-        per_object = self.to_dict() | {"object": obj.object_id, "params": obj.params, "mesh": mesh_sha}
+        per_object = self.to_dict() | {"object": obj.object_id, "params": obj.params, "mesh": mesh_sha,
+                                       "revision": BUILD_REVISION}
         per_object["profile"] = {k: v for k, v in per_object["profile"].items() if k != "n_objects"}
         return hashlib.sha256(json.dumps(per_object, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -369,12 +374,12 @@ def build_store(
     t0 = time.time()
     prof = get_profile(profile) if isinstance(profile, str) else profile
     config = BuildConfig(profile=prof, gripper=load_gripper(gripper))
+    objects = make_catalog(prof, meshes_dir)  # refuses bad user meshes before anything is touched
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     manifest_path = root / MANIFEST
     if manifest_path.exists():
         manifest_path.unlink()  # the directory is a store again only when this build finishes
-    objects = make_catalog(prof, meshes_dir)
     todo = [(root, o, i, config) for i, o in enumerate(objects) if not object_is_done(root, o, config)]
     bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc=f"store {prof.name}: objects",
                unit="obj", disable=not progress)
@@ -389,6 +394,7 @@ def build_store(
     pairs = sample_probe_pairs(N_PROBE_PAIRS, config.template.cells, rng)
     manifest = {
         "format_version": FORMAT_VERSION,
+        "build_revision": BUILD_REVISION,
         "complete": False,
         "profile": prof.name,
         "seed": prof.seed,

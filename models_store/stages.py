@@ -6,7 +6,9 @@ the store; :func:`models_store.build.build_store` checksums those files into the
 from __future__ import annotations
 
 from workers.affordance.artifacts import affordance_stage
+from workers.forest_stage import forests_stage
 
 STAGES: list = [
     ("affordance", affordance_stage),
+    ("forests", forests_stage),
 ]

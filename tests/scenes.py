@@ -39,3 +39,13 @@ def box_on_table(size: float = 0.1, table: float = 0.6) -> list[trimesh.Trimesh]
     plane = trimesh.Trimesh(vertices=[[-table, -table, 0], [table, -table, 0], [table, table, 0], [-table, table, 0]],
                             faces=[[0, 1, 2], [0, 2, 3]])
     return [box, plane]
+
+
+#: Where :func:`box_view`'s sensor stands: 0.6 m out, 0.5 m up, looking at the box from one side.
+BOX_EYE = (0.6, 0.2, 0.5)
+
+
+def box_view(size: float = 0.06, pixels: int = 240, eye=BOX_EYE) -> tuple[np.ndarray, np.ndarray]:
+    """A cube of edge ``size`` on the table z = 0 seen from ``eye``: ``(points (n, 3), viewpoint (3,))``."""
+    eye = np.asarray(eye, dtype=np.float64)
+    return observe(box_on_table(size), eye, [0.0, 0.0, size / 2], pixels=pixels), eye

@@ -67,29 +67,32 @@ class ClientTemplates:
     standoff: np.ndarray
 
 
-def sample_candidates(
-    points: np.ndarray, normals: np.ndarray, scene: Segmentation, n: int, standoffs: np.ndarray,
-    n_rolls: int, rng: np.random.Generator,
+def sample_origins(scene: Segmentation, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``min(n, object points)`` distinct cloud indices drawn uniformly from the clusters, ascending."""
+    objects = scene.object_points
+    return np.sort(rng.choice(objects, size=min(int(n), len(objects)), replace=False))
+
+
+def sampled_candidates(
+    index: np.ndarray, origins: np.ndarray, normals: np.ndarray, table_normal: np.ndarray,
+    standoffs: np.ndarray, n_rolls: int,
 ) -> SampledCandidates:
-    """``min(n, object points)`` template origins drawn uniformly from the clusters, with their grasps.
+    """The grasps of sampled template origins.
 
     Parameters
     ----------
-    points, normals : (n, 3) float
-        The cloud (metres) and its outward unit normals (oriented to the viewpoint).
-    scene : Segmentation
-        Its table and object clusters.
-    n : int
-        Most template origins.
+    index : (g,) int
+        Cloud indices of the origins (:func:`sample_origins`).
+    origins : (g, 3) float, metres
+    normals : (g, 3) float
+        Outward unit normals at the origins (oriented to the viewpoint).
+    table_normal : (3,) float
+        Fixes roll 0's closing direction (horizontal, as in the store).
     standoffs : (s,) float, metres
     n_rolls : int
-    rng : numpy Generator
     """
-    objects = scene.object_points
-    index = np.sort(rng.choice(objects, size=min(int(n), len(objects)), replace=False))
-    frames = frames_from_normals(normals[index], up=scene.table.normal)
-    origins = points[index]
-    return SampledCandidates(index=index, origins=origins, frames=frames,
+    frames = frames_from_normals(normals, up=table_normal)
+    return SampledCandidates(index=np.asarray(index), origins=origins, frames=frames,
                              poses=grasp_poses(origins, frames, np.asarray(standoffs), n_rolls))
 
 

@@ -19,6 +19,7 @@ worker task and ``POST /v1/grasps/classify``.
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,7 +28,7 @@ from sklearn.ensemble import RandomForestClassifier
 
 from models_store.errors import InputError, StoreError
 from models_store.store import Store
-from workers.candidates import client_templates, sample_candidates
+from workers.candidates import client_templates, sample_origins, sampled_candidates
 from workers.cloud import estimate_normals
 from workers.forest import ExemplarTable, exemplar_table, load_forest, positive_probability
 from workers.forest_stage import STAGE, forest_file, leaf_dir
@@ -41,6 +42,8 @@ from workers.visibility import Visibility
 
 #: Template origins extracted per batch: bounds the surface channel's neighbour lists.
 TEMPLATE_CHUNK = 128
+#: The normal-fit radius of :func:`workers.cloud.estimate_normals`, which the store build uses.
+NORMAL_RADIUS = inspect.signature(estimate_normals).parameters["radius"].default
 #: Relative deviation from 1 of a client quaternion's norm that is renormalised, not refused.
 QUATERNION_TOLERANCE = 0.01
 
@@ -166,22 +169,34 @@ def pose_matrices(grasps: list[dict]) -> np.ndarray:
 
 
 def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray, visibility: Visibility,
-                    spec: TemplateSpec) -> np.ndarray:
+                    spec: TemplateSpec, tree: cKDTree | None = None) -> np.ndarray:
     """Base templates ``(g, 3, cells, cells)`` of many origins, extracted in batches of ``TEMPLATE_CHUNK``."""
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     parts = [extract_templates(points, origins[i:i + TEMPLATE_CHUNK], frames[i:i + TEMPLATE_CHUNK], visibility, spec, tree)
              for i in range(0, len(origins), TEMPLATE_CHUNK)]
     return np.concatenate(parts) if parts else np.empty((0, 3, spec.cells, spec.cells), dtype=np.float32)
+
+
+def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray, tree: cKDTree) -> np.ndarray:
+    """Outward normals ``(g, 3)`` at ``points[index]``, equal to :func:`workers.cloud.estimate_normals` over the cloud.
+
+    The fit at a point uses only neighbours within ``NORMAL_RADIUS``, so fitting on the points
+    that near an origin gives the whole cloud's normals at the origins at a fraction of the cost.
+    """
+    near = np.unique(np.concatenate([np.asarray(nb, dtype=np.int64) for nb in tree.query_ball_point(points[index], NORMAL_RADIUS)]))
+    normals = estimate_normals(points[near], viewpoint)
+    return normals[np.searchsorted(near, index)]
 
 
 def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray,
                   max_candidates: int, seed: int) -> ScoredGrasps:
     """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
     scene = segment_scene(points, viewpoint, seed)
-    normals = estimate_normals(points, viewpoint)
-    cand = sample_candidates(points, normals, scene, max_candidates, model.standoffs, model.n_rolls,
-                             np.random.default_rng([seed, 1]))
-    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec)
+    tree = cKDTree(points)
+    index = sample_origins(scene, max_candidates, np.random.default_rng([seed, 1]))
+    cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint, tree), scene.table.normal,
+                              model.standoffs, model.n_rolls)
+    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec, tree)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
     features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
     probability = np.stack([positive_probability(f, features) for f in model.forests], axis=1)  # (g·r, s)

@@ -134,3 +134,27 @@ def affordance(resources: Resources, request: dict) -> dict:
     model = resources.model("affordance", lambda store: load_affordance_model(store.path))
     answer = predict_affordance(model, request["object_points"], request["history"], request["query_points"])
     return {**answer, "frame_id": request["frame_id"]}
+
+
+@kind("classify")
+def classify(resources: Resources, request: dict) -> dict:
+    """``POST /v1/grasps/classify``: seed-000 template classification of a scene."""
+    from workers.classify import classify_cloud, load_classifier
+
+    model = resources.model("forests", load_classifier)
+    return classify_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
+                          max_candidates=request["max_candidates"], grasps=request["grasps"],
+                          frame_id=request["frame_id"])
+
+
+@kind("retrieve")
+def retrieve(resources: Resources, request: dict) -> dict:
+    """``POST /v1/shapes/retrieve``: seed-000 shape retrieval for grasps of a scene."""
+    from workers.classify import load_classifier
+    from workers.retrieval import retrieve_cloud
+
+    model = resources.model("forests", load_classifier)
+    return retrieve_cloud(model, request["points"], request["viewpoint"], grasps=request["grasps"],
+                          positive_only=request["positive_only"], sample_points=request["sample_points"],
+                          max_exemplars=request["max_exemplars"], max_candidates=request["max_candidates"],
+                          frame_id=request["frame_id"])

@@ -32,3 +32,20 @@ def test_not_ready_with_a_tampered_store(make_client, tiny_store, tmp_path):
     ready = make_client(store=copy).get("/readyz")
     assert ready.status_code == 503
     assert "checksum mismatch" in ready.json()["store"]
+
+
+def test_readyz_counts_workers_with_a_fresh_heartbeat(client, redis_server):
+    import time
+
+    import redis
+
+    from workers.celery_app import HEARTBEAT_TTL, WORKERS_KEY
+
+    r = redis.Redis.from_url(redis_server.url)
+    r.delete(WORKERS_KEY)
+    assert client.get("/readyz").json()["workers"] == 0
+    now = time.time()
+    r.zadd(WORKERS_KEY, {"w1@lab": now, "w2@lab": now - 1, "gone@lab": now - HEARTBEAT_TTL - 5})
+    assert client.get("/readyz").json()["workers"] == 2
+    assert r.zscore(WORKERS_KEY, "gone@lab") is None  # pruned
+    r.delete(WORKERS_KEY)

@@ -81,3 +81,36 @@ def test_job_record_outlives_the_app(make_client):
     job_id = make_client().post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
     job = make_client().get(f"/v1/jobs/{job_id}")  # a new app: new process state, same Redis
     assert job.status_code == 200 and job.json()["id"] == job_id
+
+
+def test_idempotency_key_on_an_algorithm_endpoint(client):
+    key = uuid.uuid4().hex
+    first = client.post("/v1/affordance", json=GOOD, params={"wait": 0}, headers={"Idempotency-Key": key})
+    again = client.post("/v1/affordance", json=GOOD, params={"wait": 0}, headers={"Idempotency-Key": key})
+    assert first.status_code == again.status_code == 202 and first.json()["id"] == again.json()["id"]
+    other = client.post("/v1/affordance", json={**GOOD, "history": [{"position": [0, 0, 0], "force": [0, 0, -1],
+                                                                    "torque": [0, 0, 0], "success": False}]},
+                        params={"wait": 0}, headers={"Idempotency-Key": key})
+    assert other.status_code == 422
+
+
+def test_job_records_expire_after_job_expiry(make_client, redis_server):
+    import redis
+
+    client = make_client(job_expiry=50)
+    job_id = client.post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
+    r = redis.Redis.from_url(redis_server.url)
+    assert 0 < r.ttl(f"graspdb:job:{job_id}") <= 50
+    assert 0 < r.ttl(f"graspdb:job:{job_id}:items") <= 50
+
+
+def test_cancel_after_done_keeps_done(client, redis_server):
+    import json
+
+    import redis
+
+    from workers.jobstore import JobStore
+
+    job_id = client.post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
+    JobStore(redis.Redis.from_url(redis_server.url), 60).put_result(job_id, 0, json.dumps({"error": {"type": "x"}}))
+    assert client.delete(f"/v1/jobs/{job_id}").json()["state"] == "done"

@@ -28,14 +28,15 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def store_is_current(path: Path) -> bool:
-    """Sound, and holding every model the current build stages make (else it predates them)."""
-    from models_store.build import model_stages
+    """Sound, built by this code revision and holding every model the current build stages make."""
+    from models_store.build import BUILD_REVISION, model_stages
 
     try:
         store = Store.open(path, verify=True)
     except StoreError:
         return False
-    return {name for name, _ in model_stages()} <= set(store.manifest.get("models", {}))
+    return (store.manifest.get("build_revision") == BUILD_REVISION
+            and {name for name, _ in model_stages()} <= set(store.manifest.get("models", {})))
 
 
 def tiny_store_path() -> Path:

@@ -1,10 +1,15 @@
-"""docker-compose.yml and Dockerfile, checked structurally (no Docker engine or compose plugin
-runs here, so ``docker compose config`` cannot; this pins what it would and what we rely on)."""
+"""docker-compose.yml and Dockerfile: validated by Compose itself (``docker compose config``, or
+Debian's Compose-spec ``docker-compose`` 1.29 where the v2 plugin is not installed; ``.ci/run``
+installs the latter), and checked structurally for what the deployment relies on. No Docker
+engine is needed for either."""
 from __future__ import annotations
 
 import re
 import shlex
+import shutil
+import subprocess
 
+import pytest
 import yaml
 
 from graspdb.cli import build_parser
@@ -17,6 +22,27 @@ SERVICES = COMPOSE["services"]
 def command_of(service: str) -> list[str]:
     command = SERVICES[service]["command"]
     return shlex.split(command) if isinstance(command, str) else command
+
+
+def compose_command() -> list[str] | None:
+    """``docker compose`` when the v2 plugin answers, else ``docker-compose``, else None."""
+    if shutil.which("docker"):
+        probe = subprocess.run(["docker", "compose", "version"], capture_output=True)
+        if probe.returncode == 0:
+            return ["docker", "compose"]
+    return ["docker-compose"] if shutil.which("docker-compose") else None
+
+
+def test_compose_config_validates():
+    command = compose_command()
+    if command is None:
+        pytest.skip("neither `docker compose` nor `docker-compose` is installed (.ci/run installs docker-compose)")
+    done = subprocess.run([*command, "-f", str(REPO / "docker-compose.yml"), "config", "-q"],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    scaled = subprocess.run([*command, "-f", str(REPO / "docker-compose.yml"), "config", "--services"],
+                            cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert set(scaled.stdout.split()) == {"redis", "store", "api", "worker"}
 
 
 def test_services_volumes_and_scalable_worker():

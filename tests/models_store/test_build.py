@@ -6,10 +6,11 @@ import shutil
 
 import numpy as np
 import pytest
+import trimesh
 
 from models_store.build import BuildConfig, build_object, build_store
 from models_store.catalog import make_catalog
-from models_store.errors import GripperError, StoreError
+from models_store.errors import GripperError, MeshImportError, StoreError
 from models_store.profiles import get_profile
 from models_store.store import MANIFEST, Store
 
@@ -56,3 +57,16 @@ def test_a_bad_gripper_file_stops_the_build_before_anything_is_written(tmp_path)
     with pytest.raises(GripperError, match="missing gripper dimension"):
         build_store(tmp_path / "store", "tiny", gripper=hand, progress=False)
     assert not (tmp_path / "store" / "objects").exists()
+
+
+def test_a_bad_user_mesh_is_refused_and_the_existing_store_stays_usable(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy)
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    half_sphere = trimesh.creation.icosphere(2, radius=0.05)
+    half_sphere.update_faces(np.arange(len(half_sphere.faces) // 2))  # a hole too big to repair
+    half_sphere.export(meshes / "open.stl")
+    with pytest.raises(MeshImportError, match="open.stl"):
+        build_store(copy, "tiny", meshes_dir=meshes, progress=False)
+    assert Store.open(copy).object_ids == Store.open(tiny_store).object_ids

@@ -124,10 +124,18 @@ class AffordanceModel:
                      queries: np.ndarray, query_index: np.ndarray,
                      estimate: ComEstimate | None = None) -> np.ndarray:
         """Success probability for (history, query) rows, ``(r,)`` (see ``feature_matrix``)."""
-        X = feature_matrix(obs, batch, hist_index, queries, query_index, self.prior,
-                           self.groups, estimate)
+        if len(query_index) == 0:
+            return np.zeros(0)
+        return self.predict_features(feature_matrix(obs, batch, hist_index, queries, query_index,
+                                                    self.prior, self.groups, estimate))
+
+    def predict_features(self, X: np.ndarray) -> np.ndarray:
+        """Success probability of feature rows ``X (r, f)`` (``f`` ≥ this variant's columns).
+
+        Rows of the full feature matrix work for every variant: its groups lead, in order.
+        """
         with threadpool_limits(limits=1, user_api="openmp"):
-            return self.booster.predict_proba(X)[:, 1]
+            return self.booster.predict_proba(X[:, : n_columns(self.variant)])[:, 1]
 
     def predict(self, obs: Observation, history: History, queries: np.ndarray) -> np.ndarray:
         """Success probability of top-down suction grasps at ``queries (m, 2)``, ``(m,)``."""

@@ -15,10 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from models_store.suction import SensorModel, SuctionDataset, yaw_matrices
-from workers.affordance.com import PhysicsPrior, fit_peel_curve
+from workers.affordance.com import ComEstimate, PhysicsPrior, fit_peel_curve
 from workers.affordance.features import Observation, feature_matrix
 from workers.affordance.history import HistoryBatch
-from workers.affordance.model import ALL_GROUPS, AffordanceModel, fit_booster, n_columns
+from workers.affordance.model import (
+    ALL_GROUPS,
+    VARIANTS,
+    AffordanceModel,
+    fit_booster,
+    n_columns,
+)
 
 K_MAX = 8
 HISTORIES_PER_QUERY = 4
@@ -118,10 +124,14 @@ def nested_supports(n_attempts: int, k_max: int,
 
 
 def frame_features(frame: ConfigFrame, query: np.ndarray, supports: np.ndarray,
-                   prior: PhysicsPrior, groups: tuple[str, ...] = ALL_GROUPS) -> np.ndarray:
-    """Feature rows for queries ``(r,)`` with supports ``(r, K)`` of one configuration."""
+                   prior: PhysicsPrior, groups: tuple[str, ...] = ALL_GROUPS,
+                   estimate: ComEstimate | None = None) -> np.ndarray:
+    """Feature rows for queries ``(r,)`` with supports ``(r, K)`` of one configuration.
+
+    ``estimate`` may pass the :func:`~workers.affordance.com.estimate_com` of those supports.
+    """
     return feature_matrix(frame.obs, frame.batch(supports), np.arange(len(query)),
-                          frame.position[:, :2], query, prior, groups)
+                          frame.position[:, :2], query, prior, groups, estimate)
 
 
 def training_set(frames: list[ConfigFrame], prior: PhysicsPrior, seed: int,
@@ -137,16 +147,29 @@ def training_set(frames: list[ConfigFrame], prior: PhysicsPrior, seed: int,
     return np.vstack(X), np.concatenate(y)
 
 
-def fit_affordance_model(dataset: SuctionDataset, configs: np.ndarray, seed: int,
-                         variant: str = "force_torque", per_query: int = HISTORIES_PER_QUERY,
-                         k_max: int = K_MAX, booster_params: dict | None = None,
-                         frames: list[ConfigFrame] | None = None) -> AffordanceModel:
-    """Fit one variant on the configurations ``configs`` of ``dataset``.
+def fit_variants(dataset: SuctionDataset, configs: np.ndarray, seed: int,
+                 variants: tuple[str, ...] = tuple(VARIANTS),
+                 per_query: int = HISTORIES_PER_QUERY, k_max: int = K_MAX,
+                 booster_params: dict | None = None,
+                 frames: list[ConfigFrame] | None = None) -> dict[str, AffordanceModel]:
+    """Fit several variants on the configurations ``configs`` of ``dataset``.
 
+    They share one physics prior and one training set (each variant's features lead the
+    full matrix, so a variant fits on its leading columns), which is what makes the §IV-C
+    comparison fair: same rows, same supports, only the information differs.
     ``frames`` may pass precomputed :func:`config_frame` views of ``configs``.
     """
     prior = fit_physics_prior(dataset, configs, seed)
     frames = frames if frames is not None else [config_frame(dataset, c) for c in configs]
     X, y = training_set(frames, prior, seed, per_query, k_max)
-    booster = fit_booster(X[:, : n_columns(variant)], y, seed, booster_params)
-    return AffordanceModel(variant, booster, prior)
+    return {v: AffordanceModel(v, fit_booster(X[:, : n_columns(v)], y, seed, booster_params), prior)
+            for v in variants}
+
+
+def fit_affordance_model(dataset: SuctionDataset, configs: np.ndarray, seed: int,
+                         variant: str = "force_torque", per_query: int = HISTORIES_PER_QUERY,
+                         k_max: int = K_MAX, booster_params: dict | None = None,
+                         frames: list[ConfigFrame] | None = None) -> AffordanceModel:
+    """Fit one variant on the configurations ``configs`` of ``dataset`` (see :func:`fit_variants`)."""
+    return fit_variants(dataset, configs, seed, (variant,), per_query, k_max, booster_params,
+                        frames)[variant]

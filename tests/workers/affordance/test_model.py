@@ -22,7 +22,7 @@ def held_out_auroc(model, dataset, configs, k: int) -> float:
         query, order = nested_supports(len(frame.success), 5, np.random.default_rng(c))
         supports = np.where(np.arange(5)[None] < k, order, -1)
         X = frame_features(frame, query, supports, model.prior)
-        scores.append(model.booster.predict_proba(X)[:, 1])
+        scores.append(model.predict_features(X))
         labels.append(frame.success[query])
     return roc_auc_score(np.concatenate(labels), np.concatenate(scores))
 
@@ -58,8 +58,9 @@ def test_lifts_over_a_heavy_cell_move_the_map_to_its_centre_of_mass(affordance_m
                       frame.success[pick])
     com = suction_dataset.config_com[c, :2]
     obs = frame.obs
-    near = obs.xy[np.linalg.norm(obs.xy - com, axis=1) < 0.01]
-    far = obs.xy[(np.linalg.norm(obs.xy - com, axis=1) > 0.06) & obs.graspable()]
+    distance = np.linalg.norm(obs.xy - com, axis=1)
+    near, far = obs.xy[distance < 0.01], obs.xy[(distance > 0.04) & obs.graspable()]
+    assert len(near) and len(far)
     p_near, p_far = (affordance_model.predict(obs, history, q).mean() for q in (near, far))
     assert p_near > 0.5 > 0.2 > p_far
 

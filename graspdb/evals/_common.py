@@ -1,0 +1,184 @@
+"""Shared by the seed-000 evaluations (``grid``, ``classify``, ``shape``, ``topgrasp``).
+
+The store's exemplars and their probe features (computed once per run), the train / test rows
+of one object set and stand-off, binary-classification scores, and the output conventions:
+a markdown file and PNG figures under ``docs/results/`` (matplotlib's Agg backend).
+
+Seeds: an evaluation's ``--seed``/``--seeds`` are the forests' ``random_state`` and the
+samplers' seeds; nothing draws from an unseeded generator.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from sklearn.metrics import roc_auc_score, roc_curve
+
+from graspdb.settings import REPO_ROOT, get_settings
+from models_store.store import Store
+from workers.forest import ExemplarTable, exemplar_features, exemplar_table
+
+RESULTS_DIR = REPO_ROOT / "docs" / "results"
+
+
+def add_arguments(parser: argparse.ArgumentParser, *, seeds: Sequence[int] | None = None) -> None:
+    """``--store``, ``--out``, ``--quick`` and either ``--seeds`` (when ``seeds`` is given) or ``--seed``."""
+    parser.add_argument("--store", type=Path, default=None,
+                        help="store directory (default: $GRASPDB_STORE or models_store/data/<profile>)")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR, help="output directory (docs/results)")
+    parser.add_argument("--quick", action="store_true", help="small settings for a smoke run")
+    if seeds is None:
+        parser.add_argument("--seed", type=int, default=0, help="seed of forests and samplers (0)")
+    else:
+        parser.add_argument("--seeds", type=int, nargs="+", default=list(seeds),
+                            help=f"forest seeds, results averaged ({' '.join(map(str, seeds))})")
+
+
+def open_store(path: Path | None) -> Store:
+    """The verified store at ``path`` (default: the settings' store)."""
+    return Store.open(Path(path) if path is not None else get_settings().store_path())
+
+
+@dataclass(frozen=True)
+class Data:
+    """A store's exemplars with the probe features of every row.
+
+    Attributes
+    ----------
+    store : Store
+    table : ExemplarTable
+    X : (e, 900) float32
+        :func:`workers.forest.exemplar_features` of every exemplar row.
+    """
+
+    store: Store
+    table: ExemplarTable
+    X: np.ndarray
+
+    def rows(self, eval_set: str, split: str) -> np.ndarray:
+        """Exemplar rows of a set (``"all"`` = small ∪ medium ∪ large) and split, ``(k,)`` int64."""
+        return self.table.rows(eval_set, split)
+
+    def labels(self, rows: np.ndarray, standoff: int) -> np.ndarray:
+        """Binary labels ``(k,)`` uint8 of ``rows`` at stand-off index ``standoff``."""
+        return np.asarray(self.table.label[rows, standoff])
+
+
+def load_data(store: Store) -> Data:
+    """The exemplar table and every row's features (one pass over the stored templates)."""
+    return Data(store=store, table=exemplar_table(store), X=exemplar_features(store))
+
+
+def mcc(y: np.ndarray, predicted: np.ndarray) -> float:
+    """Matthews correlation coefficient, NaN where undefined.
+
+    sklearn returns 0 when a row or column of the confusion matrix is empty (e.g. a test split
+    without positives); that is not a measurement, so it is reported as undefined here.
+    """
+    y, predicted = np.asarray(y, dtype=bool), np.asarray(predicted, dtype=bool)
+    tp = float(np.sum(y & predicted))
+    tn = float(np.sum(~y & ~predicted))
+    fp = float(np.sum(~y & predicted))
+    fn = float(np.sum(y & ~predicted))
+    denominator = math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+    return (tp * tn - fp * fn) / denominator if denominator > 0 else float("nan")
+
+
+def binary_scores(y: np.ndarray, probability: np.ndarray, threshold: float = 0.5) -> dict[str, float]:
+    """Accuracy, MCC and ROC AUC of probabilities against labels (seed-000 Fig. 4–6).
+
+    Parameters
+    ----------
+    y : (n,) int
+        Ground-truth labels.
+    probability : (n,) float
+        Predicted ``p(l = 1)``; positive when ``> threshold`` (a forest's majority vote at 0.5).
+
+    Returns
+    -------
+    dict
+        ``acc``, ``mcc`` (NaN if undefined), ``auc`` (NaN if ``y`` has one class),
+        ``positive_fraction`` of ``y``, ``predicted_positive_fraction``, ``n``.
+    """
+    y = np.asarray(y).astype(bool)
+    predicted = np.asarray(probability) > threshold
+    both = 0 < y.sum() < len(y)
+    return {
+        "acc": float(np.mean(predicted == y)) if len(y) else float("nan"),
+        "mcc": mcc(y, predicted),
+        "auc": float(roc_auc_score(y, probability)) if both else float("nan"),
+        "positive_fraction": float(y.mean()) if len(y) else float("nan"),
+        "predicted_positive_fraction": float(predicted.mean()) if len(y) else float("nan"),
+        "n": int(len(y)),
+    }
+
+
+def roc(y: np.ndarray, probability: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """ROC curve ``(fpr, tpr)``, or None when ``y`` has one class only."""
+    y = np.asarray(y).astype(bool)
+    if not 0 < y.sum() < len(y):
+        return None
+    fpr, tpr, _ = roc_curve(y, probability)
+    return fpr, tpr
+
+
+def fmt(value: float, digits: int = 3) -> str:
+    """A number for a markdown cell; ``—`` for NaN (undefined)."""
+    return "—" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    """A GitHub markdown table."""
+    lines = ["| " + " | ".join(map(str, header)) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def store_line(store: Store) -> str:
+    """One markdown line naming the store an evaluation ran on."""
+    s = store.summary()
+    return (f"Store `{s['path']}` (profile `{s['profile']}`, seed {s['seed']}): {s['objects']} objects "
+            f"(sets {s['sets']}; splits {s['splits']}), {s['templates']} exemplars, "
+            f"positive fraction {s['positive_fraction']:.3f}.")
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def write_outputs(out: Path, name: str, markdown: str, figures: dict[str, object]) -> list[Path]:
+    """Write ``<out>/<name>.md`` and each figure as ``<out>/<figure name>.png``; returns the paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.md"]
+    paths[0].write_text(markdown.rstrip() + "\n")
+    plt = pyplot()
+    for figure_name, fig in figures.items():
+        path = out / f"{figure_name}.png"
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def jsonable(value):
+    """``value`` with NaN/inf floats as None and numpy scalars as Python numbers (strict JSON)."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
+from fastapi import Query
 from pydantic import BaseModel, ConfigDict, Field
 
 # Coordinates, forces and torques beyond this are not a robot's numbers but overflow bait
@@ -21,6 +22,11 @@ Quaternion = Annotated[
     list[Component], Field(min_length=4, max_length=4, description="[x, y, z, w] (ROS order)")
 ]
 Matrix3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+# Paging of every list endpoint (the bound keeps an offset inside Redis's 64-bit indices).
+MAX_OFFSET = 10**9
+PAGE_OFFSET = Query(0, ge=0, le=MAX_OFFSET, description="items to skip")
+PAGE_LIMIT = Query(50, ge=1, le=500, description="items per page")
+
 FrameId = Annotated[str, Field(max_length=256, description="ROS frame the positions are in; echoed back")]
 
 

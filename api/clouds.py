@@ -21,7 +21,7 @@ import re
 
 import numpy as np
 from fastapi import APIRouter, Depends, UploadFile
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from api.base import MAX_MAGNITUDE, FrameId, MessageBody, Schema, ValidationErrorBody, Vec3
 from api.context import Context, context
@@ -30,14 +30,28 @@ from models_store.errors import InputError
 from workers.payloads import ArrayRef, array_key, put_array
 
 CLOUD_ID = r"^[0-9a-f]{32}$"
+SOURCES = ("points", "points_b64", "cloud_id")
+# Whole float32 x, y, z points: 12 bytes = 16 base64 characters, no padding. Declared in the
+# OpenAPI document only; the server checks it itself so the 422 says what is wrong in words.
+B64_POINTS = r"^(?:[A-Za-z0-9+/]{16})+$"
+
+
+def _exactly_one_source(schema: dict) -> None:
+    """OpenAPI: exactly one of the three sources is given (and not null)."""
+    schema["oneOf"] = [{"required": [n], "properties": {n: {"not": {"type": "null"}}}} for n in SOURCES]
 
 
 class CloudIn(Schema):
     """A point cloud: exactly one of ``points``, ``points_b64``, ``cloud_id``."""
 
-    points: list[Vec3] | None = Field(default=None, description="[[x, y, z], …] in metres")
+    model_config = ConfigDict(json_schema_extra=_exactly_one_source)
+
+    points: list[Vec3] | None = Field(
+        default=None, description="[[x, y, z], …] in metres", json_schema_extra={"minItems": 1}
+    )
     points_b64: str | None = Field(
-        default=None, description="base64 of little-endian float32 N×3 (x, y, z per point)"
+        default=None, description="base64 of little-endian float32 N×3 (x, y, z per point)",
+        json_schema_extra={"pattern": B64_POINTS},
     )
     cloud_id: str | None = Field(
         default=None, pattern=CLOUD_ID, description="id of a cloud uploaded with POST /v1/clouds"
@@ -46,7 +60,7 @@ class CloudIn(Schema):
 
     @model_validator(mode="after")
     def _one_source(self) -> "CloudIn":
-        given = [n for n in ("points", "points_b64", "cloud_id") if getattr(self, n) is not None]
+        given = [n for n in SOURCES if getattr(self, n) is not None]
         if len(given) != 1:
             raise ValueError(
                 "give exactly one of points, points_b64, cloud_id"
@@ -252,7 +266,8 @@ router = APIRouter(prefix="/v1/clouds", tags=["clouds"])
     "",
     status_code=201,
     response_model=CloudUploaded,
-    responses={413: {"model": MessageBody}, 422: {"model": ValidationErrorBody}},
+    responses={401: {"model": MessageBody}, 413: {"model": MessageBody}, 422: {"model": ValidationErrorBody},
+               503: {"model": MessageBody}},
     summary="Upload a PLY or PCD point cloud (multipart field 'file')",
 )
 def upload_cloud(file: UploadFile, ctx: Context = Depends(context)) -> CloudUploaded:

@@ -10,11 +10,11 @@ restarts and any API replica can answer for any job.
 from datetime import datetime
 from typing import Annotated, Any, Literal, Union
 
-from fastapi import APIRouter, Depends, Path, Query
+from fastapi import APIRouter, Depends, Path
 from fastapi.responses import JSONResponse
 from pydantic import Field, create_model
 
-from api.base import MessageBody, Schema, ValidationErrorBody
+from api.base import PAGE_LIMIT, PAGE_OFFSET, MessageBody, Schema, ValidationErrorBody
 from api.context import Context, context
 from api.errors import error_response
 from api.kinds import (
@@ -106,8 +106,8 @@ def build_router(kinds: dict[str, Kind], max_items: int) -> APIRouter:
 
     @router.get("", response_model=JobPage, responses={401: {"model": MessageBody}}, summary="List jobs, newest first")
     def list_jobs(
-        offset: int = Query(0, ge=0),
-        limit: int = Query(50, ge=1, le=500),
+        offset: int = PAGE_OFFSET,
+        limit: int = PAGE_LIMIT,
         ctx: Context = Depends(context),
     ) -> JobPage:
         total, records = ctx.jobs.list(offset, limit)

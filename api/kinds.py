@@ -27,7 +27,7 @@ from api.base import MessageBody, Schema, ValidationErrorBody
 from api.context import Context, context
 from api.errors import error_response, field_loc
 from models_store.errors import InputError
-from workers.celery_app import enqueue
+from workers.celery_app import QUEUE, enqueue
 from workers.jobstore import JobRecord, events_channel
 
 JobState = Literal["queued", "running", "done", "cancelled"]
@@ -98,8 +98,10 @@ def submit(
 
     Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud and
     IdempotencyConflict when the key was used with another body. A replayed key returns the
-    first job; if the first request died before writing or enqueuing it, this one does so
-    (tasks are idempotent, so an item enqueued twice runs once).
+    first job; when the first request died before writing it, this one writes and enqueues it;
+    when it died after writing, before enqueuing (nothing is queued, the job is unfinished),
+    this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
+    once.
     """
     payloads = []
     for i, (kind, request) in enumerate(kinds_requests):
@@ -119,11 +121,10 @@ def submit(
             pending = range(len(payloads))
         else:
             record = ctx.jobs.get(job_id)
-            if record is None or record.enqueued:
+            if record is None or record.state in ("done", "cancelled") or ctx.redis.llen(QUEUE):
                 return job_id
             pending = ctx.jobs.missing(job_id, record.total)
     enqueue(ctx.celery, job_id, pending)
-    ctx.jobs.mark_enqueued(job_id)
     return job_id
 
 

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends, Path, Query
 from fastapi.responses import FileResponse
 from pydantic import ConfigDict, Field
 
-from api.base import MessageBody, Schema
+from api.base import PAGE_LIMIT, PAGE_OFFSET, MessageBody, Schema
 from api.context import Context, context
 from api.errors import error_response
 
@@ -64,8 +64,8 @@ def store_summary(ctx: Context = Depends(context)) -> dict:
 
 @router.get("/objects", response_model=ObjectPage, responses=ERRORS, summary="The store's objects, paged")
 def list_objects(
-    offset: int = Query(0, ge=0),
-    limit: int = Query(50, ge=1, le=500),
+    offset: int = PAGE_OFFSET,
+    limit: int = PAGE_LIMIT,
     category: str | None = Query(None, max_length=100, description="only this category"),
     set: str | None = Query(None, max_length=100, description="only this object set"),
     split: str | None = Query(None, max_length=100, description="only this split"),

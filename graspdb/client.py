@@ -213,6 +213,29 @@ class Client:
         return result
 
     @staticmethod
+    def classify_request(points: np.ndarray | str, viewpoint, grasps: Iterable[Mapping] | None = None,
+                         frame_id: str = "", **options: Any) -> dict:
+        """The ``POST /v1/grasps/classify`` body: a scene cloud (``points`` (n, 3) in the cloud's
+        frame, or an uploaded cloud's id), the sensor ``viewpoint`` [x, y, z], optional hand
+        ``grasps`` to score (``{"position", "orientation"}``, quaternion xyzw), and ``options``
+        (``top_k``, ``max_candidates``); unset options take the server's defaults."""
+        body = {"cloud": cloud(points, frame_id, viewpoint=np.asarray(viewpoint, dtype=float)), **_listify(options)}
+        if grasps is not None:
+            body["grasps"] = _listify(list(grasps))
+        return body
+
+    def classify(self, points: np.ndarray | str, viewpoint, grasps: Iterable[Mapping] | None = None,
+                 frame_id: str = "", wait: float | None = None, **options: Any) -> dict:
+        """Ranked parallel-jaw grasps by template classification (seed-000): ``{"grasps", "frame_id"}``."""
+        return self.run("classify", self.classify_request(points, viewpoint, grasps, frame_id, **options), wait)
+
+    def retrieve(self, points: np.ndarray | str, viewpoint, grasps: Iterable[Mapping] | None = None,
+                 frame_id: str = "", wait: float | None = None, **options: Any) -> dict:
+        """Shape retrieval (seed-000 §IV-D) for ``grasps`` (default: the top classified one);
+        ``options``: ``positive_only``, ``sample_points``, ``max_exemplars``, ``max_candidates``."""
+        return self.run("retrieve", self.classify_request(points, viewpoint, grasps, frame_id, **options), wait)
+
+    @staticmethod
     def affordance_request(object_points: np.ndarray | str, history: Iterable[Mapping] = (),
                            query_points: np.ndarray | None = None, frame_id: str = "") -> dict:
         """The ``POST /v1/affordance`` body (also a job item's ``request``)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -32,6 +33,11 @@ class Settings(BaseSettings):
     redis_dir: Path = Field(
         default=REPO_ROOT / "models_store" / "data" / "redis",
         description="Data directory (AOF) of the embedded Redis.",
+    )
+    redis_appendfsync: Literal["always", "everysec"] = Field(
+        default="always",
+        description="fsync policy of the embedded Redis's AOF: `always` (an accepted job survives a "
+                    "Redis crash; one fsync per write) or `everysec` (faster; a crash may lose the last second).",
     )
     host: str = Field(default="127.0.0.1", description="Address the API binds to.")
     port: int = Field(default=8000, ge=0, le=65535, description="Port the API binds to.")
@@ -67,11 +73,13 @@ class Settings(BaseSettings):
     )
     visibility_timeout: int = Field(
         default=300, gt=0,
-        description="Seconds before an unacknowledged task (its worker died) is re-delivered.",
+        description="Seconds before an unacknowledged task (its worker died) is re-delivered; "
+                    "keep it above the longest item.",
     )
     requeue_after: float = Field(
         default=120.0, gt=0,
-        description="Seconds without progress after which a worker re-enqueues a job's missing items.",
+        description="Seconds without progress after which a worker re-enqueues a job's missing items "
+                    "(while the queue is empty: the safety net for a lost message).",
     )
 
     def store_path(self, profile: str | None = None) -> Path:

@@ -87,22 +87,17 @@ class TemplateClassifier:
         return self._meshes[object_index]
 
 
-def load_classifier(store: Store) -> TemplateClassifier:
-    """The served classifier of ``store``.
+def assemble_classifier(store: Store, forests: list[RandomForestClassifier], leaves: list[LeafIndex]) -> TemplateClassifier:
+    """A classifier from per-stand-off forests and leaf indexes, with the store's exemplars and parameters.
 
-    Raises
-    ------
-    StoreError
-        The store was built without the ``forests`` stage.
+    The evaluations use it with forests fitted on a train split; :func:`load_classifier` with
+    the store's served forests.
     """
     manifest = store.manifest
-    if STAGE not in manifest.get("models", {}):
-        raise StoreError(f"{store.path}: no template classifier (rebuild the store with `graspdb store build`)")
-    n_standoffs = len(manifest["standoffs"])
     return TemplateClassifier(
         store=store,
-        forests=[load_forest(forest_file(store.path, s)) for s in range(n_standoffs)],
-        leaves=[load_leaf_index(leaf_dir(store.path, s)) for s in range(n_standoffs)],
+        forests=list(forests),
+        leaves=list(leaves),
         exemplars=exemplar_table(store),
         standoffs=np.asarray(manifest["standoffs"], dtype=np.float64),
         n_rolls=int(manifest["n_rolls"]),
@@ -110,6 +105,21 @@ def load_classifier(store: Store) -> TemplateClassifier:
         spec=TemplateSpec(**manifest["template"]),
         gripper=Gripper.from_dict(manifest["gripper"]),
     )
+
+
+def load_classifier(store: Store) -> TemplateClassifier:
+    """The served classifier of ``store`` (its ``forests`` stage).
+
+    Raises
+    ------
+    StoreError
+        The store was built without the ``forests`` stage.
+    """
+    if STAGE not in store.manifest.get("models", {}):
+        raise StoreError(f"{store.path}: no template classifier (rebuild the store with `graspdb store build`)")
+    n_standoffs = len(store.manifest["standoffs"])
+    return assemble_classifier(store, [load_forest(forest_file(store.path, s)) for s in range(n_standoffs)],
+                               [load_leaf_index(leaf_dir(store.path, s)) for s in range(n_standoffs)])
 
 
 @dataclass(frozen=True)
@@ -158,13 +168,13 @@ def pose_matrices(grasps: list[dict]) -> np.ndarray:
     if not len(grasps):
         raise InputError("grasps", "empty: give at least one pose, or leave grasps out to sample candidates")
     q = np.asarray([g["orientation"] for g in grasps], dtype=np.float64).reshape(-1, 4)
+    position = np.asarray([g["position"] for g in grasps], dtype=np.float64).reshape(-1, 3)
+    if not (np.isfinite(position).all() and np.isfinite(q).all()):
+        raise InputError("grasps", "poses must be finite numbers")
     norm = np.linalg.norm(q, axis=1)
     bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
     if len(bad):
         raise InputError(f"grasps.{bad[0]}.orientation", f"not a unit quaternion [x, y, z, w] (norm {norm[bad[0]]:.4g})")
-    position = np.asarray([g["position"] for g in grasps], dtype=np.float64).reshape(-1, 3)
-    if not (np.isfinite(position).all() and np.isfinite(q).all()):
-        raise InputError("grasps", "poses must be finite numbers")
     return pose_to_matrix(position, q / norm[:, None])
 
 

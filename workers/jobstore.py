@@ -3,7 +3,7 @@
 Keys (all expire ``job_expiry`` seconds after the job was created)::
 
     graspdb:job:<id>            hash: total, kinds (JSON), created_at, started_at, finished_at,
-                                last_progress_at, enqueued (0/1), cancelled (0/1), digest
+                                last_progress_at, cancelled (0/1), digest
     graspdb:job:<id>:items      hash: index -> packed request (see payloads.pack)
     graspdb:job:<id>:results    hash: index -> result JSON ({"error": ...} for a failed item)
     graspdb:jobs                sorted set of job ids by creation time (listing, paging)
@@ -66,7 +66,6 @@ class JobRecord:
     created_at: float
     done: int
     cancelled: bool
-    enqueued: bool
     started_at: float | None = None
     finished_at: float | None = None
     last_progress_at: float | None = None
@@ -180,7 +179,6 @@ class JobStore:
                     "total": len(kinds),
                     "kinds": json.dumps(kinds),
                     "created_at": now,
-                    "enqueued": 0,
                     "cancelled": 0,
                     "digest": digest,
                 },
@@ -194,9 +192,6 @@ class JobStore:
             except WatchError:  # another request created it between WATCH and EXEC
                 return False
         return True
-
-    def mark_enqueued(self, job_id: str) -> None:
-        self._update(job_key(job_id), "HSET", "enqueued", 1, "last_progress_at", time.time())
 
     def _update(self, key: str, command: str, *args) -> bool:
         """Run ``command key *args`` only if the job hash ``key`` exists (never resurrect it)."""
@@ -221,7 +216,6 @@ class JobStore:
             created_at=float(raw[b"created_at"]),
             done=int(out[1]),
             cancelled=raw.get(b"cancelled") == b"1",
-            enqueued=raw.get(b"enqueued") == b"1",
             started_at=_float(raw.get(b"started_at")),
             finished_at=_float(raw.get(b"finished_at")),
             last_progress_at=_float(raw.get(b"last_progress_at")),

@@ -22,13 +22,15 @@ worker task and ``POST /v1/shapes/retrieve``.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import trimesh
 from sklearn.ensemble import RandomForestClassifier
 
 from models_store.errors import InputError
 from workers.classify import ScoredGrasps, TemplateClassifier, grasp_doc, score_scene
-from workers.geometry import invert, transform_points
+from workers.geometry import invert
 from workers.leaf_index import LeafIndex
 
 #: Exemplars listed per result by default (the category distribution and the sampled points
@@ -88,14 +90,16 @@ def category_distribution(categories: np.ndarray, weights: np.ndarray) -> dict[s
     return {str(names[i]): float(mass[i]) for i in order}
 
 
-def sample_shape(meshes: list[trimesh.Trimesh], transforms: np.ndarray, weights: np.ndarray, n: int,
-                 rng: np.random.Generator) -> np.ndarray:
+def sample_shape(mesh_of: Callable[[int], trimesh.Trimesh], objects: np.ndarray, transforms: np.ndarray,
+                 weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` points from the shape distribution: the placed meshes mixed by ``weights``.
 
     Parameters
     ----------
-    meshes : list of k trimesh.Trimesh
-        Each exemplar's object mesh, object frame.
+    mesh_of : callable ``object index -> trimesh.Trimesh``
+        An object's mesh, object frame.
+    objects : (k,) int
+        Each exemplar's object.
     transforms : (k, 4, 4) float
         :func:`exemplar_transforms`.
     weights : (k,) float
@@ -105,17 +109,20 @@ def sample_shape(meshes: list[trimesh.Trimesh], transforms: np.ndarray, weights:
     Returns
     -------
     (n, 3) float, metres, the query's frame
-        Area-uniform surface samples; exemplar ``e`` contributes a multinomial share ∝ weight_e.
+        Area-uniform surface samples; exemplar ``e`` contributes a multinomial share ∝
+        weight_e. Each object's mesh is sampled once for all its exemplars.
     """
-    if n <= 0 or not len(meshes):
+    if n <= 0 or not len(objects):
         return np.empty((0, 3))
     counts = rng.multinomial(n, np.asarray(weights, dtype=np.float64) / np.sum(weights))
-    parts = []
-    for mesh, T, c in zip(meshes, transforms, counts):
-        if c:
-            local, _ = trimesh.sample.sample_surface(mesh, int(c), seed=int(rng.integers(2**31)))
-            parts.append(transform_points(T, np.asarray(local)))
-    return np.concatenate(parts)
+    owner = np.repeat(np.arange(len(objects)), counts)  # exemplar of each point
+    local = np.empty((n, 3))
+    point_object = np.asarray(objects)[owner]
+    for o in np.unique(point_object):
+        mine = np.flatnonzero(point_object == o)
+        local[mine] = trimesh.sample.sample_surface(mesh_of(int(o)), len(mine), seed=int(rng.integers(2**31)))[0]
+    T = np.asarray(transforms, dtype=np.float64)[owner]
+    return np.einsum("nij,nj->ni", T[:, :3, :3], local) + T[:, :3, 3]
 
 
 def retrieve_grasp(model: TemplateClassifier, scored: ScoredGrasps, i: int, *, positive_only: bool = False,
@@ -153,7 +160,7 @@ def retrieve_grasp(model: TemplateClassifier, scored: ScoredGrasps, i: int, *, p
         "transform": transforms[j].tolist(),
     } for j in order]
     rng = np.random.default_rng(0) if rng is None else rng
-    points = sample_shape([model.mesh(int(o)) for o in objects], transforms, weight, int(sample_points), rng)
+    points = sample_shape(model.mesh, objects, transforms, weight, int(sample_points), rng)
     return {
         "grasp": grasp_doc(model, scored, i),
         "exemplars": listed,

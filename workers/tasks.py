@@ -109,7 +109,8 @@ def run_item(self, job_id: str, index: int) -> None:
     record = jobs.get(job_id)
     if record is None or record.cancelled or jobs.has_result(job_id, index):
         return
-    jobs.mark_started(job_id)
+    if record.started_at is None:  # the job's first item: one write per job, not per item
+        jobs.mark_started(job_id)
     try:
         request = jobs.load_item(job_id, index)
     except InputError as exc:  # an uploaded cloud it names expired

@@ -113,7 +113,7 @@ def run_serve(args: argparse.Namespace) -> int:
     elif n_workers == 0:
         raise CLIError("--workers 0 (API only) needs GRASPDB_REDIS_URL: the workers must share its Redis")
     else:
-        redis = EmbeddedRedis(settings.redis_dir)
+        redis = EmbeddedRedis(settings.redis_dir, fsync=settings.redis_appendfsync)
         url = redis.url
         redis.data_dir.mkdir(parents=True, exist_ok=True)
         lock = claim(redis.data_dir)  # held (open) until serve returns
@@ -136,7 +136,7 @@ def run_serve(args: argparse.Namespace) -> int:
     supervisor = Supervisor(children)
     supervisor.start()
     if redis is not None:
-        print(f"graspdb: embedded Redis {url} (AOF in {redis.data_dir})", file=sys.stderr)
+        print(f"graspdb: embedded Redis {url} (AOF in {redis.data_dir}, appendfsync {redis.fsync})", file=sys.stderr)
     print(f"graspdb: serving http://{host}:{port} (docs /docs) with {n_workers} worker(s); Ctrl-C stops",
           file=sys.stderr)
     supervisor.run()

@@ -74,10 +74,11 @@ def load_data(store: Store) -> Data:
 
 
 def mcc(y: np.ndarray, predicted: np.ndarray) -> float:
-    """Matthews correlation coefficient, NaN where undefined.
+    """Matthews correlation coefficient; NaN when ``y`` holds one class only.
 
-    sklearn returns 0 when a row or column of the confusion matrix is empty (e.g. a test split
-    without positives); that is not a measurement, so it is reported as undefined here.
+    A classifier that predicts a single class on labels of both classes scores 0 (the limit
+    of the formula, sklearn's convention). On a test split without positives (or without
+    negatives) MCC measures nothing; sklearn returns 0 there too, here it is NaN (undefined).
     """
     y, predicted = np.asarray(y, dtype=bool), np.asarray(predicted, dtype=bool)
     tp = float(np.sum(y & predicted))
@@ -85,7 +86,9 @@ def mcc(y: np.ndarray, predicted: np.ndarray) -> float:
     fp = float(np.sum(~y & predicted))
     fn = float(np.sum(y & ~predicted))
     denominator = math.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    return (tp * tn - fp * fn) / denominator if denominator > 0 else float("nan")
+    if denominator > 0:
+        return (tp * tn - fp * fn) / denominator
+    return 0.0 if 0 < y.sum() < len(y) else float("nan")
 
 
 def binary_scores(y: np.ndarray, probability: np.ndarray, threshold: float = 0.5) -> dict[str, float]:
@@ -101,7 +104,7 @@ def binary_scores(y: np.ndarray, probability: np.ndarray, threshold: float = 0.5
     Returns
     -------
     dict
-        ``acc``, ``mcc`` (NaN if undefined), ``auc`` (NaN if ``y`` has one class),
+        ``acc``, ``mcc`` (NaN if ``y`` has one class), ``auc`` (NaN if ``y`` has one class),
         ``positive_fraction`` of ``y``, ``predicted_positive_fraction``, ``n``.
     """
     y = np.asarray(y).astype(bool)

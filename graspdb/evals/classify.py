@@ -12,8 +12,9 @@ a stronger learned model than the forest, not a reimplementation of that CNN. Wi
 stopping or subsampling the booster's fit does not depend on its seed, so it is fitted once per
 cell. ROC curves (seed-000 Fig. 4–5): forest of the first seed dashed, booster solid.
 
-MCC and AUC are undefined (—) where the test split has no positives (or the classifier
-predicts none); the positive fraction of each test split is reported next to them.
+MCC and AUC are undefined (—) where the test split has no positives; a classifier predicting
+no positive on a split that has some scores MCC 0. The positive fraction of each test split is
+reported next to them.
 Writes ``docs/results/classify.md``, ``classify.json`` and ``classify_roc.png``.
 """
 from __future__ import annotations
@@ -171,8 +172,10 @@ def render(cells: dict, data: common.Data, seeds: list[int], booster_params: dic
                          f"accuracy {common.fmt(acc)} only measures how rarely the forest predicts a positive.")
             continue
         few = " — too few positives for a stable MCC" if c["test_positives"] < FEW_POSITIVES else ""
-        if not np.isfinite(mcc):
-            notes.append(f"- {where}: the forest predicts no positive at p > 0.5, MCC undefined{few}.")
+        none = seed_mean(c["forest"], "predicted_positive_fraction")[0] == 0
+        if none:
+            notes.append(f"- {where}: the forest predicts no positive at p > 0.5 (MCC 0){few}; ROC AUC "
+                         f"{common.fmt(seed_mean(c['forest'], 'auc')[0])} shows the ranking it learnt.")
             continue
         dm, da = mcc - PAPER["mcc"][n][s], acc - PAPER["acc"][n][s]
         better = " The booster's MCC is higher." if c["booster"]["mcc"] > mcc else ""

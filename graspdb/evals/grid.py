@@ -6,7 +6,8 @@ samples a leaf, feature candidates a split — and scored on the set's validatio
 
 The criterion (the paper does not name one): validation MCC at the forest's majority vote,
 since accuracy says little on labels this biased to negatives (seed-000 Fig. 6 caption);
-ties and cells whose MCC is undefined (no positives predicted or present) fall back to ROC AUC.
+ties fall back to ROC AUC; a forest predicting no positive scores MCC 0, and a validation split
+without positives leaves MCC undefined, so such a cell does not vote for a setting.
 The paper's final setting is "essentially the average parameters for the best classifiers for
 each subset"; we report the per-cell winners, their median (rounded onto the grid) and the
 single setting with the best mean validation MCC over the cells, next to the paper's 15 / 5 / 60.
@@ -34,8 +35,8 @@ from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
 
 GRID: dict[str, tuple[int, ...]] = {
     "n_estimators": (5, 10, 15, 25),
-    "min_samples_leaf": (1, 5, 20),
-    "max_features": (20, 60, 180),
+    "min_samples_leaf": (2, 5, 20),
+    "max_features": (20, 60, 120),
 }
 QUICK_GRID: dict[str, tuple[int, ...]] = {
     "n_estimators": (2, 4),
@@ -202,8 +203,8 @@ def render(result: dict, data: common.Data, grid: dict, seed: int) -> str:
     lines += ["", "Top settings by mean validation MCC:", "",
               common.markdown_table(["trees / min leaf / features", "mean MCC", "mean AUC"],
                                     [[_setting(e), common.fmt(e["mean_mcc"]), common.fmt(e["mean_auc"])] for e in top]),
-              "", "Undefined MCC (—): the validation split has no positives or the forest predicts none; "
-              "such cells are excluded from the means. `workers.forest.FOREST_PARAMS` stays at the paper's "
+              "", "Undefined MCC (—): the validation split has no positives; such cells are excluded from "
+              "the means and the median. `workers.forest.FOREST_PARAMS` stays at the paper's "
               "15 / 5 / 60 for serving and for `graspdb eval classify`.", ""]
     return "\n".join(lines)
 

@@ -28,3 +28,17 @@ def test_validation_errors_read_as_field_and_message():
     error = ServiceError(422, [{"loc": ["body", "object", "points_b64"], "msg": "malformed base64"}], "POST", "/v1/affordance")
     assert str(error) == "422 POST /v1/affordance: body.object.points_b64: malformed base64"
     assert error.status == 422
+
+
+def test_classify_request_carries_the_viewpoint_and_only_the_options_given():
+    body = Client.classify_request(np.zeros((4, 3)), np.array([0.0, -0.5, 0.6]), frame_id="camera", top_k=3)
+    assert body["cloud"]["viewpoint"] == [0.0, -0.5, 0.6] and body["cloud"]["frame_id"] == "camera"
+    assert body["top_k"] == 3 and "max_candidates" not in body and "grasps" not in body
+
+
+def test_item_errors_map_to_the_endpoint_status():
+    from graspdb.client import item_error
+
+    assert item_error({"error": {"type": "input_error", "field": "cloud", "message": "no objects"}}).status == 422
+    assert item_error({"error": {"type": "store_error", "message": "no forest"}}).status == 503
+    assert item_error({"error": {"type": "internal_error", "message": "bug"}}).status == 500

@@ -82,7 +82,6 @@ def test_writes_after_expiry_do_not_resurrect_the_job(jobs, client):
     client.delete(job_key(job_id))  # what expiry does
     assert not jobs.put_result(job_id, 0, "{}")
     jobs.mark_started(job_id)
-    jobs.mark_enqueued(job_id)
     assert jobs.cancel(job_id) is None
     assert not client.exists(job_key(job_id)) and not client.exists(results_key(job_id))
     assert jobs.get(job_id) is None

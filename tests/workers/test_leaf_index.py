@@ -26,7 +26,7 @@ def test_every_node_holds_exactly_the_rows_apply_puts_there(data):
         for node in range(estimator.tree_.node_count):
             expected = exemplar[np.flatnonzero(leaves[:, t] == node)]
             assert np.array_equal(index.members(t, node), expected)
-            assert (len(expected) >= 5) == is_leaf or not is_leaf and len(expected) == 0
+            assert len(expected) > 0 if is_leaf[node] else len(expected) == 0  # split nodes hold no one
 
 
 def test_retrieved_set_is_the_union_with_shared_tree_counts(data):

@@ -17,9 +17,12 @@ the observed top surface (``z0``; the table is z = 0) and (c_x, c_y) is the weig
 squares solution over the lifts, with covariance (AᵀWA)⁻¹. Each row's variance is
 σ_τ² + σ_F² ρ² + σ_p² |F|² (torque noise; force noise on a lever of the object's RMS radius
 ρ; the contact sealing σ_p off the reported point). Two equations per lift: one lift fixes
-(c_x, c_y); more shrink the covariance as 1/k. The mass is |F| / g averaged over the lifts,
-std σ_F / (g √k). A "success" whose |F| is below 3 σ_F carries no usable moment and is
-left out (an object lighter than ~40 g, or a mislabelled attempt).
+(c_x, c_y); more shrink the covariance as 1/k. The mass is |F_z| / g averaged over the
+lifts, std σ_F / (g √k): the weight of a hanging object is vertical, so the horizontal
+components are noise only (|F| would be biased up by about σ_F² / (m g)). A "success" whose
+|F_z| is below 3 σ_F carries no usable moment and is left out (an object lighter than
+~40 g, or a mislabelled attempt). Negating both F and τ (the reaction convention) leaves
+the least squares unchanged, and |F_z| does not care either.
 
 Failed attempts
 ---------------
@@ -95,8 +98,8 @@ class ComEstimate:
 
 def usable_lifts(batch: HistoryBatch, prior: PhysicsPrior) -> np.ndarray:
     """Successful attempts whose force is clear of the sensor noise, ``(H, K)`` bool."""
-    magnitude = np.linalg.norm(batch.force, axis=-1)
-    return batch.success & batch.valid & (magnitude > MIN_LIFT_FORCE_SIGMAS * prior.force_sigma)
+    weight = np.abs(batch.force[..., 2])
+    return batch.success & batch.valid & (weight > MIN_LIFT_FORCE_SIGMAS * prior.force_sigma)
 
 
 def lift_com(batch: HistoryBatch, z0: float, lever_scale: float,
@@ -140,7 +143,7 @@ def lift_com(batch: HistoryBatch, z0: float, lever_scale: float,
 
 
 def lift_mass(batch: HistoryBatch, prior: PhysicsPrior) -> tuple[np.ndarray, np.ndarray]:
-    """Mass from |F| / g over the usable lifts, with std σ_F / (g √k); the prior without lifts.
+    """Mass from |F_z| / g over the usable lifts, std σ_F / (g √k); the prior without lifts.
 
     Returns
     -------
@@ -148,7 +151,7 @@ def lift_mass(batch: HistoryBatch, prior: PhysicsPrior) -> tuple[np.ndarray, np.
     """
     used = usable_lifts(batch, prior)
     n = used.sum(axis=1)
-    total = np.where(used, np.linalg.norm(batch.force, axis=-1), 0.0).sum(axis=1)
+    total = np.where(used, np.abs(batch.force[..., 2]), 0.0).sum(axis=1)
     mass = np.where(n > 0, total / np.maximum(n, 1) / GRAVITY, prior.mass_mean)
     std = np.where(n > 0, prior.force_sigma / (GRAVITY * np.sqrt(np.maximum(n, 1))),
                    prior.mass_std)

@@ -158,6 +158,50 @@ class Observation:
         return self.dt >= GRASPABLE_DT_FRACTION * self.max_dt - 1e-12
 
 
+def voxel_groups(points: np.ndarray, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points grouped into ``pitch``-sized cells of the x-y plane.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres
+    pitch : float, metres
+
+    Returns
+    -------
+    centroids : (u, 3) float — mean of the points of each occupied cell
+    inverse : (n,) int — the cell of each point
+    """
+    cells = np.floor(points[:, :2] / pitch).astype(np.int64)
+    _, inverse = np.unique(cells, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    counts = np.bincount(inverse)
+    centroids = np.stack([np.bincount(inverse, points[:, a]) for a in range(3)], axis=1)
+    return centroids / counts[:, None], inverse
+
+
+def resample_surface(points: np.ndarray, pitch: float) -> np.ndarray:
+    """A top surface at no finer than ``pitch``: voxel centroids if the cloud is denser.
+
+    The model is trained on surfaces sampled every ``pitch`` (the dataset's 4 mm grid);
+    a denser cloud carries no more shape information at the cup's 17.5 mm scale, while
+    the neighbourhood features cost grows with the density squared (a 1 mm cloud is 16×
+    the points, each with 16× the neighbours). A cloud at or coarser than the pitch (its
+    median neighbour distance above 3/4 of it) is returned as it is.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, table frame
+    pitch : float, metres
+
+    Returns
+    -------
+    (m, 3) float, m ≤ n
+    """
+    if Observation(points).spacing >= 0.75 * pitch:
+        return points
+    return voxel_groups(points, pitch)[0]
+
+
 def query_features(obs: Observation, q: np.ndarray) -> np.ndarray:
     """Shape-prior features of query points, ``(m, 2) -> (m, len(QUERY_FEATURES))``."""
     dev = q - obs.centre

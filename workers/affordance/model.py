@@ -58,13 +58,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 import skops.io as sio
 import sklearn
 from sklearn.ensemble import HistGradientBoostingClassifier
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from models_store.errors import StoreError
 from workers.affordance.com import ComEstimate, PhysicsPrior
@@ -90,6 +91,18 @@ TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredict
 MODEL_FILE, META_FILE = "model.skops", "model.json"
 
 
+@cache
+def _threadpools() -> ThreadpoolController:
+    """The process's thread pools, inspected once (each inspection scans the loaded libraries,
+    ~5 ms, which would dominate a prediction of a few hundred rows)."""
+    return ThreadpoolController()
+
+
+def one_openmp_thread():
+    """Context in which the booster runs on one OpenMP thread (module docstring)."""
+    return _threadpools().limit(limits=1, user_api="openmp")
+
+
 def n_columns(variant: str) -> int:
     """Width of a variant's feature matrix (its groups lead the full matrix, in order)."""
     return sum(len(GROUPS[g]) for g in VARIANTS[variant])
@@ -100,7 +113,7 @@ def fit_booster(X: np.ndarray, y: np.ndarray, seed: int,
     """Fit the gradient-boosted classifier on feature rows ``X (r, f)`` and outcomes ``y (r,)``."""
     booster = HistGradientBoostingClassifier(
         loss="log_loss", random_state=seed, **(params or BOOSTER_PARAMS))
-    with threadpool_limits(limits=1, user_api="openmp"):
+    with one_openmp_thread():
         return booster.fit(X, y)
 
 
@@ -134,7 +147,7 @@ class AffordanceModel:
 
         Rows of the full feature matrix work for every variant: its groups lead, in order.
         """
-        with threadpool_limits(limits=1, user_api="openmp"):
+        with one_openmp_thread():
             return self.booster.predict_proba(X[:, : n_columns(self.variant)])[:, 1]
 
     def predict(self, obs: Observation, history: History, queries: np.ndarray) -> np.ndarray:

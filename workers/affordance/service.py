@@ -7,6 +7,13 @@ raises :class:`models_store.errors.InputError` naming the field (``object.points
 Limits (decisions): a reading is absurd when |F| > 1 kN or |τ| > 100 N·m (1 kN at 10 cm); a
 history point must lie within 2 cm of some object point (it was a grasp *on* this object);
 clouds are capped at 200,000 points; an object needs at least 3 points.
+
+Density (decision): the model sees the object at the dataset's 4 mm sampling — a denser cloud
+is reduced to 4 mm voxel centroids (:func:`~workers.affordance.features.resample_surface`),
+and more than 4,096 query points are scored at the centroids of their 4 mm cells, each point
+getting its cell's probability (the cup is 17.5 mm wide; the map does not change within a
+cell). ``next_best`` is then the object point nearest the chosen centroid. A 1 mm cloud of a
+160 × 120 mm object takes about a second instead of a minute.
 """
 from __future__ import annotations
 
@@ -16,7 +23,8 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.affordance.com import estimate_com
-from workers.affordance.features import Observation
+from models_store.suction import OBSERVATION_PITCH
+from workers.affordance.features import Observation, resample_surface, voxel_groups
 from workers.affordance.history import History, HistoryBatch
 from workers.affordance.model import AffordanceModel
 from workers.affordance.next_best import next_best
@@ -26,6 +34,7 @@ MAX_TORQUE = 100.0
 MAX_OFF_OBJECT = 0.02
 MAX_POINTS = 200_000
 MIN_OBJECT_POINTS = 3
+MAX_EXACT_QUERIES = 4096
 HISTORY_KEYS = ("position", "force", "torque", "success")
 
 
@@ -81,8 +90,11 @@ def _records(history) -> list[Mapping]:
     return list(history)
 
 
-def parse_history(history, obs: Observation) -> History:
-    """Validated :class:`History` from records ``[{position, force, torque, success}]``."""
+def parse_history(history, points: np.ndarray) -> History:
+    """Validated :class:`History` from records ``[{position, force, torque, success}]``.
+
+    ``points (n, 3)`` is the object: every attempt must lie within 2 cm of one of them.
+    """
     records = _records(history)
     if not records:
         return History.empty()
@@ -95,7 +107,7 @@ def parse_history(history, obs: Observation) -> History:
             if key not in rec:
                 raise InputError(f"history[{i}].{key}", "is required")
         position = _vector(rec["position"], f"history[{i}].position", None, "m")
-        nearest = float(np.min(np.linalg.norm(obs.points - position, axis=1)))
+        nearest = float(np.min(np.linalg.norm(points - position, axis=1)))
         if nearest > MAX_OFF_OBJECT:
             raise InputError(f"history[{i}].position",
                              f"is {nearest * 100:.1f} cm from the nearest object point; "
@@ -138,15 +150,25 @@ def predict_affordance(model: AffordanceModel, object_points, history,
     """
     points = _points(object_points, "object.points", MIN_OBJECT_POINTS)
     queries = points if query_points is None else _points(query_points, "query_points", 1)
-    obs = Observation(points)
-    if obs.spacing <= 0:
-        raise InputError("object.points", "all points coincide in x, y")
-    hist = parse_history(history, obs)
+    obs = Observation(resample_surface(points, OBSERVATION_PITCH))
+    if len(obs.points) < MIN_OBJECT_POINTS or obs.spacing <= 0:
+        raise InputError("object.points", "covers fewer than 3 distinct 4 mm cells in x, y: "
+                                          "not a top surface")
+    hist = parse_history(history, points)
     est = estimate_com(obs.xy, obs.z_top, HistoryBatch.from_histories([hist]), model.prior)
-    probabilities = model.predict(obs, hist, queries[:, :2])
+    nearest = np.argmin(np.linalg.norm(points - next_best(model, obs, hist), axis=1))
     return {
-        "probabilities": probabilities.tolist(),
+        "probabilities": score_queries(model, obs, hist, queries).tolist(),
         "com": {"position": est.com[0].tolist(), "covariance": est.cov[0].tolist()},
         "mass": {"value": float(est.mass[0]), "std": float(est.mass_std[0])},
-        "next_best": next_best(model, obs, hist).tolist(),
+        "next_best": points[nearest].tolist(),
     }
+
+
+def score_queries(model: AffordanceModel, obs: Observation, history: History,
+                  queries: np.ndarray) -> np.ndarray:
+    """Success probability per query point ``(m, 3) -> (m,)`` (per 4 mm cell beyond 4,096)."""
+    if len(queries) <= MAX_EXACT_QUERIES:
+        return model.predict(obs, history, queries[:, :2])
+    centroids, cell = voxel_groups(queries, OBSERVATION_PITCH)
+    return model.predict(obs, history, centroids[:, :2])[cell]

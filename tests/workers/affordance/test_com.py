@@ -112,3 +112,13 @@ def test_peel_curve_fit_recovers_a_known_logistic():
     assert b0 == pytest.approx(-3.0, abs=0.15) and b1 == pytest.approx(100.0, rel=0.05)
     with pytest.raises(ValueError):
         fit_peel_curve(d, np.zeros_like(failed), seed=0)
+
+
+def test_mass_is_the_vertical_force_and_the_reaction_convention_gives_the_same_answer():
+    com = np.array([0.09, 0.015, Z_TOP / 2])
+    h = history_of(com, np.array([[0.1, 0.02, Z_TOP], [0.07, 0.02, Z_TOP]]), mass=0.25)
+    sideways = History(h.position, h.force + [0.3, -0.2, 0.0], h.torque, h.success)
+    assert estimate(sideways).mass[0] == pytest.approx(0.25)
+    reaction = estimate(History(h.position, -h.force, -h.torque, h.success))
+    np.testing.assert_allclose(reaction.com[0], com, atol=1e-12)
+    assert reaction.mass[0] == pytest.approx(0.25)

@@ -78,3 +78,18 @@ def test_history_as_columns_is_the_same_as_records(affordance_model):
     a = predict_affordance(affordance_model, POINTS, records, POINTS[:5])
     b = predict_affordance(affordance_model, POINTS, columns, POINTS[:5])
     assert a == b
+
+
+def test_dense_cloud_is_scored_at_the_training_density(affordance_model):
+    coarse = SHAPES["square"].top_points(0.004)
+    dense = SHAPES["square"].top_points(0.001)  # 6,400 points: resampled, queries per 4 mm cell
+    history = [attempt(position=[0.05, 0.04, 0.04], force=(0, 0, -0.08 * GRAVITY),
+                       torque=(0, -0.08 * GRAVITY * 0.01, 0))]
+    a = predict_affordance(affordance_model, coarse, history, None)
+    b = predict_affordance(affordance_model, dense, history, None)
+    assert len(b["probabilities"]) == len(dense)
+    np.testing.assert_allclose(b["com"]["position"], a["com"]["position"], atol=1e-9)
+    nearest = np.argmin(np.linalg.norm(dense[:, None, :2] - coarse[None, :, :2], axis=2), axis=1)
+    diff = np.abs(np.asarray(b["probabilities"]) - np.asarray(a["probabilities"])[nearest])
+    assert diff.mean() < 0.05
+    assert np.min(np.linalg.norm(dense - b["next_best"], axis=1)) < 1e-12

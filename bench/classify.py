@@ -1,0 +1,186 @@
+"""Scene classification and shape retrieval speed (issue 3).
+
+In one run, on one noisy rendered view of a procedural object on a table (the sensor model of
+the store build), against the store's served forests:
+
+- ``served``: :func:`workers.classify.classify_cloud` with ``--candidates`` template origins ×
+  8 rolls × 2 stand-offs — segmentation, normals at the origins, one batched extraction of
+  the base templates, rolls by rotated probes, one batched forest call per stand-off; its
+  stages are timed separately with the same functions;
+- ``naive``: the per-template path — for every candidate and roll, extract the rolled
+  template on its own (:func:`workers.templates.extract_templates` with one frame), compute
+  its features, and call each stand-off's forest on that one row. It is measured on
+  ``--naive`` candidates (all their rolls and stand-offs) and scaled linearly to
+  ``--candidates`` (the work is the same per template), so the bench stays a minute long;
+- retrieval latency per grasp (:func:`workers.retrieval.retrieve_grasp`) for the top grasps,
+  without and with shape points.
+
+Prints a table, writes ``docs/results/bench_classify.md`` and ``.json``.
+
+Usage: ``python bench/classify.py [--store DIR] [--candidates 1000] [--naive 25] [--seed 0]``
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+from tqdm import tqdm
+
+from graspdb.settings import Settings
+from models_store.catalog import generate_object
+from models_store.sensor import render_view, sample_viewpoints, stable_poses
+from models_store.store import Store
+from workers.candidates import sample_origins, sampled_candidates
+from workers.classify import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
+from workers.forest import positive_probability
+from workers.geometry import roll_matrices
+from workers.probes import probe_features
+from workers.retrieval import retrieve_grasp
+from workers.scene import check_cloud, segment_scene
+from workers.templates import extract_templates
+from workers.visibility import Visibility
+
+OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
+
+
+def scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy view of a procedural mug on the table: ``(points (n, 3), viewpoint (3,))``, table frame."""
+    rng = np.random.default_rng(seed)
+    mesh, _ = generate_object("mug", rng)
+    T, _ = stable_poses(mesh, 1, rng)[0]
+    mesh.apply_transform(T)
+    target = mesh.bounds.mean(axis=0)
+    view = render_view(mesh, sample_viewpoints(1, rng, target=target)[0], target, rng)
+    return view.points.astype(np.float64), np.asarray(view.viewpoint, dtype=np.float64)
+
+
+def timed(fn, repeat: int = 1):
+    """(best seconds over ``repeat`` runs, the last result)."""
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: int):
+    """Seconds of each stage of the served path (the functions ``score_sampled`` chains), and its candidates."""
+    t = {}
+    t["segmentation (RANSAC + DBSCAN)"], seg = timed(lambda: segment_scene(points, viewpoint, seed))
+    tree = cKDTree(points)
+    index = sample_origins(seg, n, np.random.default_rng([seed, 1]))
+    t["normals at the origins"], normals = timed(lambda: normals_at(points, index, viewpoint, tree))
+    cand = sampled_candidates(index, points[index], normals, seg.table.normal, model.standoffs, model.n_rolls)
+    t["visibility (range surface)"], vis = timed(lambda: Visibility(points, viewpoint))
+    t["base templates (batched)"], templates = timed(lambda: scene_templates(points, cand.origins, cand.frames, vis,
+                                                                             model.spec, tree))
+    t["features, 8 rolls by rotated probes"], X = timed(
+        lambda: probe_features(templates, model.pairs, model.n_rolls).reshape(-1, len(model.pairs) * 3))
+    t["forests, 2 batched calls"], _ = timed(lambda: [positive_probability(f, X) for f in model.forests])
+    return t, cand
+
+
+def naive_scores(model, points: np.ndarray, viewpoint: np.ndarray, origins: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Per-template path: every roll re-extracted alone and every grasp scored alone, ``(g, r, s)``."""
+    vis, tree = Visibility(points, viewpoint), cKDTree(points)
+    rolled = np.einsum("gij,rjk->grik", frames, roll_matrices(model.n_rolls))
+    out = np.empty((len(origins), model.n_rolls, len(model.forests)))
+    for g in tqdm(range(len(origins)), desc="naive", unit="candidate", leave=False):
+        for r in range(model.n_rolls):
+            template = extract_templates(points, origins[g:g + 1], rolled[g, r][None], vis, model.spec, tree)
+            phi = probe_features(template, model.pairs, 1)[:, 0]
+            for s, forest in enumerate(model.forests):
+                out[g, r, s] = positive_probability(forest, phi)[0]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--store", type=Path, default=Settings().store_path("tiny"), help="store with forests")
+    ap.add_argument("--candidates", type=int, default=1000, help="template origins of the served path")
+    ap.add_argument("--naive", type=int, default=25, help="candidates run through the naive path")
+    ap.add_argument("--retrievals", type=int, default=20, help="top grasps whose retrieval is timed")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    model = load_classifier(Store.open(args.store))
+    points, viewpoint = check_cloud(*scene(args.seed))
+    n_objects = len(segment_scene(points, viewpoint, args.seed).object_points)
+    n = min(args.candidates, n_objects)
+    t_served, answer = timed(lambda: classify_cloud(model, points, viewpoint, top_k=10, max_candidates=n,
+                                                    seed=args.seed), repeat=2)
+    stages, cand = stage_times(model, points, viewpoint, n, args.seed)
+
+    scored = score_scene(model, points, viewpoint, max_candidates=n, seed=args.seed)
+    g, r, s = n, model.n_rolls, len(model.standoffs)
+    served = scored.probability.reshape(g, r, s)
+    k = min(args.naive, n)
+    t_naive_k, naive = timed(lambda: naive_scores(model, points, viewpoint, cand.origins[:k], cand.frames[:k]))
+    t_naive = t_naive_k * n / k
+    gap = np.abs(naive - served[:k])
+
+    order = scored.ranked()[: args.retrievals]
+    lat = {}
+    for pts in (0, 1000):
+        times = [timed(lambda: retrieve_grasp(model, scored, int(i), sample_points=pts))[0] for i in order]
+        lat[pts] = 1e3 * np.asarray(times)
+    sizes = [retrieve_grasp(model, scored, int(i), max_exemplars=0)["n_exemplars"] for i in order]
+
+    result = {
+        "machine": f"{platform.machine()}, {platform.python_version()}",
+        "store": str(args.store), "store_profile": model.store.manifest["profile"],
+        "store_training_rows": model.leaves[0].rows.shape[1],
+        "points": int(len(points)), "object_points": int(n_objects),
+        "candidates": n, "grasps": n * r * s,
+        "served_s": t_served, "served_ms_per_grasp": 1e3 * t_served / (n * r * s),
+        "stages_s": stages,
+        "naive_candidates_measured": k, "naive_measured_s": t_naive_k, "naive_scaled_s": t_naive,
+        "speedup": t_naive / t_served,
+        "naive_vs_served_abs_probability_gap": {"mean": float(gap.mean()), "max": float(gap.max())},
+        "retrieval_ms": {str(p): {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))} for p, v in lat.items()},
+        "retrieved_set_size": {"median": float(np.median(sizes)), "max": int(np.max(sizes))},
+        "top_score": answer["grasps"][0]["score"],
+    }
+    lines = [
+        "# Scene classification and retrieval speed",
+        "",
+        f"`python bench/classify.py` on {result['machine']}, a `{result['store_profile']}` store "
+        f"({result['store_training_rows']} training exemplars a forest). Scene: one noisy rendered view of a procedural "
+        f"mug on a table, {result['points']} points ({n_objects} on the object). Served times are the best of 2 runs; "
+        f"the best grasp's score is {result['top_score']:.2f}.",
+        "",
+        f"| path | {n} candidates × {r} rolls × {s} stand-offs = {n * r * s} grasps | per grasp | vs naive |",
+        "|---|---|---|---|",
+        f"| naive per-template (measured on {k} candidates, scaled ×{n / k:.0f}) | {t_naive:.1f} s | "
+        f"{1e3 * t_naive / (n * r * s):.2f} ms | 1× |",
+        f"| served (`classify_cloud`) | {t_served:.2f} s | {result['served_ms_per_grasp']:.3f} ms | "
+        f"{result['speedup']:.0f}× |",
+        "",
+        "| served stage | seconds |",
+        "|---|---|",
+        *[f"| {name} | {sec:.3f} |" for name, sec in stages.items()],
+        "",
+        f"The naive path re-extracts every rolled template; the served path samples the base template at rotated "
+        f"probes (nearest cell), so their probabilities differ by {gap.mean():.3f} on average (max {gap.max():.3f}) "
+        f"over the {k * r * s} grasps both scored.",
+        "",
+        f"| retrieval per grasp (top {len(order)} grasps, S median {result['retrieved_set_size']['median']:.0f}, "
+        f"max {result['retrieved_set_size']['max']} exemplars) | median | p95 |",
+        "|---|---|---|",
+        *[f"| {'no shape points' if p == 0 else f'{p} shape points'} | {np.median(v):.1f} ms | "
+          f"{np.percentile(v, 95):.1f} ms |" for p, v in lat.items()],
+    ]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "bench_classify.md").write_text("\n".join(lines) + "\n")
+    (OUT / "bench_classify.json").write_text(json.dumps(result, indent=1) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

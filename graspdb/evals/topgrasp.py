@@ -1,0 +1,262 @@
+"""``graspdb eval topgrasp``: success of the top classified grasp on unseen objects (seed-000 eq. 3).
+
+The end-to-end check of the classifier as the service runs it. Forests (one per stand-off,
+:data:`workers.forest.FOREST_PARAMS`) are trained on the *train* split of every set. Each test
+object is dropped on the table in its most probable resting poses and rendered from new
+viewpoints with the store's sensor model (:func:`models_store.sensor.render_view`); the cloud
+goes through the classify pipeline (:func:`workers.classify.score_scene`: table RANSAC,
+DBSCAN, candidate sampling, templates, forest probability). Every candidate grasp is then
+judged on the full mesh in its resting pose by the store's labeller
+(:class:`models_store.labeller.GraspLabeller`, same parameters and robustness test as the
+labels the forests learnt from).
+
+Reported per scene, averaged per set and overall:
+
+* *top-1*: the label of the grasp the classifier ranks first (eq. 3, what the service returns);
+* *random*: the success of a uniformly random candidate — a random observed surface point with
+  a random roll and stand-off — as its exact expectation, the mean label over all candidates;
+* precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling);
+* ROC AUC of the forest probability against the labeller over the scene's candidates (pooled).
+
+Scenes whose segmentation finds no object are counted and skipped. Writes
+``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspdb.evals import _common as common
+from models_store.catalog import SETS
+from models_store.errors import InputError
+from models_store.labeller import GraspLabeller, LabelParams
+from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
+from workers.classify import TemplateClassifier, score_scene
+from workers.forest import fit_forest
+from workers.gripper import Gripper
+from workers.leaf_index import build_leaf_index
+from workers.templates import TemplateSpec
+
+TOP_K = (1, 5, 10)
+MAX_CANDIDATES = 100
+DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("topgrasp", help="top classified grasp vs random grasps on test objects",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_arguments(parser)
+    parser.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"resting poses per object ({DEFAULT_POSES})")
+    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help=f"viewpoints per pose ({DEFAULT_VIEWS})")
+    parser.add_argument("--candidates", type=int, default=MAX_CANDIDATES,
+                        help=f"template origins sampled per scene ({MAX_CANDIDATES})")
+    parser.set_defaults(func=run)
+
+
+def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
+    """The served classifier's structure with forests fitted on the train split of every set only."""
+    store, table = data.store, data.table
+    train = np.flatnonzero(table.object_split[table.object] == "train")
+    forests = [fit_forest(data.X[train], data.labels(train, s), random_state=seed) for s in range(len(table.standoffs))]
+    m = store.manifest
+    return TemplateClassifier(
+        store=store,
+        forests=forests,
+        leaves=[build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
+        exemplars=table,
+        standoffs=np.asarray(m["standoffs"], dtype=np.float64),
+        n_rolls=int(m["n_rolls"]),
+        pairs=np.asarray(m["probe_pairs"], dtype=np.float64),
+        spec=TemplateSpec(**m["template"]),
+        gripper=Gripper.from_dict(m["gripper"]),
+    )
+
+
+@dataclass(frozen=True)
+class SceneResult:
+    """One rendered scene of a test object, its ranked candidates judged on the full mesh.
+
+    Attributes
+    ----------
+    object_id, object_set : str
+    probability : (m,) float
+        Forest probability of each candidate, ranked order (best first).
+    label : (m,) uint8
+        Labeller verdict of each candidate, same order.
+    robust : (m,) float
+        Labeller success probability, same order.
+    """
+
+    object_id: str
+    object_set: str
+    probability: np.ndarray
+    label: np.ndarray
+    robust: np.ndarray
+
+    def precision(self, k: int) -> float:
+        """Success fraction of the ``k`` best-ranked candidates."""
+        return float(self.label[:k].mean())
+
+    @property
+    def random(self) -> float:
+        """Expected success of a uniformly random candidate."""
+        return float(self.label.mean())
+
+
+def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
+                  candidates: int) -> tuple[list[SceneResult], int]:
+    """Render, classify and judge every scene of one object.
+
+    Returns
+    -------
+    scenes : list of SceneResult
+    skipped : int
+        Scenes the pipeline refused (InputError: e.g. nothing segmented above the table).
+    """
+    store, table = model.store, model.exemplars
+    object_id = str(table.object_ids[object_index])
+    mesh = store.load_mesh(object_id)
+    rng = np.random.default_rng([seed, 7, object_index])
+    noise = NoiseModel(**store.manifest["sensor"])
+    params = LabelParams(**store.manifest["labeller"])
+    out, skipped = [], 0
+    for T_table_object, _ in stable_poses(mesh, poses, rng):
+        placed = mesh.copy()
+        placed.apply_transform(T_table_object)
+        labeller = GraspLabeller(placed, model.gripper, params, nthreads=1)
+        target = placed.bounds.mean(axis=0)
+        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + model.spec.diameter / 2 + 0.02))
+        for viewpoint in sample_viewpoints(views, rng, target=target):
+            view = render_view(placed, viewpoint, target, rng, noise=noise, crop_radius=crop)
+            try:
+                scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
+                                     seed=int(rng.integers(2**31)))
+            except InputError:
+                skipped += 1
+                continue
+            order = scored.ranked()
+            robust, label, _ = labeller.label(scored.poses[order], rng)
+            out.append(SceneResult(object_id, str(table.object_set[object_index]),
+                                   scored.probability[order], label, robust))
+    return out, skipped
+
+
+def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
+             candidates: int = MAX_CANDIDATES, progress: bool = True) -> dict:
+    """Every test object's scenes: ``{"scenes": [SceneResult], "skipped": int, "objects": int}``."""
+    model = train_classifier(data, seed)
+    test = np.flatnonzero(data.table.object_split == "test")
+    scenes, skipped = [], 0
+    for i in tqdm(test, desc="eval topgrasp: test objects", unit="obj", disable=not progress):
+        s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates)
+        scenes += s
+        skipped += k
+    return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
+
+
+def summarise(scenes: list[SceneResult]) -> dict:
+    """Mean over scenes of top-k precision, random-candidate and any-candidate success, and pooled AUC."""
+    if not scenes:
+        return {"scenes": 0}
+    probability = np.concatenate([s.probability for s in scenes])
+    label = np.concatenate([s.label for s in scenes])
+    return {
+        "scenes": len(scenes),
+        "objects": len({s.object_id for s in scenes}),
+        **{f"top{k}": float(np.mean([s.precision(k) for s in scenes])) for k in TOP_K},
+        "top1_robust": float(np.mean([s.robust[0] for s in scenes])),
+        "random": float(np.mean([s.random for s in scenes])),
+        "random_robust": float(np.mean([s.robust.mean() for s in scenes])),
+        "any": float(np.mean([s.label.any() for s in scenes])),
+        "candidates": int(np.mean([len(s.label) for s in scenes])),
+        "auc": common.binary_scores(label, probability)["auc"],
+        "top1_se": float(np.std([s.precision(1) for s in scenes]) / np.sqrt(len(scenes))),
+    }
+
+
+def by_set(scenes: list[SceneResult]) -> dict[str, dict]:
+    """:func:`summarise` per object set present, and ``"every test object"``."""
+    out = {name: summarise([s for s in scenes if s.object_set == name]) for name in SETS}
+    out = {k: v for k, v in out.items() if v["scenes"]}
+    out["every test object"] = summarise(scenes)
+    return out
+
+
+def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
+    """The markdown report."""
+    summary = by_set(result["scenes"])
+    rows = [[name, s["objects"], s["scenes"], s["candidates"], common.fmt(s["top1"]), common.fmt(s["top1_se"]),
+             common.fmt(s["top5"]), common.fmt(s["top10"]), common.fmt(s["random"]), common.fmt(s["any"]),
+             common.fmt(s["top1_robust"]), common.fmt(s["random_robust"]), common.fmt(s["auc"])]
+            for name, s in summary.items() if s["scenes"]]
+    every = summary["every test object"]
+    ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
+    return "\n".join([
+        "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",
+        "",
+        common.store_line(data.store),
+        "",
+        f"Forests trained on the train split of every set (seed {seed}); {result['objects']} test objects × "
+        f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
+        f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`; "
+        "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters). "
+        f"{result['skipped']} scenes skipped (nothing segmented). Command: `graspdb eval topgrasp`.",
+        "",
+        common.markdown_table(
+            ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
+             "top-10 precision", "random candidate", "any candidate", "top-1 robust p", "random robust p",
+             "forest AUC"], rows),
+        "",
+        f"Over every test object the classifier's first grasp succeeds in {common.fmt(every['top1'])} of the "
+        f"scenes against {common.fmt(every['random'])} for a random surface grasp ({ratio:.1f}×); "
+        f"{common.fmt(every['any'])} of the scenes have at least one successful candidate. "
+        "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
+        "",
+        "Figure: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate).",
+        "",
+    ])
+
+
+def plot(result: dict):
+    """Precision of the top k (k = 1…20) per set against the random-candidate success."""
+    plt = common.pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ks = np.arange(1, 21)
+    for i, (name, scenes) in enumerate(
+            [(n, [s for s in result["scenes"] if s.object_set == n]) for n in SETS] + [("every", result["scenes"])]):
+        if not scenes:
+            continue
+        colour = "k" if name == "every" else f"C{i}"
+        ax.plot(ks, [np.mean([s.precision(k) for s in scenes]) for k in ks], color=colour, marker=".",
+                label=f"{name}: top-k")
+        ax.axhline(np.mean([s.random for s in scenes]), color=colour, ls=":", lw=1)
+    ax.set_xlabel("k best-ranked candidates")
+    ax.set_ylabel("success fraction (labeller, full mesh)")
+    ax.set_title("Top-k precision (solid) vs random candidate (dotted), test objects")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def run(args: argparse.Namespace) -> int:
+    poses, views = (1, 1) if args.quick else (args.poses, args.views)
+    candidates = min(args.candidates, 30) if args.quick else args.candidates
+    data = common.load_data(common.open_store(args.store))
+    result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
+    paths = common.write_outputs(args.out, "topgrasp", render(result, data, args.seed, poses, views, candidates),
+                                 {"topgrasp": plot(result)})
+    doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
+           "skipped": result["skipped"], "summary": by_set(result["scenes"]),
+           "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),
+                       "random": s.random, "candidates": int(len(s.label))} for s in result["scenes"]]}
+    json_path = Path(args.out) / "topgrasp.json"
+    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
+    for path in [*paths, json_path]:
+        print(path)
+    return 0

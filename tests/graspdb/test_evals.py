@@ -1,0 +1,211 @@
+"""The seed-000 evaluations' core functions: metrics, grid, classify, shape retrieval, top grasp."""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from graspdb.evals import _common as common
+from graspdb.evals import classify, grid, shape, topgrasp
+from models_store.store import Store
+from workers.forest import fit_forest, positive_probability
+from workers.geometry import frames_from_normals, grasp_poses
+from workers.leaf_index import build_leaf_index
+
+
+@pytest.fixture(scope="module")
+def data(tiny_store) -> common.Data:
+    return common.load_data(Store.open(tiny_store))
+
+
+def separable(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Labels by feature 0's sign, with a margin; 7 noise features."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, 8))
+    X[:, 0] += np.sign(X[:, 0]) * 0.5
+    return X, (X[:, 0] > 0).astype(np.uint8)
+
+
+# -- metrics ----------------------------------------------------------------------------
+
+def test_mcc_of_a_known_confusion_matrix():
+    y = np.array([1, 1, 1, 0, 0, 0, 0, 0])
+    predicted = np.array([1, 1, 0, 1, 0, 0, 0, 0])  # tp 2, fn 1, fp 1, tn 4
+    assert common.mcc(y, predicted) == pytest.approx((2 * 4 - 1 * 1) / np.sqrt(3 * 3 * 5 * 5))
+
+
+def test_mcc_is_zero_for_no_predicted_positive_and_undefined_without_positives():
+    assert common.mcc(np.array([1, 0, 0]), np.zeros(3)) == 0.0
+    assert np.isnan(common.mcc(np.zeros(4), np.array([1, 0, 0, 0])))
+    scores = common.binary_scores(np.zeros(4), np.array([0.9, 0.1, 0.2, 0.3]))
+    assert scores["acc"] == 0.75 and np.isnan(scores["auc"]) and scores["positive_fraction"] == 0.0
+
+
+# -- grid -------------------------------------------------------------------------------
+
+def test_first_trees_of_a_forest_equal_a_forest_fitted_with_that_many_trees():
+    X, y = separable(300, 0)
+    big = fit_forest(X, y, random_state=4, n_estimators=6, min_samples_leaf=3)
+    small = fit_forest(X, y, random_state=4, n_estimators=3, min_samples_leaf=3)
+    Xq = np.random.default_rng(1).normal(size=(100, 8))
+    np.testing.assert_array_equal(positive_probability(grid.first_trees(big, 3), Xq),
+                                  positive_probability(small, Xq))
+
+
+def test_grid_search_finds_a_perfect_setting_on_separable_features():
+    X, y = separable(400, 0)
+    Xv, yv = separable(200, 1)
+    entries = grid.search_cell(X, y, Xv, yv, grid.QUICK_GRID, seed=0)
+    assert len(entries) == 8
+    assert min(entries, key=grid.rank_key)["mcc"] == 1.0
+
+
+def test_grid_median_ignores_cells_without_a_defined_mcc():
+    def entry(k, leaf, features, mcc):
+        return {"n_estimators": k, "min_samples_leaf": leaf, "max_features": features, "mcc": mcc, "auc": 0.5}
+
+    g = {"n_estimators": (2, 4), "min_samples_leaf": (2, 5), "max_features": (10, 60)}
+    cells = {("a", 0): [entry(2, 2, 10, 0.1), entry(4, 5, 60, 0.8)],
+             ("b", 0): [entry(2, 2, 10, 0.2), entry(4, 5, 60, 0.6)],
+             ("c", 0): [entry(2, 2, 10, float("nan")), entry(4, 5, 60, float("nan"))]}
+    summary = grid.summarise(cells, g)
+    assert summary["median_of_best"] == {"n_estimators": 4, "min_samples_leaf": 5, "max_features": 60}
+    assert summary["mean_mcc"][0]["mean_mcc"] == pytest.approx(0.7)
+
+
+def test_grid_on_the_tiny_store_scores_every_cell(data):
+    result = grid.evaluate(data, seed=0, grid=grid.QUICK_GRID, sets=("bottles", "all"), progress=False)
+    assert set(result["cells"]) == {("bottles", 0), ("bottles", 1), ("all", 0), ("all", 1)}
+    n_val = len(data.rows("bottles", "validation"))
+    assert all(e["n"] == n_val for e in result["cells"][("bottles", 0)])
+    assert result["best"]["all/0"]["auc"] > 0.6  # the forest ranks unseen objects' grasps above chance
+
+
+# -- classify ---------------------------------------------------------------------------
+
+def test_classify_cell_separable_features_give_mcc_one_for_forest_and_booster():
+    X, y = separable(500, 0)
+    Xt, yt = separable(300, 1)
+    cell = classify.evaluate_cell(X, y, Xt, yt, [0, 1, 2], classify.QUICK_BOOSTER_PARAMS)
+    assert [s["mcc"] for s in cell["forest"]] == [1.0, 1.0, 1.0]
+    assert cell["booster"]["mcc"] > 0.95 and cell["booster"]["auc"] > 0.99  # 20 quick boosting rounds
+    fpr, tpr = cell["roc"]["forest"]
+    assert tpr[fpr == 0].max() == 1.0
+    assert cell["test_positives"] == int(yt.sum())
+
+
+def test_classify_on_the_tiny_store_reports_the_test_split_statistics(data):
+    cells = classify.evaluate(data, seeds=[0, 1], booster_params=classify.QUICK_BOOSTER_PARAMS,
+                              sets=("bottles",), progress=False)
+    test = data.rows("bottles", "test")
+    for s in (0, 1):
+        c = cells[("bottles", s)]
+        assert c["test_positives"] == int(data.labels(test, s).sum())
+        assert c["booster"]["n"] == len(test)
+        assert 0.5 < classify.seed_mean(c["forest"], "acc")[0] <= 1.0
+    text = classify.render(cells, data, [0, 1], classify.QUICK_BOOSTER_PARAMS)
+    assert "| Paper forest MCC | 0.895 | 0.748 |" in text
+
+
+# -- shape ------------------------------------------------------------------------------
+
+def test_error_bins_match_numpy_per_bin():
+    rng = np.random.default_rng(0)
+    radius, error = rng.uniform(0, 0.05, 500), rng.uniform(0, 0.02, 500)
+    bins = shape.ErrorBins()
+    bins.add(radius[:200], error[:200])
+    bins.add(radius[200:], error[200:])
+    inside = (radius >= 0.02) & (radius < 0.03)
+    assert bins.at(0.025) == pytest.approx((error[inside].mean(), error[inside].std()))
+    assert bins.overall() == pytest.approx((error.mean(), error.std()))
+
+
+def test_surface_error_of_the_true_model_at_its_own_grasp_is_the_sampling_floor():
+    mesh = trimesh.creation.box((0.1, 0.06, 0.2))
+    truth = cKDTree(trimesh.sample.sample_surface(mesh, 4000, seed=1)[0])
+    model = trimesh.sample.sample_surface(mesh, 300, seed=2)[0][None]
+    pose = grasp_poses(np.array([[0.05, 0.0, 0.0]]), frames_from_normals(np.array([[1.0, 0, 0]])),
+                       np.array([0.01]), 1)[0, 0, 0]
+    radius, error = shape.surface_errors(pose, np.array([0.05, 0, 0]), truth, pose[None], model)
+    # truth samples ~4.4 mm apart: Poisson nearest-neighbour mean 0.5 / sqrt(density) ≈ 2.2 mm
+    assert error.max() < 0.008 and error.mean() < 0.003
+    shifted = pose.copy()
+    shifted[:3, 3] += [0.0, 0.0, 0.05]  # the model placed 5 cm higher than the truth
+    _, error = shape.surface_errors(pose, np.array([0.05, 0, 0]), truth, shifted[None], model)
+    assert error.mean() > 0.01
+    assert radius.max() < np.linalg.norm([0.1, 0.06, 0.2]) + 1e-9
+
+
+def constructed_case(n: int, seed: int) -> tuple[shape.Geometry, np.ndarray, np.ndarray]:
+    """A 3 cm sphere (grasps positive) and a 30 cm bar (grasps negative); feature 0 tells them apart."""
+    rng = np.random.default_rng(seed)
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+    bar = trimesh.creation.box((0.30, 0.04, 0.04))
+    kind = np.repeat([0, 1], n)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    origins = np.concatenate([0.03 * d, np.c_[rng.uniform(-0.12, 0.12, n), np.zeros(n), np.full(n, 0.02)]])
+    normals = np.concatenate([d, np.tile([0.0, 0.0, 1.0], (n, 1))])
+    grasps = grasp_poses(origins, frames_from_normals(normals), np.array([0.01]), 1)[:, 0, 0]
+    X = np.c_[kind + rng.normal(0, 0.05, 2 * n), rng.normal(size=(2 * n, 5))]
+    geometry = shape.Geometry(
+        grasps=grasps, centres=origins, labels=(kind == 0).astype(np.uint8), objects=kind,
+        model_points=shape.sample_surfaces([sphere, bar], 100, seed),
+        truth=[cKDTree(p) for p in shape.sample_surfaces([sphere, bar], 3000, seed + 1)])
+    return geometry, X, kind
+
+
+def test_random_leafs_retrieve_worse_shapes_than_the_query_s_own_leaves():
+    geometry, X, kind = constructed_case(60, 0)
+    train = np.r_[0:40, 60:100]
+    forest = fit_forest(X[train], geometry.labels[train], random_state=0)
+    index = build_leaf_index(forest, X[train], exemplar=train)
+    rng = np.random.default_rng(0)
+    queries = np.arange(40, 60)  # held-out sphere exemplars, classified positive
+    assert (positive_probability(forest, X[queries]) > 0.5).all()
+    others = np.r_[100:120][rng.permutation(20)]  # held-out bar exemplars: another test point's leaves
+    own = shape.method_errors(geometry, index, queries, forest.apply(X[queries]), rng)
+    random = shape.method_errors(geometry, index, queries, forest.apply(X[others]), rng)
+    assert own[False].overall()[0] < 0.003  # spheres on a sphere: the sampling floor
+    assert random[False].overall()[0] > 5 * own[False].overall()[0]
+    assert random[True].queries == 0  # bar leaves hold no positive exemplar (Fig. 9 filter)
+    assert shape.curve_means({"forest": own[False], "random leafs": random[False]})["forest"] < 0.003
+
+
+def test_shape_on_the_tiny_store_measures_all_three_methods(data):
+    meshes = [data.store.load_mesh(str(o)) for o in data.table.object_ids]
+    geometry = shape.geometry_at(data, 0, meshes, shape.sample_surfaces(meshes, 30, 0), 0)
+    result = shape.evaluate_set(data, geometry, "bottles", 0, seed=0, n_queries=4)
+    assert result["candidates"]["forest"] > 0
+    for m in shape.METHODS:
+        bins = result[m][False]
+        assert 0 < bins.queries <= 4
+        assert 0.0 < bins.at(0.02)[0] < 0.03  # near the template centre the models nearly agree
+
+
+# -- top grasp --------------------------------------------------------------------------
+
+def test_top_grasp_pipeline_ranks_labeller_successes_first_on_a_test_object(data):
+    model = topgrasp.train_classifier(data, seed=0)
+    test = np.flatnonzero(data.table.object_split == "test")
+    bottle = next(i for i in test if data.table.object_set[i] == "bottles")
+    scenes, skipped = topgrasp.object_scenes(model, int(bottle), seed=0, poses=1, views=1, candidates=30)
+    assert skipped == 0 and len(scenes) == 1
+    scene = scenes[0]
+    assert len(scene.label) == 30 * 8 * 2
+    assert np.all(np.diff(scene.probability) <= 0)  # ranked, best first
+    summary = topgrasp.summarise(scenes)
+    assert summary["auc"] > 0.8
+    assert summary["top5"] > summary["random"]
+
+
+def test_eval_commands_are_registered():
+    from graspdb.cli import build_parser
+
+    parser = build_parser()
+    for name in ("grid", "classify", "shape", "topgrasp"):
+        args = parser.parse_args(["eval", name, "--quick"])
+        assert isinstance(args, argparse.Namespace) and args.quick and callable(args.func)

@@ -13,7 +13,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from api import auth, clouds, errors, health, jobs, store
+from api import auth, clouds, errors, health, jobs, limits, store
 from api.context import Context, StoreHolder
 from api.kinds import Kind
 from graspdb.settings import Settings, get_settings
@@ -53,7 +53,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="graspdb",
         version="1",
         summary="Grasp planning against a precomputed grasp database",
-        max_body_size=settings.max_body_bytes,
         lifespan=lifespan,
     )
     app.state.ctx = ctx
@@ -62,6 +61,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for router in (health.router, store.router, clouds.router, *kind_routers,
                    jobs.build_router(kinds, settings.max_batch_items)):
         app.include_router(router)
+    # The last added is the outermost: the key is checked before the body is looked at.
+    app.add_middleware(limits.BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     api_key = settings.api_key.get_secret_value() if settings.api_key else ""
     if api_key:
         app.add_middleware(auth.APIKeyMiddleware, api_key=api_key)

@@ -35,6 +35,15 @@ def field_loc(field: str, root: str = "body") -> list[str | int]:
     return [root, *(int(p) if p.isdigit() else p for p in re.findall(r"[^.\[\]]+", field))]
 
 
+def error_loc(error: dict) -> list:
+    """A pydantic error's location; a wrong or missing job item ``kind`` is located at the
+    discriminator itself (``["body", "items", 2, "kind"]``), not at the whole item."""
+    loc = list(error["loc"])
+    if error["type"] in ("union_tag_invalid", "union_tag_not_found"):
+        loc.append(str(error.get("ctx", {}).get("discriminator", "")).strip("'"))
+    return loc
+
+
 def validation_error(loc: list, message: str) -> JSONResponse:
     return JSONResponse({"detail": [{"loc": loc, "msg": message, "type": "value_error"}]}, status_code=422)
 
@@ -45,7 +54,7 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         # FastAPI's default echoes each offending input, which may be NaN (not JSON) or megabytes.
-        detail = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+        detail = [{"loc": error_loc(e), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
         return JSONResponse({"detail": detail}, status_code=422)
 
     @app.exception_handler(InputError)

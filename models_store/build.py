@@ -60,7 +60,7 @@ from workers.visibility import Visibility
 #: Revision of the code that computes a store's content (catalog, sensor, templates, labeller).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 2
+BUILD_REVISION = 3
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
 N_PROBE_PAIRS = 300
@@ -299,11 +299,12 @@ def model_stages() -> list[tuple[str, Stage]]:
 def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest: dict, progress: bool) -> dict:
     """Run one model stage, or reuse its output when its inputs are unchanged (resume).
 
-    The inputs are the build configuration, the catalog and the consolidated labels; the
+    The inputs are the build configuration and revision and every object's files (through
+    its ``done.json``, which holds their checksums: templates, views and labels alike); the
     stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
     """
-    key = json.dumps([name, config.to_dict(), [o["id"] for o in manifest["objects"]],
-                      sha256_file(root / "exemplars" / "label.npy")], sort_keys=True, default=str)
+    objects = [(o["id"], sha256_file(_object_dir(root, o["id"]) / "done.json")) for o in manifest["objects"]]
+    key = json.dumps([name, BUILD_REVISION, config.to_dict(), objects], sort_keys=True, default=str)
     input_hash = hashlib.sha256(key.encode()).hexdigest()
     record_path = root / name / "stage.json"
     if record_path.is_file():

@@ -114,3 +114,9 @@ def test_cancel_after_done_keeps_done(client, redis_server):
     job_id = client.post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
     JobStore(redis.Redis.from_url(redis_server.url), 60).put_result(job_id, 0, json.dumps({"error": {"type": "x"}}))
     assert client.delete(f"/v1/jobs/{job_id}").json()["state"] == "done"
+
+
+def test_missing_kind_is_422_on_kind(client):
+    response = client.post("/v1/jobs", json={"items": [ITEM, {"request": GOOD}]})
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "items", 1, "kind"]

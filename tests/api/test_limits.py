@@ -1,6 +1,8 @@
 """Request limits from the one settings object: body size (413), points per cloud, batch size."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from graspdb.wire import encode_b64_points
@@ -51,3 +53,26 @@ def test_batch_limit_is_in_the_openapi_document(make_client):
     doc = make_client(max_batch_items=7).get("/openapi.json").json()
     items = doc["components"]["schemas"]["JobRequest"]["properties"]["items"]
     assert items["maxItems"] == 7 and items["minItems"] == 1
+
+
+def test_413_is_json_and_a_chunked_body_is_cut_off_while_read(make_client):
+    client = make_client(max_body_bytes=1000)
+    declared = client.post("/v1/jobs", json={"items": [ITEM] * 40})
+    assert declared.status_code == 413
+    assert declared.json() == {"detail": "request body over the limit of 1000 bytes"}
+
+    def chunks():  # no Content-Length: counted as it arrives
+        yield b'{"items": ['
+        for _ in range(40):
+            yield json.dumps(ITEM).encode() + b","
+        yield b"]}"
+
+    chunked = client.post("/v1/jobs", content=chunks(), headers={"content-type": "application/json"})
+    assert chunked.status_code == 413
+    assert chunked.json() == {"detail": "request body over the limit of 1000 bytes"}
+
+
+def test_without_the_key_an_oversize_body_is_401_not_413(make_client):
+    client = make_client(api_key="k", max_body_bytes=100)
+    assert client.post("/v1/jobs", json={"items": [ITEM] * 10}).status_code == 401
+    assert client.post("/v1/jobs", json={"items": [ITEM] * 10}, headers={"X-API-Key": "k"}).status_code == 413

@@ -21,7 +21,10 @@ Vec3 = Annotated[list[Component], Field(min_length=3, max_length=3, description=
 Quaternion = Annotated[
     list[Component], Field(min_length=4, max_length=4, description="[x, y, z, w] (ROS order)")
 ]
-Matrix3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+# Answers are finite but not bounded like inputs: a covariance (m²) or a shape sampled around
+# a query near the bound may exceed ±MAX_MAGNITUDE, and an answer must never fail its own schema.
+OutVec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3, description="[x, y, z]")]
+Matrix3 = Annotated[list[OutVec3], Field(min_length=3, max_length=3)]
 # Paging of every list endpoint (the bound keeps an offset inside Redis's 64-bit indices).
 MAX_OFFSET = 10**9
 PAGE_OFFSET = Query(0, ge=0, le=MAX_OFFSET, description="items to skip")

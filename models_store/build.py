@@ -57,7 +57,8 @@ from workers.templates import TemplateSpec, extract_templates
 from workers.visibility import Visibility
 
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
-#: Revision of the code that computes a store's content (catalog, sensor, templates, labeller).
+#: Revision of the code that computes a store's content (catalog, sensor, templates, labeller,
+#: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
 BUILD_REVISION = 3

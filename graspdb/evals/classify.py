@@ -174,8 +174,8 @@ def render(cells: dict, data: common.Data, seeds: list[int], booster_params: dic
         few = " — too few positives for a stable MCC" if c["test_positives"] < FEW_POSITIVES else ""
         none = seed_mean(c["forest"], "predicted_positive_fraction")[0] == 0
         if none:
-            notes.append(f"- {where}: the forest predicts no positive at p > 0.5 (MCC 0){few}; ROC AUC "
-                         f"{common.fmt(seed_mean(c['forest'], 'auc')[0])} shows the ranking it learnt.")
+            notes.append(f"- {where}: the forest predicts no positive at p > 0.5 (MCC 0){few}; its ROC AUC "
+                         f"is {common.fmt(seed_mean(c['forest'], 'auc')[0])}.")
             continue
         dm, da = mcc - PAPER["mcc"][n][s], acc - PAPER["acc"][n][s]
         better = " The booster's MCC is higher." if c["booster"]["mcc"] > mcc else ""

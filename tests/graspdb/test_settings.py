@@ -25,7 +25,7 @@ def test_bad_values_are_refused(monkeypatch):
 
 
 def test_store_path_defaults_to_the_profile_directory():
-    assert Settings(profile="tiny").store_path() == REPO_ROOT / "models_store" / "data" / "tiny"
+    assert Settings(profile="tiny", store=None).store_path() == REPO_ROOT / "models_store" / "data" / "tiny"
     assert str(Settings(store="/data/store").store_path()) == "/data/store"
 
 

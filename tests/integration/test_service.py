@@ -113,3 +113,23 @@ def test_redis_restart_gives_503_then_recovers_without_losing_accepted_jobs(http
     while not heartbeats(redis_server.url):
         assert time.monotonic() < deadline, "worker did not reconnect"
         time.sleep(0.2)
+
+
+def test_a_job_whose_messages_were_lost_is_re_enqueued_by_the_sweep(http, redis_server, worker, env):
+    """The API died after writing the job, before publishing it: the workers' sweep finds it."""
+    import uuid
+    from types import SimpleNamespace
+
+    import redis
+
+    from api.affordance import KIND
+    from graspdb.settings import Settings
+    from workers.jobstore import JobStore
+
+    jobs = JobStore(redis.Redis.from_url(redis_server.url), 3600)
+    ctx = SimpleNamespace(settings=Settings(), redis=jobs.redis)
+    payload = KIND.to_payload(KIND.request_model.model_validate(request(3)), ctx)
+    job_id = uuid.uuid4().hex
+    jobs.create(job_id, ["affordance"], [payload])  # recorded, never enqueued
+    job = wait_job(http, job_id, timeout=60)  # requeue_after is 6 s in these tests
+    assert job["state"] == "done" and len(job["results"][0]["probabilities"]) == 3

@@ -285,6 +285,7 @@ def redis_crash(url: str, server: EmbeddedRedis, body: dict, down_seconds: float
     server.stop(sig=sig)
     t_down = time.monotonic() - t0
     time.sleep(down_seconds)
+    t_start = time.monotonic() - t0  # from here Redis may answer again
     server.start()
     t_up = time.monotonic() - t0
     deadline = time.monotonic() + 60
@@ -297,7 +298,7 @@ def redis_crash(url: str, server: EmbeddedRedis, body: dict, down_seconds: float
         t.join()
     with httpx.Client(base_url=url, timeout=30) as http:
         finished = [wait_job(http, j, timeout=300) for j in accepted]
-    while_down = [c for sent, answered, c in ready_codes if t_down < sent and answered < t_up]
+    while_down = [c for sent, answered, c in ready_codes if t_down < sent and answered < t_start]
     return {
         "accepted_before_crash": accepted_before,
         "accepted_total": len(accepted),
@@ -305,7 +306,7 @@ def redis_crash(url: str, server: EmbeddedRedis, body: dict, down_seconds: float
         "lost": sum(1 for j in finished if j["state"] != "done"),
         "submit_statuses": dict(sorted(statuses.items())),
         "readyz_while_down": {str(c): while_down.count(c) for c in sorted(set(while_down))},
-        "redis_down_seconds": t_up - t_down,
+        "redis_down_seconds": t_start - t_down,
         "seconds_from_redis_start_to_ready": None if first_ready is None else first_ready - t_up,
     }
 

@@ -56,12 +56,12 @@ from workers.probes import sample_probe_pairs
 from workers.templates import TemplateSpec, extract_templates
 from workers.visibility import Visibility
 
-#: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 #: Revision of the code that computes a store's content (catalog, sensor, templates, labeller,
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
 BUILD_REVISION = 3
+#: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
 N_PROBE_PAIRS = 300

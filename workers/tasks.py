@@ -34,6 +34,7 @@ from workers.resources import Resources, get_resources
 log = logging.getLogger("graspdb.worker")
 
 Handler = Callable[[Resources, dict], dict]
+TRANSIENT = (redis_lib.ConnectionError, redis_lib.TimeoutError)
 HANDLERS: dict[str, Handler] = {}
 
 
@@ -76,7 +77,7 @@ def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
     except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
         log.error("%s item: %s", kind_name, exc)
         return {"error": {"type": "store_error", "message": str(exc)}}
-    except (redis_lib.RedisError, OSError):
+    except TRANSIENT:  # Redis unreachable: the task retries (an OSError of the handler is a bug)
         raise
     except Exception as exc:  # a bug: record it so the job finishes, keep the traceback in the log
         log.exception("%s item failed", kind_name)
@@ -97,7 +98,7 @@ def job_store() -> JobStore:
 @app.task(
     name=TASK_NAME,
     bind=True,
-    autoretry_for=(redis_lib.ConnectionError, redis_lib.TimeoutError),
+    autoretry_for=TRANSIENT,
     retry_backoff=1,
     retry_backoff_max=30,
     retry_jitter=True,

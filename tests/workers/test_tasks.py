@@ -43,10 +43,14 @@ def calls(jobs, tiny_store, monkeypatch):
     def bug(resources, request):
         raise ZeroDivisionError("division by zero")
 
+    def missing_file(resources, request):
+        raise FileNotFoundError("forest.skops")
+
     def nan(resources, request):
         return {"p": float("nan")}
 
-    for name, fn in [("echo", echo), ("refuse", refuse), ("no_model", no_model), ("bug", bug), ("nan", nan)]:
+    for name, fn in [("echo", echo), ("refuse", refuse), ("no_model", no_model), ("bug", bug), ("nan", nan),
+                     ("missing_file", missing_file)]:
         monkeypatch.setitem(tasks.HANDLERS, name, fn)
     monkeypatch.setattr(tasks, "_jobs", jobs)
     monkeypatch.setattr(workers.resources, "_resources", Resources(Store.open(tiny_store)))
@@ -86,6 +90,8 @@ def test_expired_job_is_a_no_op(jobs, calls):
         ("refuse", {"type": "input_error", "field": "history[0].force", "message": "5 kN is not a wrist reading"}),
         ("no_model", {"type": "store_error", "message": "store has no forest"}),
         ("bug", {"type": "internal_error", "message": "ZeroDivisionError: division by zero"}),
+        # an OSError of the handler is recorded (not retried as if Redis were down, forever)
+        ("missing_file", {"type": "internal_error", "message": "FileNotFoundError: forest.skops"}),
     ],
 )
 def test_failures_are_recorded_as_error_results(jobs, calls, kind, error):

@@ -349,7 +349,7 @@ def write_report(result: dict) -> None:
     requests = "\n".join(f"- {kind}: {text}" for kind, text in result["requests"].items())
     missing = "" if "classify" in result["load"] else (
         "\n**The classify kind was not registered when this ran**: only affordance is measured.\n")
-    wc = result["worker_crash"]
+    wc, w = result["worker_crash"], result["redis_set_ms"]
     text = f"""# Service: fault and load test
 
 `python bench/service.py` ({result['date']}, {result['machine']}; load average {result['loadavg']} before
@@ -383,6 +383,13 @@ work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the re
 | kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms (goal < {GOAL_ADDED_P50_MS:.0f}) |
 |---|---|---|---|---|---|---|
 {chr(10).join(overhead_rows)}
+
+Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took
+{w['always']['p50_ms']:.2f} ms p50 ({w['always']['p95_ms']:.2f} ms p95) on this machine's disk in this run, against
+{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes about six on its path (the job
+record, the Celery publish, the delivery and its unacknowledged-message bookkeeping, the job's start
+stamp, the result). So with the default the gateway's share rises and falls with the disk's
+fsync latency (it varies between runs on this shared VM); `everysec` removes it.
 
 Where an HTTP request's time goes (medians, from the job record's timestamps): *gateway in* =
 sent → job record written (HTTP, validation, base64 decode, the fsync'd transaction); *queue* =
@@ -430,6 +437,20 @@ running (Redis postpones it and replies anyway); a crash of the *machine* (power
 up to the last second — the price of the lower latency above (`GRASPDB_REDIS_APPENDFSYNC`).
 """
     (RESULTS / "service.md").write_text(text)
+
+
+def write_latency(root: Path, fsync: str, n: int = 300) -> dict:
+    """One small SET's round trip to a Redis with this fsync policy: what each write on a
+    request's path costs here."""
+    with EmbeddedRedis(root, fsync=fsync) as server:
+        client = redis_lib.Redis.from_url(server.url)
+        times = []
+        for i in range(n):
+            t = time.perf_counter()
+            client.set("probe", i)
+            times.append((time.perf_counter() - t) * 1e3)
+        client.close()
+    return percentiles(times)
 
 
 class Stack:
@@ -495,6 +516,7 @@ def main() -> None:
     expected = [direct(item["kind"], item["request"]) for item in batch]
 
     tmp = Path(tempfile.mkdtemp(prefix="graspdb-bench-"))
+    result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
     affordance_body = bodies.get("affordance") or affordance_request(LOAD_ARG["affordance"])
     with Stack(tmp / "always", store, "always") as stack:
         result["redis"] = stack.version

@@ -15,7 +15,8 @@ Reported per scene, averaged per set and overall:
 * *top-1*: the label of the grasp the classifier ranks first (eq. 3, what the service returns);
 * *random*: the success of a uniformly random candidate — a random observed surface point with
   a random roll and stand-off — as its exact expectation, the mean label over all candidates;
-* precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling);
+* precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling), with
+  the top-1 success over the scenes where one does;
 * ROC AUC of the forest probability against the labeller over the scene's candidates (pooled).
 
 Scenes whose segmentation finds no object are counted and skipped. Writes
@@ -163,6 +164,7 @@ def summarise(scenes: list[SceneResult]) -> dict:
     """Mean over scenes of top-k precision, random-candidate and any-candidate success, and pooled AUC."""
     if not scenes:
         return {"scenes": 0}
+    feasible = [s.precision(1) for s in scenes if s.label.any()]
     probability = np.concatenate([s.probability for s in scenes])
     label = np.concatenate([s.label for s in scenes])
     return {
@@ -173,6 +175,7 @@ def summarise(scenes: list[SceneResult]) -> dict:
         "random": float(np.mean([s.random for s in scenes])),
         "random_robust": float(np.mean([s.robust.mean() for s in scenes])),
         "any": float(np.mean([s.label.any() for s in scenes])),
+        "top1_feasible": float(np.mean(feasible)) if feasible else float("nan"),
         "candidates": int(np.mean([len(s.label) for s in scenes])),
         "auc": common.binary_scores(label, probability)["auc"],
         "top1_se": float(np.std([s.precision(1) for s in scenes]) / np.sqrt(len(scenes))),
@@ -192,6 +195,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     summary = by_set(result["scenes"])
     rows = [[name, s["objects"], s["scenes"], s["candidates"], common.fmt(s["top1"]), common.fmt(s["top1_se"]),
              common.fmt(s["top5"]), common.fmt(s["top10"]), common.fmt(s["random"]), common.fmt(s["any"]),
+             common.fmt(s["top1_feasible"]),
              common.fmt(s["top1_robust"]), common.fmt(s["random_robust"]), common.fmt(s["auc"])]
             for name, s in summary.items() if s["scenes"]]
     every = summary["every test object"]
@@ -209,12 +213,13 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "",
         common.markdown_table(
             ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
-             "top-10 precision", "random candidate", "any candidate", "top-1 robust p", "random robust p",
+             "top-10 precision", "random candidate", "any candidate", "top-1 where any succeeds", "top-1 robust p", "random robust p",
              "forest AUC"], rows),
         "",
         f"Over every test object the classifier's first grasp succeeds in {common.fmt(every['top1'])} of the "
         f"scenes against {common.fmt(every['random'])} for a random surface grasp ({ratio:.1f}×); "
-        f"{common.fmt(every['any'])} of the scenes have at least one successful candidate. "
+        f"{common.fmt(every['any'])} of the scenes have at least one successful candidate, and in those the "
+        f"first grasp succeeds in {common.fmt(every['top1_feasible'])}. "
         "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
         "",
         "Figure: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate).",

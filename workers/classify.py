@@ -180,11 +180,16 @@ def pose_matrices(grasps: list[dict]) -> np.ndarray:
 
 def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray, visibility: Visibility,
                     spec: TemplateSpec, tree: cKDTree | None = None) -> np.ndarray:
-    """Base templates ``(g, 3, cells, cells)`` of many origins, extracted in batches of ``TEMPLATE_CHUNK``."""
+    """Base templates ``(g, 3, cells, cells)`` of many origins, extracted in batches of ``TEMPLATE_CHUNK``.
+
+    Rounded through float16, the precision the store keeps its training templates in, so a
+    scene's features are computed from exactly what the forests were trained on.
+    """
     tree = cKDTree(points) if tree is None else tree
     parts = [extract_templates(points, origins[i:i + TEMPLATE_CHUNK], frames[i:i + TEMPLATE_CHUNK], visibility, spec, tree)
              for i in range(0, len(origins), TEMPLATE_CHUNK)]
-    return np.concatenate(parts) if parts else np.empty((0, 3, spec.cells, spec.cells), dtype=np.float32)
+    out = np.concatenate(parts) if parts else np.empty((0, 3, spec.cells, spec.cells), dtype=np.float32)
+    return out.astype(np.float16).astype(np.float32)
 
 
 def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray, tree: cKDTree) -> np.ndarray:

@@ -90,18 +90,18 @@ def surface_channel(
     g, c, h = len(origins), spec.cells, spec.height
     out = np.full(g * c * c, -np.inf)
     tree = cKDTree(points) if tree is None else tree
-    radius = float(np.hypot(spec.diameter / 2.0, h))
-    neighbours = tree.query_ball_point(origins, radius, return_sorted=False)
-    counts = np.fromiter((len(nb) for nb in neighbours), dtype=np.int64, count=g)
-    if counts.sum():
-        owner = np.repeat(np.arange(g), counts)
-        idx = np.concatenate([np.asarray(nb, dtype=np.int64) for nb in neighbours if len(nb)])
-        local = np.einsum("kj,kji->ki", points[idx] - origins[owner], frames[owner])
-        u, v, t = local[:, 0], local[:, 1], -local[:, 2]
-        col = np.floor((u + spec.diameter / 2.0) / spec.cell_size).astype(np.int64)
-        row = np.floor((v + spec.diameter / 2.0) / spec.cell_size).astype(np.int64)
-        ok = (col >= 0) & (col < c) & (row >= 0) & (row < c) & (np.abs(t) <= h)
-        np.maximum.at(out, (owner[ok] * c + row[ok]) * c + col[ok], t[ok])
+    half = spec.diameter / 2.0
+    neighbours = tree.query_ball_point(origins, float(np.hypot(half, h)), return_sorted=False)
+    # One small (k, 3) @ (3, 3) product per template: gathering a frame per point instead
+    # would allocate 72 bytes for each of millions of neighbour points.
+    for i, nb in enumerate(neighbours):
+        if not nb:
+            continue
+        local = (points[nb] - origins[i]) @ frames[i]
+        cell = np.floor((local[:, :2] + half) / spec.cell_size).astype(np.int64)
+        t = -local[:, 2]
+        ok = (cell >= 0).all(axis=1) & (cell < c).all(axis=1) & (np.abs(t) <= h)
+        np.maximum.at(out, (i * c + cell[ok, 1]) * c + cell[ok, 0], t[ok])
     out = fill_gaps(out.reshape(g, c, c))
     out[:, ~spec.disk()] = -np.inf
     return np.where(np.isfinite(out), out, -h).astype(np.float32)

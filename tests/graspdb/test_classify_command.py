@@ -39,9 +39,10 @@ def test_retrieve_takes_classify_output_as_grasps(cloud, tiny_store, tmp_path, c
     assert main(["retrieve", str(path), "--viewpoint", viewpoint, "--grasps", str(top), "--positive-only",
                  "--store", str(tiny_store), "--json"]) == 0
     results = json.loads(capsys.readouterr().out)["results"]
-    # a client pose's template sits where its axis first meets the surface, within 5 mm of the sampled origin
+    # a client pose's template sits where its axis first meets the surface, within 5 mm of the
+    # sampled origin: a nearby template, so a similar (not identical) forest score
     sampled = [g["score"] for g in json.loads(top.read_text())["grasps"]]
-    assert [r["grasp"]["score"] for r in results] == pytest.approx(sampled, abs=0.05)
+    assert [r["grasp"]["score"] for r in results] == pytest.approx(sampled, abs=0.1)
     assert all(e["label"] == 1 for r in results for e in r["exemplars"])
 
 

@@ -32,7 +32,7 @@ from models_store.sensor import render_view, sample_viewpoints, stable_poses
 from workers.cloud import estimate_normals
 from workers.geometry import frames_from_normals, grasp_poses
 from workers.gripper import Gripper
-from workers.templates import TemplateSpec, extract_templates
+from workers.templates import TemplateSpec, extract_templates, occlusion_channel, surface_channel
 from workers.visibility import Visibility
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
@@ -104,6 +104,8 @@ def main() -> None:
     n_single = min(args.templates, 100)
     t_single = timed(lambda: [extract_templates(points, origins[i:i + 1], frames[i:i + 1], vis, spec, tree) for i in range(n_single)], 2)
     t_batch = timed(lambda: extract_templates(points, origins, frames, vis, spec, tree), 3)
+    t_surface = timed(lambda: surface_channel(points, origins, frames, spec, tree), 3)
+    t_occlusion = timed(lambda: occlusion_channel(origins, frames, vis, spec), 3)
     # the naive and vectorised paths compute the same channels: report how closely they agree
     a = np.stack([naive_template(points, tree, origins[i], frames[i], vis, spec) for i in range(2)])
     b = extract_templates(points, origins[:2], frames[:2], vis, spec, tree)
@@ -126,6 +128,8 @@ def main() -> None:
         "points_in_view": int(len(points)),
         "visibility_build_ms": 1e3 * t_vis,
         **per,
+        "batched_surface_ms_per_template": 1e3 * t_surface / args.templates,
+        "batched_occlusion_ms_per_template": 1e3 * t_occlusion / args.templates,
         "speedup_batched_vs_naive": per["naive_ms_per_template"] / per["vectorised_batched_ms_per_template"],
         "speedup_single_vs_naive": per["naive_ms_per_template"] / per["vectorised_single_ms_per_template"],
         "naive_vs_vectorised_cells_within_half_cell": agree,
@@ -157,6 +161,13 @@ def main() -> None:
         f"seed-000 quotes ~80 ms per template unoptimised. The naive loop and the vectorised extractor agree on "
         f"{100 * agree:.1f} % of cells to within half a cell (they differ where the marched samples straddle the "
         "shadow boundary, which the vectorised ray cast locates exactly).",
+        "",
+        f"Where the batched time goes: surface channel {result['batched_surface_ms_per_template']:.2f} ms, "
+        f"occlusion channel {result['batched_occlusion_ms_per_template']:.2f} ms a template. The occlusion "
+        "channel is one open3d ray cast per disk cell (1,810 a template) against the view's range surface; "
+        "the shadow-wall triangles at depth jumps (long slivers along the sensor rays) make those casts about "
+        "3× slower than against the surface alone, and they cannot be dropped without losing the shadow "
+        f"boundary. The issue's goal of ≥ 100× is {'met' if result['speedup_batched_vs_naive'] >= 100 else 'not met'} here.",
         "",
         "| labeller | grasps/s |",
         "|---|---|",

@@ -22,7 +22,6 @@ Usage: ``python bench/classify.py [--store DIR] [--candidates 1000] [--naive 25]
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from pathlib import Path
@@ -45,7 +44,8 @@ from workers.scene import check_cloud, segment_scene
 from workers.templates import extract_templates
 from workers.visibility import Visibility
 
-OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
+from _report import write_report  # bench/ is on sys.path when a script runs
+
 
 
 def scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -176,10 +176,7 @@ def main() -> None:
         *[f"| {'no shape points' if p == 0 else f'{p} shape points'} | {np.median(v):.1f} ms | "
           f"{np.percentile(v, 95):.1f} ms |" for p, v in lat.items()],
     ]
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "bench_classify.md").write_text("\n".join(lines) + "\n")
-    (OUT / "bench_classify.json").write_text(json.dumps(result, indent=1) + "\n")
-    print("\n".join(lines))
+    write_report("classify", lines, result)
 
 
 if __name__ == "__main__":

@@ -18,10 +18,8 @@ Usage: ``python bench/templates.py [--naive N] [--templates N]``
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -35,7 +33,8 @@ from workers.gripper import Gripper
 from workers.templates import TemplateSpec, extract_templates, occlusion_channel, surface_channel
 from workers.visibility import Visibility
 
-OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
+from _report import write_report  # bench/ is on sys.path when a script runs
+
 
 
 def naive_template(points, tree, origin, frame, vis: Visibility, spec: TemplateSpec) -> np.ndarray:
@@ -176,10 +175,7 @@ def main() -> None:
         "",
         f"Labeller on a {result['labeller_faces']}-face mesh, {result['labeller_grasps']} grasps.",
     ]
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "bench_templates.md").write_text("\n".join(lines) + "\n")
-    (OUT / "bench_templates.json").write_text(json.dumps(result, indent=1) + "\n")
-    print("\n".join(lines))
+    write_report("templates", lines, result)
 
 
 if __name__ == "__main__":

@@ -60,7 +60,7 @@ from workers.visibility import Visibility
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 4
+BUILD_REVISION = 5
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8

@@ -259,8 +259,11 @@ def _can(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
 
 
 def _box_object(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
-    """Cuboid packaging box: longest side ``L``, the other two 0.2–1.0 of it (>= 0.02 m)."""
-    sides = np.array([L, *np.maximum(L * rng.uniform(0.2, 1.0, 2), 0.02)])
+    """Cuboid packaging box: longest side ``L``, the other two 0.03–0.08 m — the elongated
+    packages a parallel-jaw hand meets (toothpaste, tea, pasta, foil boxes). A box resting on its
+    largest face must be spanned across a side it shows from above, so a carton with two sides
+    wider than the aperture could never be taken and would only add negatives."""
+    sides = np.array([L, *np.minimum(rng.uniform(0.03, 0.08, 2), L)])
     sides = rng.permutation(sides)
     return _box(-sides / 2, sides / 2), _params(size_x=sides[0], size_y=sides[1], size_z=sides[2])
 
@@ -383,10 +386,11 @@ def _hammer(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
     0.09–0.13 m; handle swells from the neck to the grip and ends in a round cap.
     """
     head_len = rng.uniform(0.09, 0.13)
-    r_face = rng.uniform(0.013, 0.017)
+    r_face = rng.uniform(0.018, 0.024)
     face_len = head_len * rng.uniform(0.45, 0.55)
     r_neck = rng.uniform(0.009, 0.011)
-    r_grip = min(rng.uniform(0.011, 0.015), r_face - 0.002)  # the head stands proud of the grip
+    # a rubber-gripped handle 30–38 mm thick (a hand-filling grip, as on most claw hammers)
+    r_grip = min(rng.uniform(0.015, 0.019), r_face - 0.002)  # the head stands proud of the grip
     handle_len = L - r_face  # from the head axis (x = 0) to the handle end
     cap = r_grip * 0.8  # elliptical end cap, semi-axes r_grip (radial) and cap (axial)
     z = np.linspace(0.0, handle_len - cap, 6)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from api.base import FiniteFloat, FrameId, Matrix3, Schema, Vec3
+from api.base import FiniteFloat, FrameId, Matrix3, OutVec3, Schema, Vec3
 from api.clouds import CloudIn, decode_cloud, decode_points_list
 from api.context import Context
 from api.kinds import Kind, algorithm_router
@@ -36,7 +36,7 @@ class AffordanceRequest(Schema):
 
 
 class CenterOfMass(Schema):
-    position: Vec3 = Field(description="estimated centre of mass, m")
+    position: OutVec3 = Field(description="estimated centre of mass, m")
     covariance: Matrix3 = Field(description="its 3×3 covariance, m²")
 
 
@@ -51,7 +51,7 @@ class AffordanceResponse(Schema):
     )
     com: CenterOfMass
     mass: Mass
-    next_best: Vec3 = Field(description="the most informative point to try next")
+    next_best: OutVec3 = Field(description="the most informative point to try next")
     frame_id: FrameId = ""
 
 

@@ -12,7 +12,7 @@ from typing import Annotated
 
 from pydantic import Field
 
-from api.base import FiniteFloat, FrameId, Pose, Schema, Vec3
+from api.base import FiniteFloat, FrameId, OutVec3, Pose, Schema
 from api.classify import MAX_CANDIDATES, MAX_GRASPS, GraspOut, SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
@@ -57,7 +57,7 @@ class RetrievalResult(Schema):
     exemplars: list[Exemplar]
     n_exemplars: int = Field(description="size of the retrieved set (exemplars lists at most max_exemplars)")
     categories: dict[str, FiniteFloat] = Field(description="category → share of the weight")
-    points: list[Vec3] = Field(description="samples of the shape distribution, the cloud's frame, m")
+    points: list[OutVec3] = Field(description="samples of the shape distribution, the cloud's frame, m")
 
 
 class RetrieveResponse(Schema):

@@ -31,8 +31,6 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from graspdb.settings import Settings
-from models_store.catalog import generate_object
-from models_store.sensor import render_view, sample_viewpoints, stable_poses
 from models_store.store import Store
 from workers.candidates import sample_origins, sampled_candidates
 from workers.classify import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
@@ -45,17 +43,13 @@ from workers.templates import extract_templates
 from workers.visibility import Visibility
 
 from _report import write_report  # bench/ is on sys.path when a script runs
+from _scene import mug_view
 
 
 
 def scene(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """A noisy view of a procedural mug on the table: ``(points (n, 3), viewpoint (3,))``, table frame."""
-    rng = np.random.default_rng(seed)
-    mesh, _ = generate_object("mug", rng)
-    T, _ = stable_poses(mesh, 1, rng)[0]
-    mesh.apply_transform(T)
-    target = mesh.bounds.mean(axis=0)
-    view = render_view(mesh, sample_viewpoints(1, rng, target=target)[0], target, rng)
+    _, view, _ = mug_view(seed)
     return view.points.astype(np.float64), np.asarray(view.viewpoint, dtype=np.float64)
 
 

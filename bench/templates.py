@@ -24,9 +24,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from models_store.catalog import generate_object
 from models_store.labeller import GraspLabeller, LabelParams
-from models_store.sensor import render_view, sample_viewpoints, stable_poses
 from workers.cloud import estimate_normals
 from workers.geometry import frames_from_normals, grasp_poses
 from workers.gripper import Gripper
@@ -34,6 +32,7 @@ from workers.templates import TemplateSpec, extract_templates, occlusion_channel
 from workers.visibility import Visibility
 
 from _report import write_report  # bench/ is on sys.path when a script runs
+from _scene import mug_view
 
 
 
@@ -63,16 +62,6 @@ def naive_template(points, tree, origin, frame, vis: Visibility, spec: TemplateS
     return out
 
 
-def scene(seed: int = 0):
-    rng = np.random.default_rng(seed)
-    mesh, _ = generate_object("mug", rng)
-    T, _ = stable_poses(mesh, 1, rng)[0]
-    mesh.apply_transform(T)
-    target = mesh.bounds.mean(axis=0)
-    view = render_view(mesh, sample_viewpoints(1, rng, target=target)[0], target, rng)
-    return mesh, view, rng
-
-
 def timed(fn, repeat: int = 1) -> float:
     best = np.inf
     for _ in range(repeat):
@@ -89,7 +78,7 @@ def main() -> None:
     ap.add_argument("--grasps", type=int, default=4000, help="grasps labelled")
     args = ap.parse_args()
 
-    mesh, view, rng = scene()
+    mesh, view, rng = mug_view(0)
     points = view.points.astype(np.float64)
     normals = estimate_normals(points, view.viewpoint)
     idx = rng.choice(np.flatnonzero(view.object_mask), size=args.templates, replace=True)

@@ -26,13 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="graspdb", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"graspdb.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"graspdb.commands.{name}":
-                continue  # capability not built yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"graspdb.commands.{name}").register(sub)
     return parser
 
 

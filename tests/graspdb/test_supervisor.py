@@ -8,16 +8,9 @@ import threading
 import time
 
 from graspdb.supervisor import Child, Supervisor
+from tests.integration.servers import alive
 
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(120)"]
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_killed_child_is_restarted_with_a_new_pid():

@@ -27,6 +27,15 @@ from workers.celery_app import live_workers
 REPO = Path(__file__).resolve().parents[2]
 
 
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` still exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
 def store_is_current(path: Path) -> bool:
     """Sound, built by this code revision and holding every model the current build stages make."""
     from models_store.build import BUILD_REVISION, model_stages

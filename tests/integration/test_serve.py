@@ -12,7 +12,7 @@ import httpx
 import pytest
 
 from graspdb.embedded_redis import free_port
-from tests.integration.servers import REPO
+from tests.integration.servers import REPO, alive
 from tests.integration.test_service import request
 
 pytestmark = pytest.mark.integration
@@ -24,14 +24,6 @@ def started(log_path) -> dict[str, list[int]]:
     for name, pid in re.findall(r"started (\S+) \(pid (\d+)\)", log_path.read_text()):
         pids.setdefault(name, []).append(int(pid))
     return pids
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_store, tmp_path):

@@ -313,6 +313,20 @@ def redis_crash(url: str, server: EmbeddedRedis, body: dict, down_seconds: float
 
 # -- report -------------------------------------------------------------------------------------
 
+def overhead_row(label: str, workers: str, seq: dict) -> str:
+    """One row of the added-latency table from a sequential run's numbers."""
+    added = seq["added_median_of_pairs_ms"]
+    verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
+    return (f"| {label} | {workers} | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
+            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) |")
+
+
+def phase_row(label: str, workers: str, seq: dict) -> str:
+    """One row of the per-phase p50 table."""
+    ph = seq["phases_p50_ms"]
+    return f"| {label} | {workers} | {ph['gateway_in']:.1f} | {ph['queue']:.1f} | {ph['worker']:.1f} | {ph['gateway_out']:.1f} |"
+
+
 def write_report(result: dict) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "bench_service.json").write_text(json.dumps(result, indent=1) + "\n")
@@ -325,21 +339,11 @@ def write_report(result: dict) -> None:
                              f"{h['p50_ms']:.1f} | {h['p95_ms']:.1f} | {h['p99_ms']:.1f} | all 200 |")
             load_rows.append(f"| {kind} | {workers} | {conc['clients']} | {conc['n']} | {conc['requests_per_s']:.1f} | "
                              f"{conc['p50_ms']:.1f} | {conc['p95_ms']:.1f} | {conc['p99_ms']:.1f} | {conc['statuses']} |")
-            added = seq["added_median_of_pairs_ms"]
-            verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
-            overhead_rows.append(f"| {kind} | {workers} | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
-                                 f"{h['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) |")
-            ph = seq["phases_p50_ms"]
-            phase_rows.append(f"| {kind} | {workers} | {ph['gateway_in']:.1f} | {ph['queue']:.1f} | "
-                              f"{ph['worker']:.1f} | {ph['gateway_out']:.1f} |")
+            overhead_rows.append(overhead_row(kind, workers, seq))
+            phase_rows.append(phase_row(kind, workers, seq))
     for kind, seq in result["everysec"].items():
-        added = seq["added_median_of_pairs_ms"]
-        verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
-        overhead_rows.append(f"| {kind} (everysec) | 1 | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
-                             f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) |")
-        ph = seq["phases_p50_ms"]
-        phase_rows.append(f"| {kind} (everysec) | 1 | {ph['gateway_in']:.1f} | {ph['queue']:.1f} | "
-                          f"{ph['worker']:.1f} | {ph['gateway_out']:.1f} |")
+        overhead_rows.append(overhead_row(f"{kind} (everysec)", "1", seq))
+        phase_rows.append(phase_row(f"{kind} (everysec)", "1", seq))
     crash_rows = []
     for name, rc in result["redis_crash"].items():
         crash_rows.append(

@@ -28,10 +28,15 @@ class SceneCloud(CloudIn):
 class GraspOut(Schema):
     """A grasp a parallel-jaw robot executes: approach to ``pregrasp``, move to ``pose``, close."""
 
-    pose: Pose = Field(description="hand frame at closing (TCP; +z approach, +x closing)")
+    pose: Pose = Field(description="hand frame at closing, where the guarded approach stops above the table "
+                                   "(TCP; +z approach, +x closing)")
     pregrasp: Pose = Field(description="the closing pose backed off along its −z")
     width: FiniteFloat = Field(description="jaw opening to command before the approach, m")
-    score: FiniteFloat = Field(description="p(grasp succeeds | local shape), seed-000 eq. 2")
+    score: FiniteFloat = Field(description="calibrated success probability (threshold it): the forest's vote "
+                                           "share mapped by the store's isotonic calibration")
+    forest_probability: FiniteFloat = Field(description="the raw forest vote share p(l = 1 | g, O), seed-000 eq. 2")
+    depth: FiniteFloat = Field(description="TCP depth behind the surface point the grasp aims at, m "
+                                           "(less than the stand-off where the table stopped the approach)")
     standoff: int = Field(description="index of the store stand-off whose forest scored it")
     roll: int | None = Field(description="roll index of a sampled candidate (45° steps); null for a client pose")
 

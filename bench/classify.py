@@ -68,7 +68,7 @@ def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: 
     t = {}
     t["segmentation (RANSAC + DBSCAN)"], seg = timed(lambda: segment_scene(points, viewpoint, seed))
     tree = cKDTree(points)
-    index = sample_origins(seg, n, np.random.default_rng([seed, 1]))
+    index = sample_origins(seg, points, n, model.origin_voxel, np.random.default_rng([seed, 1]))
     t["normals at the origins"], normals = timed(lambda: normals_at(points, index, viewpoint, tree))
     cand = sampled_candidates(index, points[index], normals, seg.table.normal, model.standoffs, model.n_rolls)
     t["visibility (range surface)"], vis = timed(lambda: Visibility(points, viewpoint))

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 # Before numpy loads: on a 2-core machine OpenBLAS's threads fight open3d's and the worker pool.
@@ -16,6 +17,27 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from models_store.errors import GraspdbError
 
 COMMAND_MODULES = ("store", "classify", "retrieve", "affordance", "serve", "evaluate")
+
+
+#: A value that starts with a minus but is a number or a comma-separated vector, e.g. ``-0.6,0.2,0.5``.
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.eE+\-,]*$")
+
+
+def glue_negative_values(argv: list[str]) -> list[str]:
+    """``["--viewpoint", "-0.6,0.2,0.5"]`` → ``["--viewpoint=-0.6,0.2,0.5"]``.
+
+    argparse reads a token with a leading minus as an option unless it is a plain negative
+    number, so a vector typed with a negative first coordinate is refused; written as
+    ``--opt=value`` it is not. Only a long option followed by such a value is joined, so every
+    command that takes a vector accepts it as users type it.
+    """
+    out: list[str] = []
+    for token in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NEGATIVE_VALUE.match(token):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
 
 
 class CLIError(Exception):
@@ -32,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(glue_negative_values(sys.argv[1:] if argv is None else list(argv)))
     try:
         return int(args.func(args) or 0)
     except (CLIError, GraspdbError) as exc:

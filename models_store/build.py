@@ -5,11 +5,16 @@ table and each rendered viewpoint:
 
 1. render the partial view with the sensor model (object + table, noise, dropout);
 2. estimate normals from the *observed* cloud, oriented to the viewpoint;
-3. sample template origins on the observed object surface;
+3. sample template origins on the observed object surface, stratified over a voxel grid
+   (:func:`workers.candidates.stratified_sample`, as the service samples them);
 4. extract the base templates (surface / occlusion / free channels, seed-000 §IV-A);
-5. make the grasps: every origin × ``n_rolls`` rolls × stand-offs (DESIGN.md conventions);
-6. label every grasp on the *full* mesh, in the resting pose with the table, by the analytic
-   labeller (robust success probability and binary label).
+5. make the grasps: every origin × ``n_rolls`` rolls × stand-offs (DESIGN.md conventions),
+   each executed as the guarded approach stops it above the table
+   (:func:`workers.execution.guarded_stop`; the actual TCP depth is stored with it);
+6. label every executable grasp on the *full* mesh, in the resting pose with the table, by the
+   analytic labeller (robust success probability and binary label); a grasp whose stop leaves
+   the template origin outside the finger pads is not executed and is stored as a failure
+   (``unreachable``), so the forests learn that such templates give no grasp.
 
 Grasps are sampled from the partial view and labelled on the true mesh (as Kappler et al.'s
 database): the classifier trains on exactly the candidate distribution the service sees.
@@ -36,7 +41,7 @@ from tqdm import tqdm
 from models_store import catalog as catalog_mod
 from models_store.catalog import CatalogObject
 from models_store.errors import StoreError
-from models_store.labeller import GraspLabeller, LabelParams
+from models_store.labeller import UNREACHABLE, GraspLabeller, LabelParams
 from models_store.profiles import Profile, get_profile
 from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
 from models_store.store import (
@@ -49,7 +54,9 @@ from models_store.store import (
     sha256_file,
     write_json_atomic,
 )
+from workers.candidates import stratified_sample
 from workers.cloud import estimate_normals
+from workers.execution import guarded_stop
 from workers.geometry import frames_from_normals, grasp_poses, invert
 from workers.gripper import Gripper
 from workers.probes import sample_probe_pairs
@@ -60,11 +67,13 @@ from workers.visibility import Visibility
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 5
+BUILD_REVISION = 6
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
 N_PROBE_PAIRS = 300
+#: Voxel edge (m) of the stratified template-origin sampling: about a handle's thickness.
+ORIGIN_VOXEL = 0.015
 
 
 @dataclass(frozen=True)
@@ -78,6 +87,7 @@ class BuildConfig:
     noise: NoiseModel = field(default_factory=NoiseModel)
     standoffs: tuple[float, ...] = DEFAULT_STANDOFFS
     n_rolls: int = N_ROLLS
+    origin_voxel: float = ORIGIN_VOXEL
 
     @property
     def seed(self) -> int:
@@ -92,6 +102,7 @@ class BuildConfig:
             "sensor": self.noise.to_dict(),
             "standoffs": list(self.standoffs),
             "n_rolls": self.n_rolls,
+            "origin_voxel": self.origin_voxel,
         }
 
     def object_hash(self, obj: CatalogObject, mesh_sha: str) -> str:
@@ -115,7 +126,9 @@ def build_object(obj: CatalogObject, index: int, config: BuildConfig) -> dict[st
     dict of arrays
         ``templates (p, 3, c, c) float16``; ``template_view (p,) int16``;
         ``template_origin (p, 3)`` and ``template_frame (p, 3, 3)`` float32, table frame of the
-        view; ``grasp_matrix (p, r, s, 4, 4) float32`` hand pose at closing, **object frame**;
+        view; ``grasp_matrix (p, r, s, 4, 4) float32`` hand pose at closing where the guarded
+        approach stops, **object frame**; ``grasp_depth (p, r, s) float32`` its TCP depth behind
+        the template origin (metres; the stand-off where the table did not stop it);
         ``grasp_probability (p, r, s) float32``; ``grasp_label (p, r, s) uint8``;
         ``grasp_width (p, r, s) float32``; ``grasp_failure (p, r, s) int8``;
         ``view_points (N, 3) float32`` all views' clouds (table frame), ``view_offsets (v+1,)``,
@@ -125,7 +138,7 @@ def build_object(obj: CatalogObject, index: int, config: BuildConfig) -> dict[st
     rng = object_rng(config.seed, index)
     prof = config.profile
     out: dict[str, list] = {k: [] for k in (
-        "templates", "template_view", "template_origin", "template_frame", "grasp_matrix",
+        "templates", "template_view", "template_origin", "template_frame", "grasp_matrix", "grasp_depth",
         "grasp_probability", "grasp_label", "grasp_width", "grasp_failure", "view_points",
         "view_object_mask", "view_viewpoint", "view_pose", "view_pose_index")}
     n_views = 0
@@ -144,22 +157,26 @@ def build_object(obj: CatalogObject, index: int, config: BuildConfig) -> dict[st
                 continue  # the object is (nearly) out of sight from here: no templates to learn from
             points = view.points.astype(np.float64)
             normals = estimate_normals(points, view.viewpoint)
-            chosen = rng.choice(candidates, size=min(prof.points_per_view, len(candidates)), replace=False)
+            chosen = candidates[stratified_sample(points[candidates], prof.points_per_view, config.origin_voxel, rng)]
             origins = points[chosen]
             frames = frames_from_normals(normals[chosen])
             templates = extract_templates(points, origins, frames, Visibility(points, view.viewpoint), config.template)
-            poses = grasp_poses(origins, frames, np.asarray(config.standoffs), config.n_rolls)
-            shape = poses.shape[:3]
-            probability, label, outcome = labeller.label(poses.reshape(-1, 4, 4), rng)
+            planned = grasp_poses(origins, frames, np.asarray(config.standoffs), config.n_rolls)
+            shape = planned.shape[:3]
+            standoff = np.broadcast_to(np.asarray(config.standoffs), shape).reshape(-1)
+            stop = guarded_stop(planned.reshape(-1, 4, 4), standoff, config.gripper, np.array([0.0, 0.0, 1.0]), 0.0,
+                                config.labeller.table_clearance)
+            probability, label, width, failure = label_stops(labeller, stop.poses, stop.reachable, rng)
             out["templates"].append(templates.astype(np.float16))
             out["template_view"].append(np.full(len(chosen), n_views, dtype=np.int16))
             out["template_origin"].append(origins.astype(np.float32))
             out["template_frame"].append(frames.astype(np.float32))
-            out["grasp_matrix"].append((T_object_table @ poses).astype(np.float32))
-            out["grasp_probability"].append(probability.reshape(shape).astype(np.float32))
-            out["grasp_label"].append(label.reshape(shape).astype(np.uint8))
-            out["grasp_width"].append(outcome.width.reshape(shape).astype(np.float32))
-            out["grasp_failure"].append(outcome.failure.reshape(shape).astype(np.int8))
+            out["grasp_matrix"].append((T_object_table @ stop.poses).reshape(shape + (4, 4)).astype(np.float32))
+            out["grasp_depth"].append(np.where(stop.reachable, stop.depth, np.nan).reshape(shape).astype(np.float32))
+            out["grasp_probability"].append(probability.reshape(shape))
+            out["grasp_label"].append(label.reshape(shape))
+            out["grasp_width"].append(width.reshape(shape))
+            out["grasp_failure"].append(failure.reshape(shape))
             out["view_points"].append(view.points.astype(np.float32))
             out["view_object_mask"].append(view.object_mask.astype(bool))
             out["view_viewpoint"].append(np.asarray(view.viewpoint, dtype=np.float64))
@@ -174,6 +191,33 @@ def build_object(obj: CatalogObject, index: int, config: BuildConfig) -> dict[st
     arrays["view_pose_index"] = np.asarray(out["view_pose_index"], dtype=np.int16)
     arrays["view_offsets"] = np.concatenate([[0], np.cumsum([len(p) for p in out["view_points"]])]).astype(np.int64)
     return arrays
+
+
+def label_stops(labeller: GraspLabeller, poses: np.ndarray, reachable: np.ndarray, rng: np.random.Generator
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Label the executable grasps; the unreachable ones fail without being executed.
+
+    Parameters
+    ----------
+    poses : (G, 4, 4) float
+        Stopped hand frames at closing, table frame.
+    reachable : (G,) bool
+    rng : np.random.Generator
+        The perturbations' source (drawn for the reachable grasps only).
+
+    Returns
+    -------
+    probability (G,) float32, label (G,) uint8, width (G,) float32 (NaN without contact),
+    failure (G,) int8
+    """
+    G = len(poses)
+    probability, label = np.zeros(G, dtype=np.float32), np.zeros(G, dtype=np.uint8)
+    width, failure = np.full(G, np.nan, dtype=np.float32), np.full(G, UNREACHABLE, dtype=np.int8)
+    go = np.flatnonzero(reachable)
+    if len(go):
+        p, lab, outcome = labeller.label(poses[go], rng)
+        probability[go], label[go], width[go], failure[go] = p, lab, outcome.width, outcome.failure
+    return probability, label, width, failure
 
 
 # -- per-object files -------------------------------------------------------------------
@@ -255,11 +299,13 @@ def consolidate(root: Path, records: list[dict]) -> dict[str, int]:
 
     Writes ``object (e,) int32`` (index into the manifest's objects), ``template (e,) int32``
     (global base-template index), ``roll (e,) int8``, ``view (e,) int16``, ``grasp_matrix
-    (e, s, 4, 4)`` object frame, ``probability (e, s)``, ``label (e, s)``, ``width (e, s)``,
+    (e, s, 4, 4)`` object frame (where the guarded approach stops), ``depth (e, s)`` its TCP
+    depth behind the template origin (NaN: unreachable), ``probability (e, s)``, ``label (e, s)``,
+    ``width (e, s)``,
     and ``template_offsets (n_objects + 1,)`` (base templates of object i are
     ``template_offsets[i]:template_offsets[i+1]``).
     """
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("object", "template", "roll", "view", "grasp_matrix", "probability", "label", "width")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("object", "template", "roll", "view", "grasp_matrix", "depth", "probability", "label", "width")}
     offsets = [0]
     for i, rec in enumerate(records):
         base = root / "objects" / rec["id"]
@@ -270,6 +316,7 @@ def consolidate(root: Path, records: list[dict]) -> dict[str, int]:
         parts["roll"].append(np.tile(np.arange(r, dtype=np.int8), p))
         parts["view"].append(np.repeat(load_array(base / "template_view.npy"), r).astype(np.int16))
         parts["grasp_matrix"].append(np.asarray(load_array(base / "grasp_matrix.npy")).reshape(p * r, s, 4, 4))
+        parts["depth"].append(np.asarray(load_array(base / "grasp_depth.npy")).reshape(p * r, s))
         parts["probability"].append(np.asarray(load_array(base / "grasp_probability.npy")).reshape(p * r, s))
         parts["label"].append(np.asarray(label).reshape(p * r, s))
         parts["width"].append(np.asarray(load_array(base / "grasp_width.npy")).reshape(p * r, s))
@@ -407,6 +454,8 @@ def build_store(
         "sensor": config.noise.to_dict(),
         "standoffs": list(config.standoffs),
         "n_rolls": config.n_rolls,
+        "origin_voxel": config.origin_voxel,
+        "table_clearance": config.labeller.table_clearance,
         "probe_pairs": pairs.tolist(),
         "objects": records,
         "counts": counts | {"views": sum(r["views"] for r in records), "feature_dim": 3 * N_PROBE_PAIRS},

@@ -71,6 +71,8 @@ CATEGORY_EXTENT_RANGES: dict[str, tuple[float, float]] = {
     "fruit": (0.06, 0.11),
     "banana": (0.15, 0.24),
     "drill": (0.18, 0.28),
+    "jug": (0.16, 0.30),
+    "pan": (0.18, 0.45),
 }
 """Realistic range (m) of each category's largest bounding-box extent ``L``."""
 
@@ -312,24 +314,22 @@ def _cup(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
     )
 
 
-def _mug(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
-    """Mug: open, slightly tapered body (wall 3–5 mm, flat rim) with a D-shaped handle.
+def _loop_handled_vessel(R: float, r_bottom: float, h: float, wall: float, base: float, a: float, b: float,
+                         k: float, stretch: float) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """Open, slightly tapered vessel with a D-shaped loop handle on its +x side (mug, jug).
 
-    The handle is a torus in the xz plane, stretched vertically, centred outside the body wall
-    so that its outer arc forms the handle and leaves a through-hole:
-    (solid body ∪ torus) minus the cavity (manifold booleans), which also removes the part of
-    the torus that would poke into the cup.
-    The width (body diameter + handle reach, along +x) is ``L`` (0.10–0.145 m).
+    The handle is a torus in the xz plane, stretched vertically by ``stretch``, centred ``k · a``
+    outside the wall at mid-height, so that its outer arc forms the handle and leaves a
+    through-hole: (solid body ∪ torus) minus the cavity (manifold booleans), which also removes
+    the part of the torus that would poke into the vessel.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+        Object frame (:func:`to_object_frame` applied).
+    hole : (3,) float
+        Centre of the handle's through-hole, object frame, metres.
     """
-    a = L * rng.uniform(0.17, 0.22)  # torus major radius
-    b = L * rng.uniform(0.045, 0.06)  # torus tube radius
-    k = rng.uniform(0.15, 0.4)  # torus centre outside the wall, in units of a
-    R = (L - a * (1 + k) - b) / 2
-    h = float(np.clip(2 * R * rng.uniform(0.9, 1.3), 2 * (a + b + 0.008), 0.98 * L))
-    stretch = min(rng.uniform(1.0, 1.35), (h / 2 - 0.008) / (a + b))  # handle height / width
-    wall = rng.uniform(0.003, 0.005)
-    base = rng.uniform(0.005, 0.008)
-    r_bottom = R * rng.uniform(0.9, 1.0)
     body = _revolve(np.vstack([_vessel_outside(r_bottom, R, h), [[0.0, h]]]))
     z_c = h / 2
     x_c = R + k * a
@@ -345,10 +345,89 @@ def _mug(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
     )
     mesh = trimesh.boolean.difference([_union([body, handle]), cavity], engine="manifold")
     hole = np.array([x_c, 0.0, z_c]) + to_object_frame(mesh)
+    return mesh, hole
+
+
+def _mug(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
+    """Mug: open, slightly tapered body (wall 3–5 mm, flat rim) with a D-shaped handle
+    (:func:`_loop_handled_vessel`). The width (body diameter + handle reach, along +x) is ``L``
+    (0.10–0.145 m).
+    """
+    a = L * rng.uniform(0.17, 0.22)  # torus major radius
+    b = L * rng.uniform(0.045, 0.06)  # torus tube radius
+    k = rng.uniform(0.15, 0.4)  # torus centre outside the wall, in units of a
+    R = (L - a * (1 + k) - b) / 2
+    h = float(np.clip(2 * R * rng.uniform(0.9, 1.3), 2 * (a + b + 0.008), 0.98 * L))
+    stretch = min(rng.uniform(1.0, 1.35), (h / 2 - 0.008) / (a + b))  # handle height / width
+    wall = rng.uniform(0.003, 0.005)
+    base = rng.uniform(0.005, 0.008)
+    r_bottom = R * rng.uniform(0.9, 1.0)
+    mesh, hole = _loop_handled_vessel(R, r_bottom, h, wall, base, a, b, k, stretch)
     return mesh, _params(
         width=L, height=h, diameter=2 * R, bottom_diameter=2 * r_bottom, wall=wall, base=base,
         handle_major_radius=a, handle_minor_radius=b, handle_stretch=stretch,
         handle_hole_x=hole[0], handle_hole_y=hole[1], handle_hole_z=hole[2],
+    )
+
+
+def _jug(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
+    """Jug / pitcher: a tall open vessel (wall 3–5 mm) with a tall loop handle a hand closes around.
+
+    The height is ``L`` (0.16–0.30 m); body diameter 0.08–0.13 m (at most 0.75 L); the handle
+    (:func:`_loop_handled_vessel`) has an 18–26 mm thick tube and spans about half the height,
+    the part of a jug a parallel jaw takes (the body is wider than the aperture).
+    """
+    h = L
+    R = rng.uniform(0.04, min(0.065, 0.375 * L))
+    b = rng.uniform(0.009, 0.013)
+    a = rng.uniform(0.03, 0.042)
+    k = rng.uniform(0.2, 0.45)
+    stretch = min(rng.uniform(1.6, 2.2), (h / 2 - 0.012) / (a + b))
+    wall = rng.uniform(0.003, 0.005)
+    base = rng.uniform(0.006, 0.01)
+    r_bottom = R * rng.uniform(0.85, 1.0)
+    mesh, hole = _loop_handled_vessel(R, r_bottom, h, wall, base, a, b, k, stretch)
+    return mesh, _params(
+        height=h, diameter=2 * R, bottom_diameter=2 * r_bottom, wall=wall, base=base,
+        handle_major_radius=a, handle_minor_radius=b, handle_stretch=stretch,
+        handle_hole_x=hole[0], handle_hole_y=hole[1], handle_hole_z=hole[2],
+    )
+
+
+def _pan(rng: np.random.Generator, L: float) -> tuple[trimesh.Trimesh, dict]:
+    """Pan (frying pan, saucepan, milk pan): a shallow open vessel with a long straight handle.
+
+    The overall length (rim to handle end, along +x) is ``L`` (0.18–0.45 m): the handle is
+    0.38–0.5 of it, a round bar 18–24 mm thick rising 3–12° from the rim, so it stands off the
+    table where a parallel jaw closes around it from above or from the side. Body diameter is
+    the rest, height 0.25–0.6 of the diameter (at least 35 mm), wall 2.5–4 mm.
+    """
+    handle_len = L * rng.uniform(0.38, 0.5)
+    d = L - handle_len
+    R = d / 2
+    h = max(0.035, d * rng.uniform(0.25, 0.6))
+    r_bottom = R * rng.uniform(0.8, 0.95)
+    wall = rng.uniform(0.0025, 0.004)
+    base = rng.uniform(0.004, 0.007)
+    r_handle = rng.uniform(0.009, 0.012)
+    tilt = np.deg2rad(rng.uniform(3.0, 12.0))
+    body = _revolve(np.vstack([_vessel_outside(r_bottom, R, h), [[0.0, h]]]))
+    # the bar starts inside the wall below the rim and runs out along +x, rising by ``tilt``
+    start = np.array([R - 2 * wall, 0.0, h - r_handle - 0.004])
+    reach = handle_len + 2 * wall  # the horizontal run from the start to the handle end
+    bar_len = reach / np.cos(tilt)
+    bar = trimesh.creation.cylinder(r_handle, bar_len, sections=20)
+    bar.apply_translation([0.0, 0.0, bar_len / 2])
+    bar.apply_transform(rotation_matrix(np.pi / 2 - tilt, [0.0, 1.0, 0.0]))  # +z to +x, then up by tilt
+    bar.apply_translation(start)
+    slope = (R - r_bottom) / h
+    cavity = _revolve(
+        [[0.0, base], [r_bottom + slope * base - wall, base], [R + slope * 0.02 - wall, h + 0.02], [0.0, h + 0.02]]
+    )
+    mesh = trimesh.boolean.difference([_union([body, bar]), cavity], engine="manifold")
+    return mesh, _params(
+        length=L, diameter=d, height=h, bottom_diameter=2 * r_bottom, wall=wall, base=base,
+        handle_length=handle_len, handle_radius=r_handle, handle_tilt_deg=np.rad2deg(tilt),
     )
 
 
@@ -570,6 +649,8 @@ _GENERATORS: dict[str, Callable[[np.random.Generator, float], tuple[trimesh.Trim
     "fruit": _fruit,
     "banana": _banana,
     "drill": _drill,
+    "jug": _jug,
+    "pan": _pan,
 }
 
 

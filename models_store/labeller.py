@@ -15,9 +15,19 @@ origin, +z approach, +x closing). Metres, kilograms, newtons.
 All ray casting uses open3d's ``RaycastingScene`` (exact ray–triangle intersection over a
 BVH); the mesh must be watertight with outward normals, as the catalog guarantees.
 
+Step 0 — execution (:mod:`workers.execution`)
+    :meth:`GraspLabeller.label` judges each pose as a robot executes it: a guarded approach
+    that stops where the open hand comes within ``table_clearance`` of the table
+    (:func:`workers.execution.table_backoff`). The nominal pose of a planned grasp is already
+    that stop (the build plans it with :func:`workers.execution.guarded_stop`, the service
+    likewise), so the stop changes it only where it is below the clearance; each *perturbed*
+    pose, an execution error of the arm relative to the object, is stopped again, because the
+    guarded move stops on the real table whatever the error. :meth:`GraspLabeller.evaluate`
+    judges poses exactly as given.
+
 Step 1 — open-hand collision (fingers at ``max_aperture``)
-    *Table*: a box is below the plane z = ``table_clearance`` iff one of its corners is
-    (exact for boxes). *Object*: each hand box is filled with a bundle of line segments
+    *Table*: a box is below the plane z = 0 iff one of its corners is (exact for boxes).
+    *Object*: each hand box is filled with a bundle of line segments
     parallel to its longest axis, on a grid of the two other axes at spacing
     ``s = collision_spacing`` that includes the box faces; each segment is cast as a ray with
     its vector as direction, so a hit with t ≤ 1 means the surface crosses the box. The
@@ -86,12 +96,17 @@ import open3d as o3d
 import trimesh
 
 from models_store.errors import InputError
+from workers.execution import box_corners, table_backoff
 from workers.geometry import compose, normalize, random_rotations_small
 from workers.gripper import Gripper
 
-FAILURES = ("ok", "collision", "no_contact", "friction_cone", "wrench")
-OK, COLLISION, NO_CONTACT, FRICTION_CONE, WRENCH = range(len(FAILURES))
+#: Outcome codes; ``unreachable`` (appended, so older codes keep their values) marks a planned
+#: grasp whose guarded stop leaves the template origin outside the finger pads
+#: (:mod:`workers.execution`): not executed, kept in the store as a failure.
+FAILURES = ("ok", "collision", "no_contact", "friction_cone", "wrench", "unreachable")
+OK, COLLISION, NO_CONTACT, FRICTION_CONE, WRENCH, UNREACHABLE = range(len(FAILURES))
 GRAVITY = 9.81
+_TABLE_NORMAL = np.array([0.0, 0.0, 1.0])
 # Poses per ray-casting batch: bounds the ray arrays to a few tens of MB.
 _CHUNK = 8192
 
@@ -115,7 +130,8 @@ class LabelParams:
     success_threshold : float
         Label = 1 iff the success probability is at least this.
     table_clearance : float
-        Height above z = 0 the open hand must keep, metres.
+        Where the guarded approach stops: every corner of the open hand this high above the
+        table, metres (:mod:`workers.execution`).
     collision_spacing : float
         Grid spacing of the collision segments, metres (walls this thick are always found).
     pad_rays : (int, int)
@@ -132,7 +148,7 @@ class LabelParams:
     sigma_translation: float = 0.002
     sigma_rotation_deg: float = 2.0
     success_threshold: float = 0.5
-    table_clearance: float = 0.0
+    table_clearance: float = 0.003
     collision_spacing: float = 0.0025
     pad_rays: tuple[int, int] = (3, 5)
     patch_tolerance: float = 0.001
@@ -150,8 +166,8 @@ class LabelParams:
             raise InputError("n_perturbations", f"must be an integer >= 0, got {self.n_perturbations!r}")
         if not 0.0 < self.success_threshold <= 1.0:
             raise InputError("success_threshold", f"must be in (0, 1], got {self.success_threshold!r}")
-        if not np.isfinite(self.table_clearance):
-            raise InputError("table_clearance", "must be finite")
+        if not np.isfinite(self.table_clearance) or self.table_clearance < 0:
+            raise InputError("table_clearance", f"must be a finite number >= 0, got {self.table_clearance!r}")
         if len(self.pad_rays) != 2 or min(self.pad_rays) < 1:
             raise InputError("pad_rays", f"must be two integers >= 1, got {self.pad_rays!r}")
         lo, hi = self.patch_radius_range
@@ -293,11 +309,33 @@ class GraspLabeller:
         shift = rng.normal(0.0, p.sigma_translation, size=(G * P, 3))
         turn = random_rotations_small(G * P, np.deg2rad(p.sigma_rotation_deg), rng)
         perturbed = poses[:, None] @ compose(turn, shift).reshape(G, P, 4, 4)
-        every = np.concatenate([poses[:, None], perturbed], axis=1).reshape(G * (P + 1), 4, 4)
+        every = self.executed(np.concatenate([poses[:, None], perturbed], axis=1).reshape(G * (P + 1), 4, 4))
         outcome = self.evaluate(every, approach=approach)
         probability = outcome.success.reshape(G, P + 1).mean(axis=1).astype(np.float32)
         label = (probability >= np.float32(p.success_threshold)).astype(np.uint8)
         return probability, label, outcome.take(slice(0, None, P + 1))
+
+    def executed(self, poses: np.ndarray) -> np.ndarray:
+        """Where the guarded approach of each pose stops on this labeller's table (step 0).
+
+        Parameters
+        ----------
+        poses : (G, 4, 4) float
+            Commanded hand frames at closing, table frame.
+
+        Returns
+        -------
+        (G, 4, 4) float
+            Each pose moved back along its −z until the open hand clears the table by
+            ``table_clearance``; unchanged without a table, or where no back-off helps (the
+            collision test then fails it).
+        """
+        if not self.table:
+            return poses
+        backoff = table_backoff(poses, self.gripper, _TABLE_NORMAL, 0.0, self.params.table_clearance)
+        out = poses.copy()
+        out[:, :3, 3] -= np.where(np.isfinite(backoff), backoff, 0.0)[:, None] * poses[:, :3, 2]
+        return out
 
     def _cast(self, poses: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cast hand-frame rays from every pose.
@@ -348,7 +386,7 @@ class GraspLabeller:
         collide = np.zeros(len(poses), dtype=bool)
         if self.table:
             corner_z = corners @ poses[:, 2, :3].T + poses[:, 2, 3]  # (24, G): world z of every box corner
-            collide |= corner_z.min(axis=0) < self.params.table_clearance
+            collide |= corner_z.min(axis=0) < 0.0
         todo = np.flatnonzero(~collide)
         rays, t_hit, n_hit = self._cast(poses[todo], template)
         crossing = t_hit <= 1.0
@@ -434,9 +472,7 @@ def _collision_segments(gripper: Gripper, spacing: float, approach: float) -> tu
     boxes = gripper.boxes()
     boxes[:, 0, 2] -= approach
     template = np.concatenate([np.hstack(_bundle(lo, hi, spacing)) for lo, hi in boxes]).astype(np.float32)
-    pick = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T  # (8, 3) lo/hi choice
-    corners = np.concatenate([box[pick, np.arange(3)] for box in boxes])
-    return template, corners
+    return template, box_corners(boxes)
 
 
 def _pad_grid(gripper: Gripper, pad_rays: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:

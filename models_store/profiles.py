@@ -46,7 +46,8 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40),
-    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=48),
+    # 64 origins a view: enough that thin parts (handles, rims) get a few candidates in every view
+    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64),
     "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12),
 }
 

@@ -1,11 +1,15 @@
 """Store report: label statistics per set and category, and a picture of positive grasps.
 
-``graspdb store report`` writes ``docs/results/store.md`` and ``docs/results/store_grasps.png``.
+``graspdb store report`` writes ``docs/results/store.md``, ``store.json`` and
+``docs/results/store_grasps.png``; ``--compare OLD.json`` (an earlier report's ``store.json``)
+adds before/after columns to the set and outcome tables.
 """
 from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
+
+import json
 
 import matplotlib
 
@@ -41,6 +45,20 @@ def label_table(store: Store) -> list[dict]:
                      "positive": g["positive"], "positive_fraction": g["positive"] / max(g["grasps"], 1),
                      "positive_fraction_by_standoff": [float(p / per_s) for p in g["pos_s"]]})
     return rows
+
+
+def split_table(store: Store) -> list[dict]:
+    """Positive grasps per stand-off of every set × split: ``{set, split, objects, positive_by_standoff}``."""
+    groups: dict[tuple[str, str], dict] = {}
+    for oid in store.object_ids:
+        rec = store.object(oid)
+        label = np.asarray(store.object_array(oid, "grasp_label"))
+        per_standoff = label.reshape(-1, label.shape[-1]).sum(axis=0)
+        g = groups.setdefault((rec["set"], rec["split"]), {"objects": 0, "positive": np.zeros_like(per_standoff)})
+        g["objects"] += 1
+        g["positive"] = g["positive"] + per_standoff
+    return [{"set": k[0], "split": k[1], "objects": g["objects"], "positive_by_standoff": [int(x) for x in g["positive"]]}
+            for k, g in sorted(groups.items())]
 
 
 def failure_table(store: Store) -> dict[str, float]:
@@ -98,11 +116,19 @@ def grasp_figure(store: Store, n_objects: int = 6, n_grasps: int = 12, seed: int
     return fig
 
 
-def write_report(store: Store, out_dir: Path) -> Path:
-    """Write ``store.md`` and ``store_grasps.png`` into ``out_dir``; returns the markdown path."""
+def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Path:
+    """Write ``store.md``, ``store.json`` and ``store_grasps.png`` into ``out_dir``; returns the markdown path.
+
+    ``compare``: an earlier report's ``store.json``, shown as *before* beside each set's positive
+    fraction and each outcome.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = label_table(store)
     failures = failure_table(store)
+    splits = split_table(store)
+    before = json.loads(Path(compare).read_text()) if compare is not None else None
+    old_rows = {r["group"]: r for r in before["labels"]} if before else {}
+    old_failures = before["outcomes"] if before else {}
     s = store.summary()
     standoffs = ", ".join(f"{x * 1000:.0f} mm" for x in s["standoffs"])
     lines = [
@@ -116,16 +142,30 @@ def write_report(store: Store, out_dir: Path) -> Path:
         f"{s['labeller']['n_perturbations']} pose perturbations of σ = {s['labeller']['sigma_translation'] * 1000:.0f} mm, "
         f"{s['labeller']['sigma_rotation_deg']}°; label = robust success probability ≥ {s['labeller']['success_threshold']}).",
         "",
-        "| group | objects | templates | grasps | positive | positive fraction | by stand-off |",
-        "|---|---|---|---|---|---|---|",
+        f"Grasps are executed as the guarded approach stops them {s['table_clearance'] * 1000:.0f} mm above the table "
+        "(`workers/execution.py`).",
+        "",
     ]
+    if before:
+        lines += [f"*Before*: {before['note']}.", ""]
+    lines += ["| group | objects | templates | grasps | positive | positive fraction | by stand-off |"
+              + (" before |" if before else ""),
+              "|---|---|---|---|---|---|---|" + ("---|" if before else "")]
     for r in rows:
         by_s = " / ".join(f"{p:.3f}" for p in r["positive_fraction_by_standoff"])
+        old = old_rows.get(r["group"])
+        was = (f" {old['positive_fraction']:.3f} |" if old else " — |") if before else ""
         lines.append(f"| {r['group']} | {r['objects']} | {r['templates']} | {r['grasps']} | {r['positive']} | "
-                     f"{r['positive_fraction']:.3f} | {by_s} |")
-    lines += ["", "Nominal outcome of all grasps (first failing test of the unperturbed grasp):", "",
-              "| outcome | fraction |", "|---|---|"]
-    lines += [f"| {k} | {v:.3f} |" for k, v in failures.items()]
+                     f"{r['positive_fraction']:.3f} | {by_s} |{was}")
+    lines += ["", "Positive grasps per stand-off in each set and split (the evaluations' test rows):", "",
+              "| set | split | objects | positive grasps by stand-off |", "|---|---|---|---|"]
+    lines += [f"| {r['set']} | {r['split']} | {r['objects']} | {' / '.join(map(str, r['positive_by_standoff']))} |"
+              for r in splits]
+    lines += ["", "Nominal outcome of all grasps (first failing test of the unperturbed grasp; `unreachable`: "
+              "the guarded stop leaves the template origin outside the finger pads, not executed):", "",
+              "| outcome | fraction |" + (" before |" if before else ""), "|---|---|" + ("---|" if before else "")]
+    lines += [f"| {k} | {v:.3f} |" + ((f" {old_failures[k]:.3f} |" if k in old_failures else " — |") if before else "")
+              for k, v in failures.items()]
     lines += ["", "seed-000's database is similarly biased towards failures (its Fig. 6 caption calls it "
               "\"extremely biased\"), which is why MCC is reported beside accuracy.", "",
               "![positive grasps](store_grasps.png)", "",
@@ -136,4 +176,7 @@ def write_report(store: Store, out_dir: Path) -> Path:
     plt.close(fig)
     md = out_dir / "store.md"
     md.write_text("\n".join(lines) + "\n")
+    doc = {"note": f"store.md of build revision {store.manifest['build_revision']}",
+           "build_revision": store.manifest["build_revision"], "labels": rows, "splits": splits, "outcomes": failures}
+    (out_dir / "store.json").write_text(json.dumps(doc, indent=1) + "\n")
     return md

@@ -31,7 +31,7 @@ import numpy as np
 import open3d as o3d
 import trimesh
 from scipy.ndimage import binary_dilation
-from scipy.spatial import QhullError
+from scipy.spatial import ConvexHull, QhullError
 
 from models_store.errors import InputError
 from workers.geometry import invert, normalize, transform_points
@@ -60,9 +60,15 @@ def stable_poses(
     n_samples: int = 1,
     com_sigma: float = 0.0,
 ) -> list[tuple[np.ndarray, float]]:
-    """The most probable resting poses of an object dropped on a table.
+    """The resting poses of an object on a table: its natural pose, then the most probable dropped ones.
 
-    Quasi-static toppling over the convex hull from the centre of mass (uniform density,
+    *Natural pose*: the catalog models objects as people put them down (bottles, jugs and pans
+    standing, tools lying flat); where that pose is statically stable — the centre of mass
+    above the interior of the support polygon (:func:`natural_pose_is_stable`) — it comes first.
+    A drop model alone puts tall vessels on their side (a 25 cm jug lies in both of its two most
+    probable drops), which is not how a robot finds them on a table.
+
+    *Dropped poses*: quasi-static toppling over the convex hull from the centre of mass (uniform density,
     trimesh's ``compute_stable_poses``): each hull face is reached with the probability of
     the solid angle it subtends from the centre of mass, then topples to a stable face. Every
     pose is placed with the object's lowest vertex on the table plane z = 0, the centre of mass
@@ -95,20 +101,55 @@ def stable_poses(
     Returns
     -------
     list of (T_table_object (4, 4) float, probability float)
-        Probabilities renormalised over the returned poses (sum 1), descending.
+        The natural pose first when it is stable, then the dropped poses by descending
+        probability. Each probability is the drop model's for that resting orientation (the
+        natural pose's: of the dropped pose it coincides with, 0 if none does), renormalised
+        over the returned poses where they sum to more than 0.
     """
     if n_max < 1:
         raise InputError("n_max", f"must be >= 1, got {n_max}")
     seed = int(rng.integers(2**32))
     rotations, probs = _resting_rotations(mesh, seed, max_hull_faces, n_samples, com_sigma)
+    if natural_pose_is_stable(mesh):
+        upright = rotations[:, 2, 2] > np.cos(np.deg2rad(_SAME_POSE_DEG))  # the object's +z still up
+        natural_p = probs[upright].sum()
+        rotations = np.concatenate([np.eye(3)[None], rotations[~upright]])
+        probs = np.concatenate([[natural_p], probs[~upright]])
     rotations, probs = rotations[:n_max], probs[:n_max]
-    probs = probs / probs.sum()
+    probs = probs / probs.sum() if probs.sum() > 0 else probs
     centre = mesh.center_mass if mesh.is_volume else mesh.vertices.mean(axis=0)
     yaws = rng.uniform(0.0, 2.0 * np.pi, size=len(probs))
     return [
         (_place_on_table(mesh.vertices, centre, _yaw(a) @ R), float(p))
         for R, a, p in zip(rotations, yaws, probs)
     ]
+
+
+#: Dropped orientations whose up axis is within this of the natural pose's are that pose (degrees).
+_SAME_POSE_DEG = 5.0
+#: Vertices this close to the lowest one carry the object in its natural pose (metres).
+_SUPPORT_TOLERANCE = 0.001
+
+
+def natural_pose_is_stable(mesh: trimesh.Trimesh, margin: float = 0.002) -> bool:
+    """Whether a mesh rests stably in its own frame's pose (object frame: ``z = 0`` is its lowest point).
+
+    Stable iff the centre of mass (uniform density) projects at least ``margin`` (metres) inside
+    the convex hull of the support points, the vertices within 1 mm of the lowest one.
+    """
+    if not mesh.is_volume:
+        return False
+    v = np.asarray(mesh.vertices)
+    support = v[v[:, 2] <= v[:, 2].min() + _SUPPORT_TOLERANCE][:, :2]
+    if len(support) < 3:
+        return False
+    try:
+        hull = ConvexHull(support)
+    except QhullError:
+        return False
+    com = np.asarray(mesh.center_mass)[:2]
+    # hull.equations rows [n, c]: n · p + c <= 0 inside, n unit
+    return bool(np.all(hull.equations[:, :2] @ com + hull.equations[:, 2] <= -margin))
 
 
 def _resting_rotations(

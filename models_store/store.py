@@ -199,6 +199,11 @@ class Store:
         m = self.manifest
         objs = m["objects"]
         counts = m["counts"]
+        by_set: dict[str, list[int]] = {}
+        for o in objs:
+            total = by_set.setdefault(o["set"], [0, 0])
+            total[0] += o["positive_grasps"]
+            total[1] += o["grasps"]
         return {
             "path": str(self.path),
             "format_version": m["format_version"],
@@ -212,6 +217,7 @@ class Store:
             "grasps": counts["grasps"],
             "positive_grasps": counts["positive_grasps"],
             "positive_fraction": counts["positive_grasps"] / max(counts["grasps"], 1),
+            "set_positive_fraction": {k: pos / max(n, 1) for k, (pos, n) in sorted(by_set.items())},
             "templates": counts["templates"],
             "views": counts["views"],
             "feature_dim": counts["feature_dim"],
@@ -220,5 +226,7 @@ class Store:
             "gripper": m["gripper"],
             "template": m["template"],
             "labeller": m["labeller"],
+            "table_clearance": m["table_clearance"],
+            "origin_voxel": m["origin_voxel"],
             "models": sorted(m.get("models", {})),
         }

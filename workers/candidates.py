@@ -2,9 +2,9 @@
 
 Two sources (DESIGN.md "Template classification"):
 
-- *sampled*: origins drawn uniformly from the object clusters' observed points — as the store
-  build draws them from each view, so the classifier sees the candidate distribution it was
-  trained on — with frames from the normals oriented to the viewpoint and roll 0 fixed by the
+- *sampled*: origins drawn from the object clusters' observed points stratified over a voxel
+  grid (:func:`stratified_sample`) — as the store build draws them from each view, so the
+  classifier sees the candidate distribution it was trained on — with frames from the normals oriented to the viewpoint and roll 0 fixed by the
   table normal (the store's roll 0 is fixed by the table's +z); each origin gives ``n_rolls ×
   n_standoffs`` grasps (:func:`workers.geometry.grasp_poses`: TCP ``standoff`` along the
   template's +z behind the origin);
@@ -67,10 +67,50 @@ class ClientTemplates:
     standoff: np.ndarray
 
 
-def sample_origins(scene: Segmentation, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``min(n, object points)`` distinct cloud indices drawn uniformly from the clusters, ascending."""
+def stratified_sample(points: np.ndarray, n: int, voxel: float, rng: np.random.Generator) -> np.ndarray:
+    """``min(n, len(points))`` distinct indices into ``points``, spread evenly over occupied voxels.
+
+    Round robin over the voxels of a ``voxel``-sized grid in random order: every occupied voxel
+    gives one random point before any gives a second. A uniform draw gives a part candidates
+    in proportion to its observed points, so a handle, a rim or an edge seen by a few dozen
+    points next to a face seen by thousands gets almost none; per voxel it gets its share of
+    the object's extent, which is what a hand's graspable parts scale with.
+
+    Parameters
+    ----------
+    points : (m, 3) float, metres
+    n : int
+    voxel : float, metres
+        Grid cell edge; ``<= 0`` draws uniformly over the points.
+    rng : np.random.Generator
+
+    Returns
+    -------
+    (min(n, m),) int64, ascending
+    """
+    m = len(points)
+    k = min(int(n), m)
+    if voxel <= 0:
+        return np.sort(rng.choice(m, size=k, replace=False))
+    _, cell = np.unique(np.floor(np.asarray(points) / voxel).astype(np.int64), axis=0, return_inverse=True)
+    cell = cell.reshape(-1)
+    cell_priority = rng.permutation(int(cell.max()) + 1)[cell]
+    point_priority = rng.random(m)
+    by_cell = np.lexsort((point_priority, cell))
+    start = np.searchsorted(cell[by_cell], np.arange(int(cell.max()) + 1))
+    rank = np.empty(m, dtype=np.int64)
+    rank[by_cell] = np.arange(m) - start[cell[by_cell]]  # 0 for each voxel's first point, 1 for its second …
+    return np.sort(np.lexsort((cell_priority, rank))[:k])
+
+
+def sample_origins(scene: Segmentation, points: np.ndarray, n: int, voxel: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """``min(n, object points)`` distinct indices of ``points`` (the segmented cloud) on the clusters, ascending.
+
+    Drawn by :func:`stratified_sample` with the store's ``origin_voxel``.
+    """
     objects = scene.object_points
-    return np.sort(rng.choice(objects, size=min(int(n), len(objects)), replace=False))
+    return objects[stratified_sample(points[objects], n, voxel, rng)]
 
 
 def sampled_candidates(

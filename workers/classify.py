@@ -7,10 +7,13 @@ probes); probe features Φ (eq. 5–7); ``y = p(l(Φ_g) = 1 | g, O)`` (eq. 2) fr
 the grasp's stand-off (eq. 8, :func:`workers.forest.positive_probability`); grasps ranked by
 ``y`` (eq. 3: the first is ``g*``).
 
-Every returned grasp is what a robot executes (DESIGN.md): ``pose`` (hand frame at closing),
-``pregrasp`` (backed off along −z so the finger tips clear the surface,
-:meth:`workers.gripper.Gripper.pregrasp`) and ``width``, the jaw opening to command at the
-pre-grasp. The width is the hand's full aperture: the store's labels are for the fully open
+Every returned grasp is what a robot executes (DESIGN.md): ``pose`` (hand frame at closing,
+where the guarded approach stops above the RANSAC table plane — :func:`workers.execution.guarded_stop`,
+the function the store's labels were made with; a candidate whose stop leaves its template
+origin outside the finger pads is dropped; client poses are judged as given), ``pregrasp`` (backed off along −z so the finger tips clear the surface,
+:meth:`workers.gripper.Gripper.pregrasp`), ``width``, the jaw opening to command at the
+pre-grasp, and ``score``, the calibrated success probability (:mod:`workers.calibration`; the
+raw vote share stays as ``forest_probability``). The width is the hand's full aperture: the store's labels are for the fully open
 hand approaching and closing until contact, so a narrower opening would be another grasp
 than the one scored.
 
@@ -28,10 +31,12 @@ from sklearn.ensemble import RandomForestClassifier
 
 from models_store.errors import InputError, StoreError
 from models_store.store import Store
+from workers.calibration import Calibration
 from workers.candidates import client_templates, sample_origins, sampled_candidates
 from workers.cloud import estimate_normals
+from workers.execution import guarded_stop
 from workers.forest import ExemplarTable, exemplar_table, load_forest, positive_probability
-from workers.forest_stage import STAGE, forest_file, leaf_dir
+from workers.forest_stage import STAGE, forest_file, leaf_dir, load_calibration
 from workers.geometry import matrix_to_pose, pose_to_matrix
 from workers.gripper import Gripper
 from workers.leaf_index import LeafIndex, load_leaf_index
@@ -57,6 +62,8 @@ class TemplateClassifier:
     store : Store
     forests : list of RandomForestClassifier
         One per stand-off.
+    calibrations : list of Calibration
+        Vote share -> success probability of each forest.
     leaves : list of LeafIndex
         The leaf → exemplar index of each forest.
     exemplars : ExemplarTable
@@ -67,10 +74,15 @@ class TemplateClassifier:
         Probe pairs of the manifest.
     spec : TemplateSpec
     gripper : Gripper
+    table_clearance : float, metres
+        Where the guarded approach stops above the table (the store's labeller parameter).
+    origin_voxel : float, metres
+        Voxel of the stratified template-origin sampling (as the build sampled them).
     """
 
     store: Store
     forests: list[RandomForestClassifier]
+    calibrations: list[Calibration]
     leaves: list[LeafIndex]
     exemplars: ExemplarTable
     standoffs: np.ndarray
@@ -78,6 +90,8 @@ class TemplateClassifier:
     pairs: np.ndarray
     spec: TemplateSpec
     gripper: Gripper
+    table_clearance: float
+    origin_voxel: float
     _meshes: dict = field(default_factory=dict, repr=False)
 
     def mesh(self, object_index: int):
@@ -87,16 +101,19 @@ class TemplateClassifier:
         return self._meshes[object_index]
 
 
-def assemble_classifier(store: Store, forests: list[RandomForestClassifier], leaves: list[LeafIndex]) -> TemplateClassifier:
-    """A classifier from per-stand-off forests and leaf indexes, with the store's exemplars and parameters.
+def assemble_classifier(store: Store, forests: list[RandomForestClassifier], leaves: list[LeafIndex],
+                        calibrations: list[Calibration] | None = None) -> TemplateClassifier:
+    """A classifier from per-stand-off forests, leaf indexes and calibrations, with the store's exemplars and parameters.
 
-    The evaluations use it with forests fitted on a train split; :func:`load_classifier` with
-    the store's served forests.
+    The evaluations use it with forests fitted on a train split (and their own calibrations, or
+    none: ``score`` is then the vote share); :func:`load_classifier` with the store's served ones.
     """
     manifest = store.manifest
+    identity = Calibration(np.array([0.0, 1.0]), np.array([0.0, 1.0]))
     return TemplateClassifier(
         store=store,
         forests=list(forests),
+        calibrations=list(calibrations) if calibrations is not None else [identity] * len(forests),
         leaves=list(leaves),
         exemplars=exemplar_table(store),
         standoffs=np.asarray(manifest["standoffs"], dtype=np.float64),
@@ -104,6 +121,8 @@ def assemble_classifier(store: Store, forests: list[RandomForestClassifier], lea
         pairs=np.asarray(manifest["probe_pairs"], dtype=np.float64),
         spec=TemplateSpec(**manifest["template"]),
         gripper=Gripper.from_dict(manifest["gripper"]),
+        table_clearance=float(manifest["table_clearance"]),
+        origin_voxel=float(manifest["origin_voxel"]),
     )
 
 
@@ -119,7 +138,8 @@ def load_classifier(store: Store) -> TemplateClassifier:
         raise StoreError(f"{store.path}: no template classifier (rebuild the store with `graspdb store build`)")
     n_standoffs = len(store.manifest["standoffs"])
     return assemble_classifier(store, [load_forest(forest_file(store.path, s)) for s in range(n_standoffs)],
-                               [load_leaf_index(leaf_dir(store.path, s)) for s in range(n_standoffs)])
+                               [load_leaf_index(leaf_dir(store.path, s)) for s in range(n_standoffs)],
+                               [load_calibration(store.path, s) for s in range(n_standoffs)])
 
 
 @dataclass(frozen=True)
@@ -129,7 +149,7 @@ class ScoredGrasps:
     Attributes
     ----------
     poses : (m, 4, 4) float
-        Hand frames at closing, the cloud's frame.
+        Hand frames at closing (sampled ones: where the guarded approach stops), the cloud's frame.
     standoff : (m,) int
         Stand-off index (which forest scored it).
     roll : (m,) int
@@ -140,8 +160,10 @@ class ScoredGrasps:
         Probe features of the distinct (template, roll) pairs.
     feature_row : (m,) int
         Row of ``features`` of each grasp.
+    forest_probability : (m,) float
+        ``p(l = 1 | g, O)`` (seed-000 eq. 2), the vote share.
     probability : (m,) float
-        ``p(l = 1 | g, O)`` (seed-000 eq. 2).
+        Its calibrated success probability.
     """
 
     poses: np.ndarray
@@ -150,11 +172,16 @@ class ScoredGrasps:
     depth: np.ndarray
     features: np.ndarray
     feature_row: np.ndarray
+    forest_probability: np.ndarray
     probability: np.ndarray
 
     def ranked(self) -> np.ndarray:
-        """Grasp indices by probability, best first (ties: candidate order), seed-000 eq. 3."""
-        return np.lexsort((np.arange(len(self.probability)), -self.probability))
+        """Grasp indices by calibrated probability, best first (seed-000 eq. 3).
+
+        Ties — the isotonic map is flat over ranges of votes — go to the higher vote share,
+        then to candidate order.
+        """
+        return np.lexsort((np.arange(len(self.probability)), -self.forest_probability, -self.probability))
 
 
 def pose_matrices(grasps: list[dict]) -> np.ndarray:
@@ -208,22 +235,30 @@ def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.n
     """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
     scene = segment_scene(points, viewpoint, seed)
     tree = cKDTree(points)
-    index = sample_origins(scene, max_candidates, np.random.default_rng([seed, 1]))
+    index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([seed, 1]))
     cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint, tree), scene.table.normal,
                               model.standoffs, model.n_rolls)
     templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec, tree)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
     features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
-    probability = np.stack([positive_probability(f, features) for f in model.forests], axis=1)  # (g·r, s)
+    votes = np.stack([positive_probability(f, features) for f in model.forests], axis=1).reshape(-1)  # (g·r·s,)
     grid = np.indices((g, r, s)).reshape(3, -1)
+    stop = guarded_stop(cand.poses.reshape(-1, 4, 4), model.standoffs[grid[2]], model.gripper, scene.table.normal,
+                        scene.table.offset, model.table_clearance)
+    keep = np.flatnonzero(stop.reachable)
+    calibrated = np.empty_like(votes)
+    for k, calibration in enumerate(model.calibrations):
+        mine = grid[2] == k
+        calibrated[mine] = calibration(votes[mine])
     return ScoredGrasps(
-        poses=cand.poses.reshape(-1, 4, 4),
-        standoff=grid[2],
-        roll=grid[1],
-        depth=model.standoffs[grid[2]],
+        poses=stop.poses[keep],
+        standoff=grid[2][keep],
+        roll=grid[1][keep],
+        depth=stop.depth[keep],
         features=features,
-        feature_row=grid[0] * r + grid[1],
-        probability=probability.reshape(-1),
+        feature_row=(grid[0] * r + grid[1])[keep],
+        forest_probability=votes[keep],
+        probability=calibrated[keep],
     )
 
 
@@ -234,13 +269,15 @@ def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nd
                               axis_radius=2 * model.spec.cell_size)
     templates = scene_templates(points, linked.origins, linked.frames, Visibility(points, viewpoint), model.spec)
     features = probe_features(templates, model.pairs, 1)[:, 0]
-    probability = np.empty(len(poses))
-    for s, forest in enumerate(model.forests):
+    votes, calibrated = np.empty(len(poses)), np.empty(len(poses))
+    for s, (forest, calibration) in enumerate(zip(model.forests, model.calibrations)):
         mine = linked.standoff == s
         if mine.any():
-            probability[mine] = positive_probability(forest, features[mine])
+            votes[mine] = positive_probability(forest, features[mine])
+            calibrated[mine] = calibration(votes[mine])
     return ScoredGrasps(poses=poses, standoff=linked.standoff, roll=np.full(len(poses), -1), depth=linked.depth,
-                        features=features, feature_row=np.arange(len(poses)), probability=probability)
+                        features=features, feature_row=np.arange(len(poses)), forest_probability=votes,
+                        probability=calibrated)
 
 
 def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
@@ -281,13 +318,15 @@ def pose_doc(T: np.ndarray) -> dict:
 
 
 def grasp_doc(model: TemplateClassifier, scored: ScoredGrasps, i: int) -> dict:
-    """The wire form of grasp ``i``: pose, pre-grasp, width, score, stand-off, roll."""
+    """The wire form of grasp ``i``: pose, pre-grasp, width, score (calibrated), forest probability, depth, stand-off, roll."""
     pose = scored.poses[i]
     return {
         "pose": pose_doc(pose),
         "pregrasp": pose_doc(model.gripper.pregrasp(pose, scored.depth[i])),
         "width": model.gripper.max_aperture,
         "score": float(scored.probability[i]),
+        "forest_probability": float(scored.forest_probability[i]),
+        "depth": float(scored.depth[i]),
         "standoff": int(scored.standoff[i]),
         "roll": None if scored.roll[i] < 0 else int(scored.roll[i]),
     }
@@ -304,7 +343,8 @@ def classify_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.
     Returns
     -------
     dict
-        ``{"grasps": [{"pose", "pregrasp", "width", "score", "standoff", "roll"}, …], "frame_id"}``,
+        ``{"grasps": [{"pose", "pregrasp", "width", "score", "forest_probability", "depth", "standoff",
+        "roll"}, …], "frame_id"}``,
         best first; positions in metres in the cloud's frame.
     """
     if int(top_k) < 1:

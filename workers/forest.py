@@ -67,7 +67,10 @@ class ExemplarTable:
     roll : (e,) int8
         Roll index, ``roll · 2π / n_rolls`` about the template's +z.
     grasp_matrix : (e, s, 4, 4) float32
-        Hand pose at closing per stand-off, metres, **object frame**.
+        Hand pose at closing per stand-off where the guarded approach stops, metres,
+        **object frame**.
+    depth : (e, s) float32
+        TCP depth of that pose behind the template origin, metres (NaN: unreachable, not a grasp).
     label : (e, s) uint8
         Binary grasp label per stand-off (labeller, full mesh).
     probability : (e, s) float32
@@ -84,6 +87,7 @@ class ExemplarTable:
     view: np.ndarray
     roll: np.ndarray
     grasp_matrix: np.ndarray
+    depth: np.ndarray
     label: np.ndarray
     probability: np.ndarray
     standoffs: np.ndarray
@@ -151,6 +155,7 @@ def exemplar_table(store: Store) -> ExemplarTable:
         view=store.array("exemplars/view"),
         roll=store.array("exemplars/roll"),
         grasp_matrix=store.array("exemplars/grasp_matrix"),
+        depth=store.array("exemplars/depth"),
         label=store.array("exemplars/label"),
         probability=store.array("exemplars/probability"),
         standoffs=np.asarray(store.manifest["standoffs"], dtype=np.float64),

@@ -61,22 +61,37 @@ def retrieved_set(forest: RandomForestClassifier, index: LeafIndex, features: np
     return exemplar, shared / index.n_trees
 
 
-def exemplar_transforms(query: np.ndarray, exemplar_grasps: np.ndarray) -> np.ndarray:
-    """``T_query_object = T_query_grasp · inv(T_object_grasp)`` per exemplar.
+def template_frames(grasps: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """The template frames ``(k, 4, 4)`` of grasps ``(k, 4, 4)``: each moved back by its TCP depth ``(k,)`` along −z.
+
+    The template origin lies on the observed surface ``depth`` in front of the TCP; grasps
+    stopped at different depths by the table share it.
+    """
+    out = np.array(grasps, dtype=np.float64)
+    out[:, :3, 3] -= np.asarray(depth, dtype=np.float64)[:, None] * out[:, :3, 2]
+    return out
+
+
+def exemplar_transforms(query: np.ndarray, exemplar_templates: np.ndarray) -> np.ndarray:
+    """``T_query_object = T_query_template · inv(T_object_template)`` per exemplar (seed-000 §IV-D).
+
+    Aligned at the template frames (origin on the surface), not at the TCPs: a query grasp and
+    an exemplar stopped at different depths above their tables still put the surface where
+    both templates saw it.
 
     Parameters
     ----------
     query : (4, 4) float
-        The query grasp, the cloud's frame.
-    exemplar_grasps : (k, 4, 4) float
-        Each exemplar's grasp in its object's frame.
+        The query grasp's template frame, the cloud's frame.
+    exemplar_templates : (k, 4, 4) float
+        Each exemplar's template frame in its object's frame.
 
     Returns
     -------
     (k, 4, 4) float
         Maps the exemplar object's mesh (object frame) into the cloud's frame.
     """
-    return np.asarray(query, dtype=np.float64) @ invert(np.asarray(exemplar_grasps, dtype=np.float64))
+    return np.asarray(query, dtype=np.float64) @ invert(np.asarray(exemplar_templates, dtype=np.float64))
 
 
 def category_distribution(categories: np.ndarray, weights: np.ndarray) -> dict[str, float]:
@@ -145,7 +160,9 @@ def retrieve_grasp(model: TemplateClassifier, scored: ScoredGrasps, i: int, *, p
         keep = label == 1
         exemplar, weight, label = exemplar[keep], weight[keep], label[keep]
     objects = np.asarray(table.object[exemplar])
-    transforms = exemplar_transforms(scored.poses[i], table.grasp_matrix[exemplar, s])
+    query = template_frames(scored.poses[i][None], scored.depth[i:i + 1])[0]
+    depth = np.nan_to_num(np.asarray(table.depth[exemplar, s], dtype=np.float64), nan=float(model.standoffs[s]))
+    transforms = exemplar_transforms(query, template_frames(table.grasp_matrix[exemplar, s], depth))
     order = np.lexsort((exemplar, -weight))[: int(max_exemplars)]
     probability = np.asarray(table.probability[exemplar, s])
     views = np.asarray(table.view[exemplar])

@@ -34,7 +34,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print()
         return 0
     for key in ("path", "profile", "format_version", "objects", "categories", "sets", "splits", "views",
-                "templates", "grasps", "positive_fraction", "feature_dim", "standoffs", "models"):
+                "templates", "grasps", "positive_fraction", "set_positive_fraction", "feature_dim", "standoffs", "models"):
         print(f"{key:>18}: {summary[key]}")
     return 0
 
@@ -85,7 +85,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from models_store.report import write_report
     from models_store.store import Store
 
-    md = write_report(Store.open(_store_dir(args.dir)), Path(args.out))
+    md = write_report(Store.open(_store_dir(args.dir)), Path(args.out), compare=args.compare)
     print(f"wrote {md} and {md.with_name('store_grasps.png')}")
     return 0
 
@@ -115,6 +115,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="label statistics and a grasp picture into docs/results/")
     p.add_argument("dir", nargs="?", help="store directory")
     p.add_argument("--out", default=str(REPO_ROOT / "docs" / "results"), help="output directory")
+    p.add_argument("--compare", type=Path, default=None, metavar="OLD.json",
+                   help="an earlier report's store.json: adds 'before' columns")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("grasps", help="an object's database grasps (object frame)")

@@ -5,9 +5,9 @@ the set's train split and indexed leaf → training exemplars (:mod:`workers.lea
 exemplars the forest classifies positive (p > 0.5) are the queries (at most ``--queries`` per
 set and stand-off, drawn with the seed). For a query, the retrieved set S is the union of the
 training exemplars in the leaves it reaches (eq. 9); each member's object model is placed in the
-query object's frame by ``T_query_grasp · inv(T_exemplar_grasp)``
-(:func:`workers.retrieval.exemplar_transforms`; both grasps at the query's stand-off, so the
-two template frames coincide). Surface error (eq. 10–11): for every point p sampled on a placed
+query object's frame by ``T_query_template · inv(T_exemplar_template)``
+(:func:`workers.retrieval.exemplar_transforms`: aligned at the template frames, so grasps the
+table stopped at different depths still share their surface point). Surface error (eq. 10–11): for every point p sampled on a placed
 model, the distance to the nearest of the points sampled on the query's true model; D pools
 them, binned by the distance of p from the template centre (the query's template origin).
 
@@ -48,7 +48,7 @@ from graspdb.evals import _common as common
 from models_store.catalog import EVAL_SETS
 from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
 from workers.leaf_index import LeafIndex, build_leaf_index
-from workers.retrieval import exemplar_transforms
+from workers.retrieval import exemplar_transforms, template_frames
 
 METHODS = ("forest", "random leafs", "unsupervised")
 PAPER_ORDER = ("forest", "unsupervised", "random leafs")
@@ -139,9 +139,10 @@ class Geometry:
     Attributes
     ----------
     grasps : (e, 4, 4) float
-        Hand pose at closing, object frame, metres.
+        Template frame of each exemplar's grasp (its hand axes, origin on the surface), object
+        frame, metres.
     centres : (e, 3) float
-        Template origin, object frame, metres (``grasp − standoff · approach``).
+        Template origin, object frame, metres.
     labels : (e,) uint8
         Grasp label.
     objects : (e,) int
@@ -253,8 +254,9 @@ def geometry_at(data: common.Data, standoff: int, meshes: list[trimesh.Trimesh],
                 seed: int) -> Geometry:
     """The :class:`Geometry` of every store exemplar at stand-off index ``standoff``."""
     table = data.table
-    grasps = np.asarray(table.grasp_matrix[:, standoff], dtype=np.float64)
-    centres = grasps[:, :3, 3] - table.standoffs[standoff] * grasps[:, :3, 2]
+    depth = np.nan_to_num(np.asarray(table.depth[:, standoff], dtype=np.float64), nan=table.standoffs[standoff])
+    grasps = template_frames(table.grasp_matrix[:, standoff], depth)  # aligned at the surface (exemplar_transforms)
+    centres = grasps[:, :3, 3]
     truth = [cKDTree(p) for p in sample_surfaces(meshes, TRUTH_POINTS, seed + 10_000)]
     return Geometry(grasps=grasps, centres=centres, labels=np.asarray(table.label[:, standoff]),
                     objects=np.asarray(table.object), model_points=model_points, truth=truth)

@@ -17,7 +17,10 @@ Reported per scene, averaged per set and overall:
   a random roll and stand-off — as its exact expectation, the mean label over all candidates;
 * precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling), with
   the top-1 success over the scenes where one does;
-* ROC AUC of the forest probability against the labeller over the scene's candidates (pooled).
+* ROC AUC of the forest probability against the labeller over the scene's candidates (pooled);
+* calibration of what a robot thresholds: the expected calibration error of the served
+  ``score`` (calibrated) and of the raw vote share over the 20 best-ranked candidates of every
+  scene, pooled (issue 8's measure), with ``topgrasp_reliability.png``.
 
 Scenes whose segmentation finds no object are counted and skipped. Writes
 ``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
@@ -37,11 +40,11 @@ from models_store.catalog import SETS
 from models_store.errors import InputError
 from models_store.labeller import GraspLabeller, LabelParams
 from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
-from workers.classify import TemplateClassifier, score_scene
-from workers.forest import fit_forest
-from workers.gripper import Gripper
+from graspdb.evals.calibration import reliability_plot
+from workers.calibration import expected_calibration_error, fit_calibration
+from workers.classify import TemplateClassifier, assemble_classifier, score_scene
+from workers.forest import fit_forest, positive_probability
 from workers.leaf_index import build_leaf_index
-from workers.templates import TemplateSpec
 
 TOP_K = (1, 5, 10)
 MAX_CANDIDATES = 100
@@ -60,22 +63,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
-    """The served classifier's structure with forests fitted on the train split of every set only."""
-    store, table = data.store, data.table
-    train = np.flatnonzero(table.object_split[table.object] == "train")
-    forests = [fit_forest(data.X[train], data.labels(train, s), random_state=seed) for s in range(len(table.standoffs))]
-    m = store.manifest
-    return TemplateClassifier(
-        store=store,
-        forests=forests,
-        leaves=[build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
-        exemplars=table,
-        standoffs=np.asarray(m["standoffs"], dtype=np.float64),
-        n_rolls=int(m["n_rolls"]),
-        pairs=np.asarray(m["probe_pairs"], dtype=np.float64),
-        spec=TemplateSpec(**m["template"]),
-        gripper=Gripper.from_dict(m["gripper"]),
-    )
+    """The served classifier's structure with forests fitted on the train split of every set only.
+
+    Each forest's calibration is fitted as the store's is (:mod:`workers.forest_stage`): its
+    votes on the validation split's executable grasps against their labels.
+    """
+    table = data.table
+    split = table.object_split[table.object]
+    train = np.flatnonzero(split == "train")
+    forests, calibrations = [], []
+    for s in range(len(table.standoffs)):
+        forest = fit_forest(data.X[train], data.labels(train, s), random_state=seed)
+        held_out = np.flatnonzero((split == "validation") & np.isfinite(np.asarray(table.depth[:, s])))
+        calibrations.append(fit_calibration(positive_probability(forest, data.X[held_out]), data.labels(held_out, s)))
+        forests.append(forest)
+    return assemble_classifier(data.store, forests, [build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
+                               calibrations)
 
 
 @dataclass(frozen=True)
@@ -86,7 +89,9 @@ class SceneResult:
     ----------
     object_id, object_set : str
     probability : (m,) float
-        Forest probability of each candidate, ranked order (best first).
+        Calibrated score of each candidate, ranked order (best first).
+    forest_probability : (m,) float
+        Its raw vote share, same order.
     label : (m,) uint8
         Labeller verdict of each candidate, same order.
     robust : (m,) float
@@ -96,6 +101,7 @@ class SceneResult:
     object_id: str
     object_set: str
     probability: np.ndarray
+    forest_probability: np.ndarray
     label: np.ndarray
     robust: np.ndarray
 
@@ -143,7 +149,7 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
             order = scored.ranked()
             robust, label, _ = labeller.label(scored.poses[order], rng)
             out.append(SceneResult(object_id, str(table.object_set[object_index]),
-                                   scored.probability[order], label, robust))
+                                   scored.probability[order], scored.forest_probability[order], label, robust))
     return out, skipped
 
 
@@ -178,8 +184,16 @@ def summarise(scenes: list[SceneResult]) -> dict:
         "top1_feasible": float(np.mean(feasible)) if feasible else float("nan"),
         "candidates": int(np.mean([len(s.label) for s in scenes])),
         "auc": common.binary_scores(label, probability)["auc"],
+        "ece_top20": expected_calibration_error(*top_scores(scenes, "probability")),
+        "ece_top20_raw": expected_calibration_error(*top_scores(scenes, "forest_probability")),
         "top1_se": float(np.std([s.precision(1) for s in scenes]) / np.sqrt(len(scenes))),
     }
+
+
+def top_scores(scenes: list[SceneResult], field: str, k: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """The ``field`` scores and labels of the ``k`` best-ranked candidates of every scene, pooled."""
+    return (np.concatenate([getattr(s, field)[:k] for s in scenes]),
+            np.concatenate([s.label[:k] for s in scenes]).astype(np.float64))
 
 
 def by_set(scenes: list[SceneResult]) -> dict[str, dict]:
@@ -196,7 +210,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     rows = [[name, s["objects"], s["scenes"], s["candidates"], common.fmt(s["top1"]), common.fmt(s["top1_se"]),
              common.fmt(s["top5"]), common.fmt(s["top10"]), common.fmt(s["random"]), common.fmt(s["any"]),
              common.fmt(s["top1_feasible"]),
-             common.fmt(s["top1_robust"]), common.fmt(s["random_robust"]), common.fmt(s["auc"])]
+             common.fmt(s["top1_robust"]), common.fmt(s["random_robust"]), common.fmt(s["auc"]),
+             common.fmt(s["ece_top20_raw"]), common.fmt(s["ece_top20"])]
             for name, s in summary.items() if s["scenes"]]
     every = summary["every test object"]
     ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
@@ -214,7 +229,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         common.markdown_table(
             ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
              "top-10 precision", "random candidate", "any candidate", "top-1 where any succeeds", "top-1 robust p", "random robust p",
-             "forest AUC"], rows),
+             "forest AUC", "ECE top-20, vote share", "ECE top-20, score"], rows),
         "",
         f"Over every test object the classifier's first grasp succeeds in {common.fmt(every['top1'])} of the "
         f"scenes against {common.fmt(every['random'])} for a random surface grasp ({ratio:.1f}×); "
@@ -222,7 +237,12 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"first grasp succeeds in {common.fmt(every['top1_feasible'])}. "
         "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
         "",
-        "Figure: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate).",
+        "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
+        "scene pooled, for the raw vote share and for the served `score` (isotonic map fitted on the validation "
+        "split, `workers.calibration`).",
+        "",
+        "Figures: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
+        "`topgrasp_reliability.png` (reliability of the top-20 candidates' scores).",
         "",
     ])
 
@@ -255,7 +275,11 @@ def run(args: argparse.Namespace) -> int:
     data = common.load_data(common.open_store(args.store))
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
     paths = common.write_outputs(args.out, "topgrasp", render(result, data, args.seed, poses, views, candidates),
-                                 {"topgrasp": plot(result)})
+                                 {"topgrasp": plot(result),
+                                  "topgrasp_reliability": reliability_plot(
+                                      {"vote share": top_scores(result["scenes"], "forest_probability"),
+                                       "score (calibrated)": top_scores(result["scenes"], "probability")},
+                                      "Top-20 candidates of test scenes")})
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
            "skipped": result["skipped"], "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),

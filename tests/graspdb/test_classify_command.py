@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from graspdb.cli import main
+from graspdb.cli import build_parser, glue_negative_values, main
 from models_store.store import Store
 from tests.scenes import box_view
 from workers.classify import classify_cloud, load_classifier
@@ -50,3 +50,17 @@ def test_missing_viewpoint_is_a_named_cli_error(cloud, tiny_store, capsys):
     path, _, _ = cloud
     assert main(["classify", str(path), "--store", str(tiny_store)]) == 2
     assert "cloud.viewpoint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["classify", "retrieve"])
+def test_a_viewpoint_with_a_negative_first_coordinate_is_parsed_as_typed(command):
+    # argparse alone refuses "--viewpoint -0.6,0.2,0.5" as an unknown option
+    argv = [command, "c.ply", "--viewpoint", "-0.6,0.2,0.5", "--max-candidates", "7"]
+    args = build_parser().parse_args(glue_negative_values(argv))
+    assert args.viewpoint == [-0.6, 0.2, 0.5] and args.max_candidates == 7
+
+
+def test_negative_values_are_joined_only_to_a_preceding_long_option():
+    assert glue_negative_values(["prototypes", "--workspace-min", "-1,-1,0", "-h"]) == \
+        ["prototypes", "--workspace-min=-1,-1,0", "-h"]
+    assert glue_negative_values(["--viewpoint=-1,0,1", "-2"]) == ["--viewpoint=-1,0,1", "-2"]

@@ -5,6 +5,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 
 from graspdb.cli import main
 from models_store.store import Store
@@ -27,6 +28,12 @@ def test_info_json_has_the_issue_keys_with_consistent_counts(tiny_store, capsys)
     assert info["objects"] >= 12 and len(info["categories"]) >= 6
     assert info["feature_dim"] == 900 and info["gripper"]["max_aperture"] == 0.085
     assert 0.0 < info["positive_fraction"] < 1.0
+    # per set: positives over grasps of the set's objects, weighted back to the overall fraction
+    per_set = info["set_positive_fraction"]
+    assert set(per_set) == set(info["sets"])
+    store = Store.open(tiny_store, verify=False)
+    grasps = {k: sum(o["grasps"] for o in store.manifest["objects"] if o["set"] == k) for k in per_set}
+    assert sum(per_set[k] * grasps[k] for k in per_set) == pytest.approx(info["positive_grasps"])
 
 
 def test_verify_passes_and_fails_on_a_tampered_copy(tiny_store, tmp_path, capsys):
@@ -56,3 +63,18 @@ def test_grasps_json_gives_the_mesh_and_labelled_object_frame_grasps(tiny_store,
 def test_grasps_of_an_unknown_object_is_a_clear_error(tiny_store, capsys):
     code, _, err = run(capsys, "store", "grasps", "no-such-object", "--store", str(tiny_store))
     assert code == 2 and "unknown object 'no-such-object'" in err
+
+
+def test_report_tables_count_every_positive_grasp_and_compare_with_an_earlier_report(tiny_store, tmp_path, capsys):
+    first = tmp_path / "first"
+    assert run(capsys, "store", "report", str(tiny_store), "--out", str(first))[0] == 0
+    doc = json.loads((first / "store.json").read_text())
+    store = Store.open(tiny_store, verify=False)
+    total = sum(o["positive_grasps"] for o in store.manifest["objects"])
+    assert sum(sum(r["positive_by_standoff"]) for r in doc["splits"]) == total
+    assert sum(doc["outcomes"].values()) == pytest.approx(1.0)
+    second = tmp_path / "second"
+    assert run(capsys, "store", "report", str(tiny_store), "--out", str(second), "--compare",
+               str(first / "store.json"))[0] == 0
+    md = (second / "store.md").read_text()
+    assert "before |" in md and "| unreachable |" in md

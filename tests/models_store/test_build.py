@@ -11,8 +11,10 @@ import trimesh
 from models_store.build import BuildConfig, build_object, build_store
 from models_store.catalog import make_catalog
 from models_store.errors import GripperError, MeshImportError, StoreError
+from models_store.labeller import FAILURES
 from models_store.profiles import get_profile
 from models_store.store import MANIFEST, Store
+from workers.execution import box_corners
 
 
 def test_one_object_builds_identically_twice_for_a_seed():
@@ -24,15 +26,28 @@ def test_one_object_builds_identically_twice_for_a_seed():
         np.testing.assert_array_equal(first[name], second[name], err_msg=name)
 
 
-def test_grasps_sit_on_the_template_axis_at_the_standoffs():
+def test_grasps_sit_on_the_template_axis_where_the_guarded_approach_stops():
     config = BuildConfig(profile=get_profile("tiny"))
     arrays = build_object(make_catalog(1, seed=0)[0], 0, config)
     pose = arrays["view_pose"][arrays["view_pose_index"][arrays["template_view"]]]  # (p, 4, 4) table<-object
-    tcp_table = np.einsum("pij,prsj->prsi", pose[:, :3, :3], arrays["grasp_matrix"][..., :3, 3]) + pose[:, None, None, :3, 3]
-    depth = np.einsum("prsi,pi->prs", tcp_table - arrays["template_origin"][:, None, None],
-                      arrays["template_frame"][..., 2])  # template z = approach = -normal
-    np.testing.assert_allclose(depth.mean(axis=(0, 1)), config.standoffs, atol=1e-5)
+    grasp_table = np.einsum("pij,prsjk->prsik", pose, arrays["grasp_matrix"].astype(np.float64))
+    tcp_table = grasp_table[..., :3, 3]
+    offset = tcp_table - arrays["template_origin"][:, None, None]
+    depth = np.einsum("prsi,pi->prs", offset, arrays["template_frame"][..., 2])  # template z = approach = -normal
+    reachable = np.isfinite(arrays["grasp_depth"])
+    # on the template's z axis, at the stored depth: the stand-off, or less where the table stopped it
+    np.testing.assert_allclose(depth[reachable], arrays["grasp_depth"][reachable], atol=1e-5)
+    standoff = np.broadcast_to(np.asarray(config.standoffs), depth.shape)
+    assert np.all(arrays["grasp_depth"][reachable] <= standoff[reachable] + 1e-6)
+    lateral = offset - depth[..., None] * arrays["template_frame"][:, None, None, :, 2]
+    assert np.abs(lateral[reachable]).max() < 1e-5
+    # every executed hand clears the table by the clearance, and the stops were needed somewhere
+    corners = box_corners(config.gripper.boxes())
+    height = np.einsum("prsij,cj->prsci", grasp_table[..., :3, :3], corners)[..., 2] + tcp_table[..., None, 2]
+    assert height[reachable].min() >= config.labeller.table_clearance - 1e-5
     assert set(np.unique(arrays["grasp_label"])) <= {0, 1}
+    assert np.all(arrays["grasp_failure"][~reachable] == FAILURES.index("unreachable"))
+    assert np.all(arrays["grasp_label"][~reachable] == 0)
 
 
 def test_resume_rebuilds_only_the_missing_object_and_gives_the_same_store(tiny_store, tmp_path):

@@ -58,9 +58,9 @@ def test_same_seed_gives_identical_vertices_and_other_seed_differs():
         assert a.mesh.vertices.shape != c.mesh.vertices.shape or not np.allclose(a.mesh.vertices, c.mesh.vertices)
 
 
-@pytest.mark.parametrize("seed", [0, 3])
-def test_mug_handle_leaves_a_through_hole_beside_the_body(seed):
-    mesh, p = _generate("mug", seed)
+@pytest.mark.parametrize("category,seed", [("mug", 0), ("mug", 3), ("jug", 0), ("jug", 3)])
+def test_loop_handle_leaves_a_through_hole_beside_the_body(category, seed):
+    mesh, p = _generate(category, seed)
     assert mesh.extents[0] > p["diameter"] + 2 * p["handle_minor_radius"]
     assert mesh.extents[0] > mesh.extents[1] + 0.02
     hole = np.array([p["handle_hole_x"], p["handle_hole_y"], p["handle_hole_z"]])
@@ -72,7 +72,7 @@ def test_mug_handle_leaves_a_through_hole_beside_the_body(seed):
     assert len(_hits_along(mesh, hole - [0.0, 0.5, 0.0], [0.0, 1.0, 0.0])) == 0
 
 
-@pytest.mark.parametrize("category", ["mug", "cup", "bowl"])
+@pytest.mark.parametrize("category", ["mug", "cup", "bowl", "jug"])
 def test_open_vessel_is_hollow_down_to_its_base(category):
     mesh, p = _generate(category, 4)
     top = mesh.bounds[1, 2]
@@ -91,6 +91,19 @@ def test_bowl_wall_is_crossed_twice_on_each_side():
     near_rim_wall = hits[1] - hits[0]
     # the 64-gon chords and the steep-but-not-vertical wall near the rim bound it loosely
     assert 0.9 * p["wall"] <= near_rim_wall <= 2.5 * p["wall"]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_pan_handle_stands_off_the_table_where_a_jaw_closes_around_it(seed):
+    mesh, p = _generate("pan", seed)
+    assert mesh.extents[0] == pytest.approx(p["length"], rel=0.02)
+    # halfway along the handle a vertical ray meets the bar: 18-24 mm thick, well above the table
+    x = mesh.bounds[1, 0] - p["handle_length"] / 2
+    hits = _hits_along(mesh, [x, 0.0, 1.0], [0.0, 0.0, -1.0])
+    assert len(hits) == 2
+    top, bottom = 1.0 - hits[0], 1.0 - hits[1]
+    assert top - bottom == pytest.approx(2 * p["handle_radius"], rel=0.1)
+    assert bottom > 0.02 and top - bottom < 0.085  # inside the aperture, above the finger tips' reach
 
 
 def test_cup_tapers_towards_its_foot():

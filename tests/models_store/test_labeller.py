@@ -145,3 +145,16 @@ def test_bad_poses_and_open_meshes_are_refused_naming_the_field():
     open_mesh.update_faces(np.arange(len(open_mesh.faces) - 2))
     with pytest.raises(InputError, match="mesh_table"):
         GraspLabeller(open_mesh, GRIPPER)
+
+
+def test_a_perturbed_execution_stops_above_the_table_instead_of_colliding():
+    # a flat 10 mm bar taken from above with the tips stopped 3 mm above the table: executed
+    # poses dip by up to a few mm, and the guarded approach stops each of them on the table again
+    bar = trimesh.creation.box(extents=[0.2, 0.03, 0.01])
+    bar.apply_translation([0, 0, 0.005])
+    pose = side_grasp([0.0, 0.0, 0.003 + GRIPPER.finger_length / 2], approach=(0, 0, -1), closing=(0, 1, 0))
+    labeller = GraspLabeller(bar, GRIPPER, LabelParams(table_clearance=0.003))
+    executed = labeller.executed(pose - np.array([[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0.002], [0, 0, 0, 0]]))
+    assert executed[0, 2, 3] == pytest.approx(pose[0, 2, 3])  # lifted back to the clearance
+    probability, label, nominal = labeller.label(pose, np.random.default_rng(0))
+    assert FAILURES[nominal.failure[0]] == "ok" and label[0] == 1

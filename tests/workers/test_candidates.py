@@ -7,7 +7,7 @@ import pytest
 from models_store.build import DEFAULT_STANDOFFS, N_ROLLS
 from models_store.errors import InputError
 from tests.scenes import box_view
-from workers.candidates import client_templates, sample_origins, sampled_candidates
+from workers.candidates import client_templates, sample_origins, sampled_candidates, stratified_sample
 from workers.cloud import estimate_normals
 from workers.geometry import compose
 from workers.scene import check_cloud, segment_scene
@@ -26,17 +26,32 @@ def scene():
 @pytest.fixture(scope="module")
 def candidates(scene):
     points, eye, seg = scene
-    index = sample_origins(seg, 40, np.random.default_rng(0))
+    index = sample_origins(seg, points, 40, 0.015, np.random.default_rng(0))
     normals = estimate_normals(points, eye)[index]
     return sampled_candidates(index, points[index], normals, seg.table.normal, STANDOFFS, N_ROLLS), normals
 
 
 def test_origins_are_distinct_object_points(scene):
     points, _, seg = scene
-    index = sample_origins(seg, 40, np.random.default_rng(0))
+    index = sample_origins(seg, points, 40, 0.015, np.random.default_rng(0))
     assert len(np.unique(index)) == 40
     assert np.isin(index, seg.clusters[0]).all()
-    assert len(sample_origins(seg, 10**6, np.random.default_rng(0))) == len(seg.object_points)
+    assert len(sample_origins(seg, points, 10**6, 0.015, np.random.default_rng(0))) == len(seg.object_points)
+
+
+def test_stratified_sampling_gives_a_thin_part_its_share_of_voxels_not_of_points():
+    # a dense 10 x 10 cm face (10,000 points, 100 voxels of 1 cm) beside a sparse 10 cm rod
+    # (100 points, 10 voxels): drawn by voxel the rod gets 10 of 110 origins, drawn by point about 1
+    rng = np.random.default_rng(0)
+    face = np.column_stack([rng.uniform(0, 0.1, 10_000), rng.uniform(0, 0.1, 10_000), np.zeros(10_000)])
+    rod = np.column_stack([np.linspace(0.0005, 0.0995, 100), np.full(100, 0.2), np.full(100, 0.05)])
+    points = np.vstack([face, rod])
+    index = stratified_sample(points, 110, 0.01, np.random.default_rng(1))
+    assert len(np.unique(index)) == 110
+    # every occupied voxel gives one point before any gives two: all 10 rod voxels are drawn
+    assert (index >= 10_000).sum() == 10
+    uniform = stratified_sample(points, 110, 0.0, np.random.default_rng(1))
+    assert (uniform >= 10_000).sum() <= 5
 
 
 def test_tcp_lies_on_the_template_z_axis_at_each_standoff(candidates):

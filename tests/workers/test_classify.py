@@ -12,8 +12,10 @@ from models_store.store import Store
 from tests.scenes import box_view
 from workers.classify import classify_cloud, load_classifier, normals_at, score_scene
 from workers.cloud import estimate_normals
+from workers.execution import box_corners
 from workers.geometry import pose_to_matrix
 from workers.resources import Resources
+from workers.scene import segment_scene
 from workers.tasks import run_handler
 
 N = 24
@@ -36,17 +38,34 @@ def answer(model, view):
 
 def test_all_candidates_are_ranked_best_first(answer):
     scores = [g["score"] for g in answer["grasps"]]
-    assert len(scores) == N * 8 * 2 and answer["frame_id"] == "table"
+    # side grasps low on the cube whose lower finger would be under the table are dropped
+    assert 0 < len(scores) < N * 8 * 2 and answer["frame_id"] == "table"
     assert scores == sorted(scores, reverse=True)
     assert 0.0 <= min(scores) and max(scores) <= 1.0
 
 
-def test_scores_are_the_standoff_forests_probabilities(model, view):
+def test_scores_are_the_standoff_forests_probabilities_calibrated(model, view):
     scored = score_scene(model, *view, max_candidates=N)
     for s, forest in enumerate(model.forests):
         mine = scored.standoff == s
         expected = forest.predict_proba(scored.features[scored.feature_row[mine]])[:, list(forest.classes_).index(1)]
-        assert np.allclose(scored.probability[mine], expected)
+        assert np.allclose(scored.forest_probability[mine], expected)
+        assert np.allclose(scored.probability[mine], model.calibrations[s](expected))
+
+
+def test_every_sampled_grasp_stops_with_the_open_hand_above_the_table(model, view):
+    points, eye = view
+    scored = score_scene(model, points, eye, max_candidates=N)
+    scene = segment_scene(points, eye, 0)
+    corners = box_corners(model.gripper.boxes())
+    height = np.einsum("gij,cj->gci", scored.poses[:, :3, :3], corners) @ scene.table.normal \
+        + (scored.poses[:, :3, 3] @ scene.table.normal + scene.table.offset)[:, None]
+    assert height.min() >= model.table_clearance - 1e-9
+    stopped = scored.depth < model.standoffs[scored.standoff] - 1e-9
+    # a grasp the table stopped early has its lowest corner exactly at the clearance, and still
+    # holds its surface point between the finger pads
+    np.testing.assert_allclose(height[stopped].min(axis=1), model.table_clearance, atol=1e-9)
+    assert np.all(scored.depth >= -model.gripper.finger_length / 2)
 
 
 def test_grasps_are_executable_poses_near_the_box(model, answer):
@@ -54,7 +73,8 @@ def test_grasps_are_executable_poses_near_the_box(model, answer):
     for grasp in answer["grasps"][:20]:
         T = pose_to_matrix(grasp["pose"]["position"], grasp["pose"]["orientation"])
         P = pose_to_matrix(grasp["pregrasp"]["position"], grasp["pregrasp"]["orientation"])
-        back = model.standoffs[grasp["standoff"]] + g.finger_length / 2 + g.pregrasp_clearance
+        assert grasp["depth"] <= model.standoffs[grasp["standoff"]] + 1e-12
+        back = grasp["depth"] + g.finger_length / 2 + g.pregrasp_clearance
         assert np.allclose(P[:3, 3], T[:3, 3] - back * T[:3, 2]) and np.allclose(P[:3, :3], T[:3, :3])
         assert np.linalg.norm(grasp["pose"]["orientation"]) == pytest.approx(1.0)
         assert np.all(np.abs(T[:3, 3] - [0, 0, 0.03]) <= 0.03 + 1e-3)  # TCP inside the 6 cm cube

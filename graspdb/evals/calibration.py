@@ -1,0 +1,140 @@
+"""``graspdb eval calibration``: are the served scores success probabilities? (issue 8)
+
+Per stand-off, the evaluation's classifier is built as the store's is (:mod:`workers.forest_stage`,
+:func:`graspdb.evals.topgrasp.train_classifier`): a forest trained on the *train* objects and
+an isotonic map (:mod:`workers.calibration`) fitted on its votes on the *validation* objects'
+executable grasps. On the *test* objects' executable grasps — exemplars, i.e. the store's own
+rendered views, every candidate a scene would give — it reports the reliability diagram and the
+expected calibration error (10 equal-width bins) of the raw vote share (*before*) and of the
+calibrated score (*after*), per stand-off and pooled. ``graspdb eval topgrasp`` measures the
+same on the 20 best-ranked candidates of newly rendered scenes.
+
+Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_reliability.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from graspdb.evals import _common as common
+from workers.calibration import expected_calibration_error, reliability
+from workers.forest import positive_probability
+
+N_BINS = 10
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("calibration", help="reliability diagram and ECE of the scores, test split",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def evaluate(data: common.Data, seed: int) -> dict:
+    """Scores and labels of the test split's executable grasps, per stand-off.
+
+    Returns
+    -------
+    dict
+        ``{standoff index: {"vote": (n,), "score": (n,), "label": (n,)}}``.
+    """
+    from graspdb.evals.topgrasp import train_classifier
+
+    model = train_classifier(data, seed)
+    table = data.table
+    split = table.object_split[table.object]
+    out = {}
+    for s, (forest, calibration) in enumerate(zip(model.forests, model.calibrations)):
+        rows = np.flatnonzero((split == "test") & np.isfinite(np.asarray(table.depth[:, s])))
+        vote = positive_probability(forest, data.X[rows])
+        out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
+    return out
+
+
+def reliability_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: str):
+    """Reliability diagram: success rate against mean score per bin, one line per ``{name: (score, success)}``."""
+    plt = common.pyplot()
+    fig, (ax, hist) = plt.subplots(2, 1, figsize=(5.5, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    ax.plot([0, 1], [0, 1], color="0.6", ls="--", lw=1, label="perfectly calibrated")
+    for i, (name, (score, success)) in enumerate(series.items()):
+        r = reliability(score, success, N_BINS)
+        used = r["count"] > 0
+        ece = expected_calibration_error(score, success, N_BINS)
+        ax.plot(r["mean_score"][used], r["success_rate"][used], marker="o", color=f"C{i}",
+                label=f"{name} (ECE {ece:.3f})")
+        centres = (r["edges"][:-1] + r["edges"][1:]) / 2
+        hist.bar(centres + (i - 0.5) * 0.04, r["count"], width=0.04, color=f"C{i}")
+    ax.set_ylabel("observed success rate (labeller)")
+    ax.set_title(title)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    hist.set_yscale("log")
+    hist.set_xlabel("predicted success probability")
+    hist.set_ylabel("grasps")
+    return fig
+
+
+def pooled(result: dict) -> dict[str, np.ndarray]:
+    """Every stand-off's ``vote``, ``score`` and ``label`` arrays concatenated."""
+    return {k: np.concatenate([v[k] for v in result.values()]) for k in ("vote", "score", "label")}
+
+
+def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
+    """ECE before/after per stand-off and pooled."""
+    parts = [(f"stand-off {1000 * standoffs[s]:.0f} mm", v) for s, v in result.items()]
+    rows = []
+    for name, v in parts + [("both stand-offs", pooled(result))]:
+        rows.append({"name": name, "grasps": int(len(v["label"])), "positives": int(v["label"].sum()),
+                     "ece_vote": expected_calibration_error(v["vote"], v["label"], N_BINS),
+                     "ece_score": expected_calibration_error(v["score"], v["label"], N_BINS),
+                     "mean_score": float(np.mean(v["score"])) if len(v["score"]) else float("nan"),
+                     "success_rate": float(np.mean(v["label"])) if len(v["label"]) else float("nan")})
+    return rows
+
+
+def render(rows: list[dict], data: common.Data, seed: int) -> str:
+    table = common.markdown_table(
+        ["test grasps", "grasps", "positives", "success rate", "mean score", "ECE vote share (before)",
+         "ECE score (after)"],
+        [[r["name"], r["grasps"], r["positives"], common.fmt(r["success_rate"]), common.fmt(r["mean_score"]),
+          common.fmt(r["ece_vote"]), common.fmt(r["ece_score"])] for r in rows])
+    every = rows[-1]
+    return "\n".join([
+        "# Score calibration on the test split (issue 8)",
+        "",
+        common.store_line(data.store),
+        "",
+        f"Forests trained on the train split (seed {seed}), isotonic maps fitted on the validation split's "
+        "executable grasps, measured on every executable grasp of the test objects' stored views. "
+        "ECE: 10 equal-width bins. Command: `graspdb eval calibration`.",
+        "",
+        table,
+        "",
+        f"Pooled over both stand-offs the expected calibration error goes from {common.fmt(every['ece_vote'])} "
+        f"(raw vote share) to {common.fmt(every['ece_score'])} (served `score`). Goal: ≤ 0.05.",
+        "",
+        "Figure: `calibration_reliability.png`.",
+        "",
+    ])
+
+
+def run(args: argparse.Namespace) -> int:
+    data = common.load_data(common.open_store(args.store))
+    result = evaluate(data, args.seed)
+    rows = summary_rows(result, data.table.standoffs)
+    both = pooled(result)
+    figure = reliability_plot({"vote share (before)": (both["vote"], both["label"]),
+                               "score (after)": (both["score"], both["label"])},
+                              "Test-split grasps, both stand-offs")
+    paths = common.write_outputs(args.out, "calibration", render(rows, data, args.seed),
+                                 {"calibration_reliability": figure})
+    json_path = Path(args.out) / "calibration.json"
+    json_path.write_text(json.dumps(common.jsonable({"seed": args.seed, "rows": rows}), indent=1, allow_nan=False) + "\n")
+    for path in [*paths, json_path]:
+        print(path)
+    return 0

@@ -1,0 +1,47 @@
+"""Score calibration: isotonic maps fitted on data, and the reliability measures."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workers.calibration import Calibration, expected_calibration_error, fit_calibration, reliability
+
+
+def test_an_overconfident_score_is_mapped_to_the_observed_success_rate():
+    # scores of 0.9 succeed 30 % of the time and scores of 0.1 never: the map learns exactly that
+    rng = np.random.default_rng(0)
+    score = np.repeat([0.1, 0.9], 5000)
+    success = np.concatenate([np.zeros(5000), rng.random(5000) < 0.3]).astype(float)
+    calibration = fit_calibration(score, success)
+    assert calibration(np.array([0.9]))[0] == pytest.approx(success[5000:].mean())
+    assert calibration(np.array([0.1]))[0] == 0.0
+    assert expected_calibration_error(score, success) == pytest.approx(0.5 * (0.9 - success[5000:].mean()) + 0.05)
+    assert expected_calibration_error(calibration(score), success) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_map_is_monotone_and_clipped_to_its_ends():
+    rng = np.random.default_rng(1)
+    score = rng.random(2000)
+    success = (rng.random(2000) < score**2).astype(float)
+    calibration = fit_calibration(score, success)
+    grid = np.linspace(-0.5, 1.5, 101)
+    mapped = calibration(grid)
+    assert np.all(np.diff(mapped) >= 0) and mapped.min() >= 0 and mapped.max() <= 1
+    assert mapped[0] == calibration(np.array([score.min()]))[0]
+
+
+def test_no_data_gives_the_identity():
+    calibration = fit_calibration(np.array([]), np.array([]))
+    np.testing.assert_allclose(calibration(np.array([0.0, 0.25, 1.0])), [0.0, 0.25, 1.0])
+
+
+def test_reliability_bins_count_every_score_once():
+    r = reliability(np.array([0.0, 0.05, 0.55, 1.0]), np.array([0, 1, 1, 1]), n_bins=10)
+    assert r["count"].sum() == 4 and r["count"][0] == 2 and r["count"][9] == 1
+    assert r["success_rate"][0] == 0.5 and np.isnan(r["success_rate"][3])
+
+
+def test_arrays_round_trip():
+    c = Calibration(np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.2, 0.9]))
+    again = Calibration(**c.arrays())
+    np.testing.assert_allclose(again(np.array([0.25, 0.75])), [0.1, 0.55])

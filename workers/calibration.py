@@ -1,0 +1,97 @@
+"""Score calibration: a forest's vote share mapped to a success probability a robot can threshold.
+
+A random forest's vote share ``p(l = 1 | g, O)`` (seed-000 eq. 2, 8) ranks grasps well but is
+not a frequency: trees grown to ``min_samples_leaf`` on a biased data set vote in steps and
+are over- or under-confident by region. Each stand-off's forest gets a monotone map fitted on
+held-out data — isotonic regression (scikit-learn ``IsotonicRegression``, the usual choice
+with thousands of calibration rows; Platt's sigmoid assumes a shape the steps do not have) —
+from vote share to the observed success frequency, stored as its breakpoints (plain arrays,
+no pickle) and applied by linear interpolation, as ``IsotonicRegression.predict`` does.
+
+:func:`reliability` and :func:`expected_calibration_error` measure it (equal-width bins, ECE =
+Σ_b n_b/n · |mean score_b − success rate_b|).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.isotonic import IsotonicRegression
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A monotone map from raw score to success probability.
+
+    Attributes
+    ----------
+    x : (k,) float
+        Raw-score breakpoints, ascending.
+    y : (k,) float
+        Success probability at each breakpoint, non-decreasing, in [0, 1]; constant beyond the ends.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+
+    def __call__(self, score: np.ndarray) -> np.ndarray:
+        """Calibrated probabilities ``(n,)`` of raw scores ``(n,)``."""
+        return np.interp(np.asarray(score, dtype=np.float64), self.x, self.y)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """``{"x", "y"}`` float64 arrays, to save with the store."""
+        return {"x": np.asarray(self.x, dtype=np.float64), "y": np.asarray(self.y, dtype=np.float64)}
+
+
+def fit_calibration(score: np.ndarray, success: np.ndarray) -> Calibration:
+    """Isotonic fit of success on raw score.
+
+    Parameters
+    ----------
+    score : (n,) float
+        Raw scores of held-out grasps (e.g. forest vote shares).
+    success : (n,) {0, 1}
+        Their ground-truth outcomes (labeller).
+
+    Returns
+    -------
+    Calibration
+        The identity when ``n == 0`` or the outcomes are all equal to one value (nothing to learn
+        a shape from: that value everywhere).
+    """
+    score = np.asarray(score, dtype=np.float64).reshape(-1)
+    success = np.asarray(success, dtype=np.float64).reshape(-1)
+    if not len(score):
+        return Calibration(np.array([0.0, 1.0]), np.array([0.0, 1.0]))
+    iso = IsotonicRegression(y_min=0.0, y_max=1.0, out_of_bounds="clip").fit(score, success)
+    return Calibration(np.asarray(iso.X_thresholds_, dtype=np.float64), np.asarray(iso.y_thresholds_, dtype=np.float64))
+
+
+def reliability(score: np.ndarray, success: np.ndarray, n_bins: int = 10) -> dict[str, np.ndarray]:
+    """Reliability diagram data over equal-width score bins of [0, 1].
+
+    Returns
+    -------
+    dict
+        ``edges (b+1,)``, ``count (b,)``, ``mean_score (b,)`` and ``success_rate (b,)`` (NaN in
+        empty bins).
+    """
+    score = np.clip(np.asarray(score, dtype=np.float64).reshape(-1), 0.0, 1.0)
+    success = np.asarray(success, dtype=np.float64).reshape(-1)
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    b = np.clip(np.searchsorted(edges, score, side="right") - 1, 0, n_bins - 1)
+    count = np.bincount(b, minlength=n_bins).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_score = np.bincount(b, weights=score, minlength=n_bins) / count
+        success_rate = np.bincount(b, weights=success, minlength=n_bins) / count
+    return {"edges": edges, "count": count, "mean_score": mean_score, "success_rate": success_rate}
+
+
+def expected_calibration_error(score: np.ndarray, success: np.ndarray, n_bins: int = 10) -> float:
+    """ECE = Σ_b (n_b / n) · |mean score_b − success rate_b| over equal-width bins (0 for no data)."""
+    r = reliability(score, success, n_bins)
+    n = r["count"].sum()
+    if n == 0:
+        return 0.0
+    gap = np.abs(r["mean_score"] - r["success_rate"])
+    return float(np.nansum(r["count"] * gap) / n)

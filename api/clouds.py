@@ -24,6 +24,7 @@ from fastapi import APIRouter, Depends, UploadFile
 from pydantic import ConfigDict, Field, model_validator
 
 from api.base import MAX_MAGNITUDE, FrameId, MessageBody, Schema, ValidationErrorBody, Vec3
+from api.cloud_files import read_pcd, read_ply
 from api.context import Context, context
 from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points  # noqa: F401 (encode: re-exported)
 from models_store.errors import InputError
@@ -118,131 +119,14 @@ def decode_points_list(points: list | None, field: str, ctx: Context) -> np.ndar
 
 # -- PLY / PCD files -------------------------------------------------------------------------
 
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
-
-
-def read_ply(data: bytes, field: str = "file") -> np.ndarray:
-    """Vertex positions of a PLY file (ascii, binary little- or big-endian) as (n, 3) float64.
-
-    Only the ``vertex`` element is read; it must come first (as every writer we know puts it)
-    so the bytes of later elements (faces) never need parsing.
-    """
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise InputError(field, "not a PLY file (no 'ply' magic or no end_header)")
-    header = data[:end].decode("ascii", errors="replace").splitlines()
-    body = data[end + len("end_header"):]
-    body = body[1:] if body.startswith(b"\n") else body[2:] if body.startswith(b"\r\n") else body
-    fmt, n, props, element = None, None, [], None
-    for line in header[1:]:
-        words = line.split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        if words[0] == "format":
-            fmt = words[1]
-        elif words[0] == "element":
-            element = words[1]
-            if element == "vertex":
-                n = int(words[2])
-            elif n is None:
-                raise InputError(field, f"PLY element {element!r} comes before 'vertex'")
-        elif words[0] == "property" and element == "vertex":
-            if words[1] == "list":
-                raise InputError(field, "PLY vertex element has a list property")
-            if words[1] not in _PLY_TYPES:
-                raise InputError(field, f"PLY property type {words[1]!r} unknown")
-            props.append((words[2], _PLY_TYPES[words[1]]))
-    names = [p[0] for p in props]
-    if n is None or not {"x", "y", "z"} <= set(names):
-        raise InputError(field, "PLY file has no vertex element with x, y, z")
-    if fmt == "ascii":
-        rows = body.decode("ascii", errors="replace").split("\n")[:n]
-        try:
-            table = np.array([r.split()[: len(props)] for r in rows], dtype=np.float64)
-        except ValueError:
-            raise InputError(field, "PLY ascii vertex rows are not all numbers of the declared count") from None
-        if table.shape != (n, len(props)):
-            raise InputError(field, f"PLY declares {n} vertices, found {len(table)}")
-        return table[:, [names.index(a) for a in "xyz"]]
-    if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise InputError(field, f"PLY format {fmt!r} unknown")
-    order = "<" if fmt == "binary_little_endian" else ">"
-    dtype = np.dtype([(name, order + code) for name, code in props])
-    if len(body) < n * dtype.itemsize:
-        raise InputError(field, f"PLY declares {n} vertices but the file is truncated")
-    table = np.frombuffer(body, dtype=dtype, count=n)
-    return np.stack([table[a].astype(np.float64) for a in "xyz"], axis=1)
-
-
-_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
-              ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
-
-
-def read_pcd(data: bytes, field: str = "file") -> np.ndarray:
-    """x, y, z of a PCD file (DATA ascii or binary) as (n, 3) float64, NaN points dropped.
-
-    ``binary_compressed`` (LZF) is refused with a message: saving as binary is one flag in PCL.
-    """
-    header, pos = {}, 0
-    while True:
-        nl = data.find(b"\n", pos)
-        if nl < 0:
-            raise InputError(field, "not a PCD file (no DATA line)")
-        line = data[pos:nl].decode("ascii", errors="replace").strip()
-        pos = nl + 1
-        if not line or line.startswith("#"):
-            continue
-        key, _, value = line.partition(" ")
-        header[key.upper()] = value.split()
-        if key.upper() == "DATA":
-            break
-    try:
-        fields = header["FIELDS"]
-        sizes = [int(s) for s in header["SIZE"]]
-        types = header["TYPE"]
-        counts = [int(c) for c in header.get("COUNT", ["1"] * len(fields))]
-        n = int(header["POINTS"][0])
-    except (KeyError, ValueError, IndexError):
-        raise InputError(field, "PCD header lacks FIELDS/SIZE/TYPE/POINTS") from None
-    if not {"x", "y", "z"} <= set(fields):
-        raise InputError(field, "PCD file has no x, y, z fields")
-    mode = header["DATA"][0].lower()
-    if mode == "ascii":
-        columns = np.cumsum([0] + counts)
-        rows = data[pos:].decode("ascii", errors="replace").split("\n")[:n]
-        try:
-            table = np.array([r.split()[: columns[-1]] for r in rows], dtype=np.float64)
-        except ValueError:
-            raise InputError(field, "PCD ascii rows are not all numbers of the declared count") from None
-        if table.shape != (n, columns[-1]):
-            raise InputError(field, f"PCD declares {n} points, found {len(table)}")
-        xyz = table[:, [columns[fields.index(a)] for a in "xyz"]]
-    elif mode == "binary":
-        try:
-            dtype = np.dtype([(f, "<" + _PCD_TYPES[(t, s)], (c,)) for f, s, t, c in zip(fields, sizes, types, counts)])
-        except KeyError:
-            raise InputError(field, "PCD has a field type/size this reader does not know") from None
-        if len(data) - pos < n * dtype.itemsize:
-            raise InputError(field, f"PCD declares {n} points but the file is truncated")
-        table = np.frombuffer(data, dtype=dtype, count=n, offset=pos)
-        xyz = np.stack([table[a][:, 0].astype(np.float64) for a in "xyz"], axis=1)
-    else:
-        raise InputError(field, f"PCD DATA {mode!r} not supported; save the cloud as ascii or binary")
-    return xyz[np.isfinite(xyz).all(axis=1)]
-
 
 def read_cloud_file(data: bytes, max_points: int, field: str = "file") -> np.ndarray:
     """A PLY or PCD file's points (detected from its first bytes), checked like any cloud."""
     head = data[:64].lstrip()
     if head.startswith(b"ply"):
-        points = read_ply(data, field)
+        points = read_ply(data, max_points, field)
     elif head.startswith(b"# .PCD") or re.match(rb"(VERSION|FIELDS)\b", head):
-        points = read_pcd(data, field)
+        points = read_pcd(data, max_points, field)
     else:
         raise InputError(field, "neither a PLY nor a PCD file")
     return check_points(points, field, max_points)

@@ -6,7 +6,7 @@ import base64
 import numpy as np
 import pytest
 
-from api.clouds import check_points, decode_b64_points, read_cloud_file, read_pcd, read_ply
+from api.clouds import check_points, decode_b64_points, read_cloud_file
 from graspdb.wire import encode_b64_points
 from models_store.errors import InputError
 
@@ -45,54 +45,13 @@ def test_wrong_shape_is_refused():
         check_points(np.zeros((3, 2)), "object.points", 10)
 
 
-def ply_header(fmt: str, n: int, props: str = "property float x\nproperty float y\nproperty float z\n") -> bytes:
-    return f"ply\nformat {fmt} 1.0\ncomment test\nelement vertex {n}\n{props}element face 1\nproperty list uchar int vertex_indices\nend_header\n".encode()
-
-
-def test_ply_ascii():
-    rows = "".join(f"{x} {y} {z}\n" for x, y, z in POINTS) + "3 0 1 2\n"
-    np.testing.assert_allclose(read_ply(ply_header("ascii", 3) + rows.encode()), POINTS)
-
-
-@pytest.mark.parametrize("fmt, order", [("binary_little_endian", "<"), ("binary_big_endian", ">")])
-def test_ply_binary_with_extra_vertex_property(fmt, order):
-    props = "property double x\nproperty double y\nproperty double z\nproperty uchar red\n"
-    dtype = np.dtype([("x", order + "f8"), ("y", order + "f8"), ("z", order + "f8"), ("red", "u1")])
-    table = np.zeros(3, dtype=dtype)
-    table["x"], table["y"], table["z"], table["red"] = POINTS[:, 0], POINTS[:, 1], POINTS[:, 2], 7
-    data = ply_header(fmt, 3, props) + table.tobytes() + b"\x03" + np.array([0, 1, 2], order + "i4").tobytes()
-    np.testing.assert_array_equal(read_ply(data), POINTS)
-
-
-def test_ply_truncated_is_refused():
-    with pytest.raises(InputError, match="truncated"):
-        read_ply(ply_header("binary_little_endian", 3) + b"\x00" * 20)
-
-
-def pcd(data_mode: str, body: bytes, fields="x y z", size="4 4 4", type_="F F F", n=3) -> bytes:
-    return (f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {type_}\nCOUNT 1 1 1\n"
-            f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data_mode}\n").encode() + body
-
-
-def test_pcd_ascii_drops_nan_points():
-    body = b"0 0 0\n0.1 -0.2 0.3\nnan nan nan\n"
-    np.testing.assert_allclose(read_pcd(pcd("ascii", body)), POINTS[:2])
-
-
-def test_pcd_binary():
-    np.testing.assert_allclose(read_pcd(pcd("binary", POINTS.astype("<f4").tobytes())), POINTS.astype(np.float32))
-
-
-def test_pcd_binary_compressed_is_refused_with_advice():
-    with pytest.raises(InputError, match="save the cloud as ascii or binary"):
-        read_pcd(pcd("binary_compressed", b"\x00" * 16))
-
-
 def test_unknown_file_type_is_refused():
     with pytest.raises(InputError, match="neither a PLY nor a PCD"):
         read_cloud_file(b"OFF\n3 0 0\n", 10)
 
 
 def test_pcd_of_only_nan_points_is_an_empty_cloud():
+    from tests.api.test_cloud_files import pcd
+
     with pytest.raises(InputError, match="empty cloud"):
         read_cloud_file(pcd("ascii", b"nan nan nan\n", n=1), 10)

@@ -127,6 +127,7 @@ def read_ply(data: bytes, max_points: int, field: str = "file") -> np.ndarray:
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
               ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
 _PCD_REQUIRED = ("FIELDS", "SIZE", "TYPE", "POINTS", "DATA")
+_PCD_KEYS = {"VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA"}
 _PCD_MAX_HEADER_LINES = 64  # the format has 11 entries; a "header" longer than this is not one
 
 
@@ -138,18 +139,30 @@ def _pcd_header(data: bytes, field: str) -> tuple[dict[str, list[str]], int]:
         nl = data.find(b"\n", pos)
         if nl < 0:
             break
-        line = data[pos:nl].decode("ascii", errors="replace").strip()
+        raw = data[pos:nl].strip()
         pos = nl + 1
-        if not line or line.startswith("#"):
+        if not raw or raw.startswith(b"#"):
             continue
-        key, *words = line.split()
+        try:
+            key, *words = raw.decode("ascii").split()
+        except UnicodeDecodeError:
+            raise InputError(field, f"PCD header line {raw[:40]!r} is not ASCII text") from None
         key = key.upper()
+        if key not in _PCD_KEYS:
+            raise InputError(field, f"PCD header line {raw[:40].decode()!r}: {key} is not a PCD header entry")
         if key in header:
             raise InputError(field, f"PCD header has {key} twice")
         header[key] = words
         if key == "DATA":
             return header, pos
     raise InputError(field, "not a PCD file (no DATA line ending the header)")
+
+
+def _pcd_int(header: dict[str, list[str]], key: str, field: str) -> int:
+    values = _pcd_ints(header, key, field, 0)
+    if len(values) != 1:
+        raise InputError(field, f"PCD {key} must be one number, got {' '.join(header[key])!r}")
+    return values[0]
 
 
 def _pcd_ints(header: dict[str, list[str]], key: str, field: str, minimum: int) -> list[int]:
@@ -188,10 +201,11 @@ def _pcd_layout(header: dict[str, list[str]], max_points: int, field: str) -> tu
         codes.append("<" + _PCD_TYPES[(type_, size)])
     dtype = np.dtype([(f"{name}#{i}" if name == "_" else name, code, (count,))
                       for i, (name, code, count) in enumerate(zip(fields, codes, counts))])
-    points = _pcd_ints(header, "POINTS", field, 0)
-    if len(points) != 1:
-        raise InputError(field, f"PCD POINTS must be one number, got {' '.join(header['POINTS'])!r}")
-    n = points[0]
+    n = _pcd_int(header, "POINTS", field)
+    if "WIDTH" in header or "HEIGHT" in header:
+        width, height = (_pcd_int(header, k, field) if k in header else 1 for k in ("WIDTH", "HEIGHT"))
+        if width * height != n:
+            raise InputError(field, f"PCD WIDTH × HEIGHT = {width} × {height} is not POINTS {n}")
     if n > max_points:
         raise InputError(field, f"PCD declares {n} points, more than the limit of {max_points}")
     return dtype, n, header["DATA"][0].lower()

@@ -4,6 +4,7 @@
 - :class:`InputError` → 422 in FastAPI's validation shape, ``loc`` = ``["body", *field path]``;
 - :class:`IdempotencyConflict` → 422 on the ``Idempotency-Key`` header;
 - :class:`StoreError` → 503 (the store is missing, half-written or tampered: an operator fix);
+- :class:`QueueFull` → 503 with ``Retry-After`` (admission control: the job was not written);
 - Redis / broker unreachable → 503 with ``Retry-After`` (clients retry; the API recovers by
   itself when Redis is back).
 """
@@ -19,11 +20,14 @@ from fastapi.responses import JSONResponse
 from kombu.exceptions import OperationalError
 
 from models_store.errors import InputError, StoreError
-from workers.jobstore import IdempotencyConflict
+from workers.jobstore import IdempotencyConflict, QueueFull
 
 log = logging.getLogger("graspdb.api")
 
 UNAVAILABLE_RETRY_AFTER = 2
+# A full queue drains at the workers' pace (tens of items a second here): a few seconds lets a
+# retry find room without clients hammering the gateway.
+QUEUE_FULL_RETRY_AFTER = 5
 
 
 def error_response(status: int, message: str, headers: dict | None = None) -> JSONResponse:
@@ -66,6 +70,13 @@ def install(app: FastAPI) -> None:
         return validation_error(
             ["header", "Idempotency-Key"],
             f"key {exc.args[0]!r} was already used with a different request body",
+        )
+
+    @app.exception_handler(QueueFull)
+    async def _queue_full(_: Request, exc: QueueFull) -> JSONResponse:
+        return error_response(
+            503, f"queue full: {exc}; nothing was accepted, retry later",
+            {"Retry-After": str(QUEUE_FULL_RETRY_AFTER)},
         )
 
     @app.exception_handler(StoreError)

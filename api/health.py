@@ -1,5 +1,9 @@
 """``/healthz`` (the process answers) and ``/readyz`` (it can do work: store verified and
 loaded, Redis reachable). Both are open even when an API key is configured.
+
+``/readyz`` also reports the live workers and the queue depth against ``max_queued_items``; a
+full queue does not make the API unready (every replica shares the queue, so a load balancer
+would take them all out at once), it makes submissions answer 503 with ``Retry-After``.
 """
 from __future__ import annotations
 
@@ -7,6 +11,8 @@ from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse
 
 import redis as redis_lib
+from pydantic import Field
+
 from api.base import Schema
 from api.context import Context, context
 from models_store.errors import StoreError
@@ -24,6 +30,8 @@ class Readiness(Schema):
     store: str
     broker: str
     workers: int | None = None
+    queued_items: int | None = Field(default=None, description="items accepted and not yet finished")
+    max_queued_items: int = Field(description="GRASPDB_MAX_QUEUED_ITEMS: submissions past it get 503")
 
 
 @router.get("/healthz", response_model=Health, summary="Liveness")
@@ -44,13 +52,15 @@ def readyz(ctx: Context = Depends(context)):
         store_state = f"ok ({len(store.object_ids)} objects, profile {store.manifest.get('profile')})"
     except StoreError as exc:
         ready, store_state = False, str(exc)
-    workers = None
+    workers = depth = None
     try:
         ctx.redis.ping()
         broker = "ok"
         # Informational: the workers' heartbeats (queued work waits for one to appear).
         workers = len(live_workers(ctx.redis))
+        depth = ctx.jobs.depth()
     except (redis_lib.RedisError, OSError) as exc:
         ready, broker = False, f"unreachable: {exc}"
-    body = Readiness(status="ready" if ready else "not ready", store=store_state, broker=broker, workers=workers)
+    body = Readiness(status="ready" if ready else "not ready", store=store_state, broker=broker, workers=workers,
+                     queued_items=depth, max_queued_items=ctx.settings.max_queued_items)
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)

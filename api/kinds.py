@@ -96,13 +96,19 @@ def submit(
 ) -> str:
     """Decode, record and enqueue a job; returns its id.
 
-    Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud and
-    IdempotencyConflict when the key was used with another body. A replayed key returns the
+    Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud,
+    IdempotencyConflict when the key was used with another body, and QueueFull (nothing
+    written) when the job's items would take the queue past ``max_queued_items``; a batch
+    larger than that limit could never be admitted and is an InputError on ``items``. A replayed key returns the
     first job; when the first request died before writing it, this one writes and enqueues it;
     when it died after writing, before enqueuing (nothing is queued, the job is unfinished),
     this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
     once.
     """
+    limit = ctx.settings.max_queued_items
+    if len(kinds_requests) > limit:
+        raise InputError("items", f"{len(kinds_requests)} items are more than the queue holds "
+                                  f"(max_queued_items {limit}); split the batch")
     payloads = []
     for i, (kind, request) in enumerate(kinds_requests):
         try:
@@ -113,11 +119,11 @@ def submit(
     kinds = [k.name for k, _ in kinds_requests]
     if idempotency_key is None:
         job_id = uuid.uuid4().hex
-        ctx.jobs.create(job_id, kinds, payloads, digest)
+        ctx.jobs.create(job_id, kinds, payloads, digest, max_queued=limit)
         pending = range(len(payloads))
     else:
         job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest)
-        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True):
+        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True, max_queued=limit):
             pending = range(len(payloads))
         else:
             record = ctx.jobs.get(job_id)

@@ -52,6 +52,11 @@ class Settings(BaseSettings):
         default=1_000_000, gt=0, description="Most points in one cloud (422 above)."
     )
     max_batch_items: int = Field(default=1000, gt=0, description="Most items in one POST /v1/jobs.")
+    max_queued_items: int = Field(
+        default=5000, gt=0,
+        description="Most items accepted and not yet finished; a request or batch that would pass it "
+                    "is refused whole with 503 and Retry-After.",
+    )
     # --- jobs and queue -------------------------------------------------------------------
     wait_default: float = Field(
         default=5.0, ge=0, description="Seconds an algorithm endpoint waits for its result."

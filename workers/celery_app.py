@@ -18,7 +18,9 @@ Reliability choices (issue 4, DESIGN.md "Service"):
   while the queue is empty: the safety net for a message lost between the broker and a worker
   (Redis restarted without the last write, a crash inside kombu's delivery). With messages
   still queued nothing is lost yet, and re-enqueuing a backlog would only grow it. Tasks are
-  idempotent, so a re-enqueued item that already ran is a no-op.
+  idempotent, so a re-enqueued item that already ran is a no-op. Under the same lock it
+  recomputes the queue depth admission control bounds (``JobStore.reconcile_depth``), so a job
+  that expired unfinished does not hold its items' places for ever.
 """
 from __future__ import annotations
 
@@ -125,12 +127,13 @@ class Housekeeper(threading.Thread):
         while True:
             try:
                 client.zadd(WORKERS_KEY, {self.hostname: time.time()})
-                if (client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY))
-                        and client.llen(QUEUE) == 0):
-                    for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
-                        log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
-                                    job_id, self.settings.requeue_after, len(missing))
-                        enqueue(app, job_id, missing)
+                if client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY)):
+                    if client.llen(QUEUE) == 0:
+                        for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
+                            log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
+                                        job_id, self.settings.requeue_after, len(missing))
+                            enqueue(app, job_id, missing)
+                    jobs.reconcile_depth()
             except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
                 log.warning("housekeeping skipped: %s", exc)
             if self.stopping.wait(HEARTBEAT_EVERY):

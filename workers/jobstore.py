@@ -11,6 +11,8 @@ Keys (all expire ``job_expiry`` seconds after the job was created)::
     graspdb:idem:<key>          "<job id> <body digest>" for Idempotency-Key
     graspdb:job:<id>:events     pub/sub channel: "done" when the last item is written,
                                 "cancelled" on DELETE
+    graspdb:queue:items         the queue depth: items accepted and not yet finished (of jobs
+                                not cancelled), the number admission control bounds
 
 Results are written with HSETNX, so an item that is delivered twice (its worker died after
 computing, before acknowledging) is reported once: the first write wins and progress is the
@@ -19,6 +21,16 @@ stamp and, for the last item, ``finished_at`` + leaving the active set + the ``d
 are one Lua script: a worker dying half-way cannot leave a finished job that looks unfinished.
 Updates of a job hash happen only while it exists, so a late write never resurrects an expired
 job as a partial record.
+
+Admission control (``max_queued_items``): creating a job checks the depth and adds its items in
+one WATCH/MULTI transaction with the record itself, so a job is either admitted whole (record,
+payloads and depth together) or refused with nothing written. The first write of an item's
+result takes one off the depth in the result script; a cancel takes off the job's unfinished
+items once, in the cancel script; a result written after the cancel takes nothing off. The
+depth is therefore exact while jobs finish or are cancelled; a job that expires unfinished (its
+items never ran within ``job_expiry``) would leave its items counted, so the workers'
+housekeeping recomputes it from the active jobs now and then (:meth:`JobStore.reconcile_depth`,
+one atomic script).
 """
 from __future__ import annotations
 
@@ -34,6 +46,8 @@ from workers.payloads import pack, unpack
 
 JOBS_INDEX = "graspdb:jobs"
 ACTIVE = "graspdb:jobs:active"
+QUEUE_DEPTH = "graspdb:queue:items"
+CREATE_ATTEMPTS = 100  # WATCH retries when concurrent submissions move the depth under us
 
 
 def job_key(job_id: str) -> str:
@@ -87,6 +101,14 @@ class IdempotencyConflict(Exception):
     """The Idempotency-Key was used before with a different body."""
 
 
+class QueueFull(Exception):
+    """Admitting the job would take the queue past ``max_queued_items``; nothing was written."""
+
+    def __init__(self, items: int, depth: int, limit: int):
+        super().__init__(f"{items} item(s) would take the queue past its limit: {depth} of {limit} queued")
+        self.items, self.depth, self.limit = items, depth, limit
+
+
 # KEYS[1] the job hash; ARGV: command and its arguments.
 _IF_EXISTS = """
 if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
@@ -94,10 +116,14 @@ redis.call(ARGV[1], KEYS[1], unpack(ARGV, 2))
 return 1
 """
 
-# KEYS: results hash, job hash, active set, events channel; ARGV: index, result, expiry, now, id.
+# KEYS: results hash, job hash, active set, events channel, queue depth;
+# ARGV: index, result, expiry, now, id.
 _PUT_RESULT = """
 if redis.call('EXISTS', KEYS[2]) == 0 then return 0 end
 if redis.call('HSETNX', KEYS[1], ARGV[1], ARGV[2]) == 0 then return 0 end
+if redis.call('HGET', KEYS[2], 'cancelled') ~= '1' and tonumber(redis.call('GET', KEYS[5]) or '0') > 0 then
+  redis.call('DECR', KEYS[5])
+end
 redis.call('EXPIRE', KEYS[1], ARGV[3])
 redis.call('HSET', KEYS[2], 'last_progress_at', ARGV[4])
 local total = tonumber(redis.call('HGET', KEYS[2], 'total'))
@@ -107,6 +133,39 @@ if total ~= nil and redis.call('HLEN', KEYS[1]) >= total then
   redis.call('PUBLISH', KEYS[4], 'done')
 end
 return 1
+"""
+
+
+# KEYS: job hash, results hash, active set, events channel, queue depth; ARGV: id.
+# Returns 0 for an unknown job, 1 once cancelled (a second cancel changes nothing).
+_CANCEL = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+if redis.call('HGET', KEYS[1], 'cancelled') == '1' then return 1 end
+redis.call('HSET', KEYS[1], 'cancelled', 1)
+local open = tonumber(redis.call('HGET', KEYS[1], 'total')) - redis.call('HLEN', KEYS[2])
+if open > 0 then
+  local depth = tonumber(redis.call('GET', KEYS[5]) or '0')
+  redis.call('SET', KEYS[5], math.max(depth - open, 0))
+end
+redis.call('SREM', KEYS[3], ARGV[1])
+redis.call('PUBLISH', KEYS[4], 'cancelled')
+return 1
+"""
+
+# KEYS: active set, queue depth. The depth from scratch: unfinished items of the active jobs
+# that still exist and are not cancelled (job keys are derived here, so Redis Cluster is out;
+# the service runs one Redis).
+_RECONCILE = """
+local depth = 0
+for _, id in ipairs(redis.call('SMEMBERS', KEYS[1])) do
+  local job = 'graspdb:job:' .. id
+  local total = redis.call('HGET', job, 'total')
+  if total and redis.call('HGET', job, 'cancelled') ~= '1' then
+    depth = depth + math.max(tonumber(total) - redis.call('HLEN', job .. ':results'), 0)
+  end
+end
+redis.call('SET', KEYS[2], depth)
+return depth
 """
 
 
@@ -130,6 +189,8 @@ class JobStore:
         self.expiry = int(expiry)
         self._if_exists = redis.register_script(_IF_EXISTS)
         self._put_result = redis.register_script(_PUT_RESULT)
+        self._cancel = redis.register_script(_CANCEL)
+        self._reconcile = redis.register_script(_RECONCILE)
 
     # -- creation ------------------------------------------------------------------------
     def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
@@ -154,44 +215,57 @@ class JobStore:
             return other_id, False
 
     def create(self, job_id: str, kinds: list[str], requests: list, digest: str = "",
-               if_absent: bool = False) -> bool:
-        """Write the job record and its packed item requests in one transaction.
+               if_absent: bool = False, max_queued: int | None = None) -> bool:
+        """Write the job record and its packed item requests in one transaction, adding its
+        items to the queue depth.
 
-        With ``if_absent`` nothing is written when the job exists already (WATCH/MULTI), and
-        the return value says whether this call created it.
+        With ``if_absent`` nothing is written when the job exists already, and the return value
+        says whether this call created it. With ``max_queued``, :class:`QueueFull` is raised
+        (nothing written) when the depth plus this job's items would pass it. Both checks hold
+        at the moment of writing: the job key and the depth are WATCHed, and the transaction
+        retried when another writer moved either.
         """
-        now = time.time()
-        with self.redis.pipeline(transaction=True) as pipe:
-            if if_absent:
-                pipe.watch(job_key(job_id))
-                if pipe.exists(job_key(job_id)):
+        for _ in range(CREATE_ATTEMPTS):
+            with self.redis.pipeline(transaction=True) as pipe:
+                pipe.watch(QUEUE_DEPTH, *([job_key(job_id)] if if_absent else []))
+                if if_absent and pipe.exists(job_key(job_id)):
                     return False
+                depth = int(pipe.get(QUEUE_DEPTH) or 0)
+                if max_queued is not None and depth + len(kinds) > max_queued:
+                    raise QueueFull(len(kinds), depth, max_queued)
                 pipe.multi()
-            array_keys: list[str] = []
-            packed = {}
-            for i, request in enumerate(requests):
-                packed[i], keys = pack(self.redis, request, self.expiry, pipe=pipe)
-                array_keys.extend(keys)
-            pipe.hset(items_key(job_id), mapping=packed)
-            pipe.hset(
-                job_key(job_id),
-                mapping={
-                    "total": len(kinds),
-                    "kinds": json.dumps(kinds),
-                    "created_at": now,
-                    "cancelled": 0,
-                    "digest": digest,
-                },
-            )
-            for key in (job_key(job_id), items_key(job_id), *array_keys):
-                pipe.expire(key, self.expiry)
-            pipe.zadd(JOBS_INDEX, {job_id: now})
-            pipe.sadd(ACTIVE, job_id)
-            try:
-                pipe.execute()
-            except WatchError:  # another request created it between WATCH and EXEC
-                return False
-        return True
+                self._write_job(pipe, job_id, kinds, requests, digest)
+                try:
+                    pipe.execute()
+                    return True
+                except WatchError:  # another job was admitted (or this one created): look again
+                    continue
+        raise WatchError(f"job {job_id}: the queue depth kept changing over {CREATE_ATTEMPTS} attempts")
+
+    def _write_job(self, pipe, job_id: str, kinds: list[str], requests: list, digest: str) -> None:
+        """Queue the writes of a new job (record, payloads, index, depth) on ``pipe``."""
+        now = time.time()
+        array_keys: list[str] = []
+        packed = {}
+        for i, request in enumerate(requests):
+            packed[i], keys = pack(self.redis, request, self.expiry, pipe=pipe)
+            array_keys.extend(keys)
+        pipe.hset(items_key(job_id), mapping=packed)
+        pipe.hset(
+            job_key(job_id),
+            mapping={
+                "total": len(kinds),
+                "kinds": json.dumps(kinds),
+                "created_at": now,
+                "cancelled": 0,
+                "digest": digest,
+            },
+        )
+        for key in (job_key(job_id), items_key(job_id), *array_keys):
+            pipe.expire(key, self.expiry)
+        pipe.zadd(JOBS_INDEX, {job_id: now})
+        pipe.sadd(ACTIVE, job_id)
+        pipe.incrby(QUEUE_DEPTH, len(kinds))
 
     def _update(self, key: str, command: str, *args) -> bool:
         """Run ``command key *args`` only if the job hash ``key`` exists (never resurrect it)."""
@@ -248,13 +322,11 @@ class JobStore:
 
     # -- updates -------------------------------------------------------------------------
     def cancel(self, job_id: str) -> JobRecord | None:
-        """Mark cancelled (items not yet run are skipped); None when the job is unknown."""
-        if not self._update(job_key(job_id), "HSET", "cancelled", 1):
+        """Mark cancelled (items not yet run are skipped, and leave the queue depth); None
+        when the job is unknown. The ``cancelled`` message wakes requests waiting on it."""
+        keys = [job_key(job_id), results_key(job_id), ACTIVE, events_channel(job_id), QUEUE_DEPTH]
+        if not self._cancel(keys=keys, args=[job_id]):
             return None
-        pipe = self.redis.pipeline(transaction=False)
-        pipe.srem(ACTIVE, job_id)
-        pipe.publish(events_channel(job_id), "cancelled")  # wake requests waiting on it
-        pipe.execute()
         return self.get(job_id)
 
     def mark_started(self, job_id: str) -> None:
@@ -267,9 +339,17 @@ class JobStore:
         The write that completes the job sets ``finished_at``, leaves the active set and
         publishes ``done`` to waiting requests, in the same atomic script.
         """
-        keys = [results_key(job_id), job_key(job_id), ACTIVE, events_channel(job_id)]
+        keys = [results_key(job_id), job_key(job_id), ACTIVE, events_channel(job_id), QUEUE_DEPTH]
         args = [index, result_json, self.expiry, time.time(), job_id]
         return bool(self._put_result(keys=keys, args=args))
+
+    def depth(self) -> int:
+        """Items accepted and not yet finished (of jobs not cancelled)."""
+        return int(self.redis.get(QUEUE_DEPTH) or 0)
+
+    def reconcile_depth(self) -> int:
+        """Recompute the depth from the active jobs (atomically) and return it."""
+        return int(self._reconcile(keys=[ACTIVE, QUEUE_DEPTH]))
 
     def stalled(self, now: float, after: float) -> list[tuple[str, list[int], list[str]]]:
         """Unfinished, uncancelled jobs with no progress for ``after`` seconds.

@@ -120,3 +120,37 @@ def test_missing_kind_is_422_on_kind(client):
     response = client.post("/v1/jobs", json={"items": [ITEM, {"request": GOOD}]})
     assert response.status_code == 422
     assert response.json()["detail"][0]["loc"] == ["body", "items", 1, "kind"]
+
+
+def test_batch_past_the_queue_limit_is_503_whole_with_nothing_recorded(make_client):
+    client = make_client()
+    depth = client.get("/readyz").json()["queued_items"]
+    limited = make_client(max_queued_items=depth + 3)
+    total_before = limited.get("/v1/jobs").json()["total"]
+    assert limited.post("/v1/jobs", json={"items": [ITEM] * 2}).status_code == 202
+    refused = limited.post("/v1/jobs", json={"items": [ITEM] * 2})
+    assert refused.status_code == 503
+    assert refused.headers["retry-after"] == "5" and "queue full" in refused.json()["detail"]
+    assert limited.get("/v1/jobs").json()["total"] == total_before + 1  # no record of the refused batch
+    ready = limited.get("/readyz").json()
+    assert (ready["queued_items"], ready["max_queued_items"]) == (depth + 2, depth + 3)
+    # One item still fits, through the single-request endpoint too; then nothing does.
+    assert limited.post("/v1/affordance", json=GOOD).status_code == 202
+    assert limited.post("/v1/affordance", json=GOOD).status_code == 503
+
+
+def test_cancel_frees_the_queue_places(make_client):
+    client = make_client()
+    depth = client.get("/readyz").json()["queued_items"]
+    limited = make_client(max_queued_items=depth + 2)
+    job_id = limited.post("/v1/jobs", json={"items": [ITEM] * 2}).json()["id"]
+    assert limited.post("/v1/jobs", json={"items": [ITEM]}).status_code == 503
+    limited.delete(f"/v1/jobs/{job_id}")
+    assert limited.post("/v1/jobs", json={"items": [ITEM] * 2}).status_code == 202
+
+
+def test_batch_larger_than_the_queue_is_422_on_items(make_client):
+    response = make_client(max_queued_items=2).post("/v1/jobs", json={"items": [ITEM] * 3})
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "items"]
+    assert "max_queued_items 2" in response.json()["detail"][0]["msg"]

@@ -12,7 +12,7 @@ import redis
 
 from graspdb.embedded_redis import EmbeddedRedis
 from workers.jobstore import (
-    ACTIVE, IdempotencyConflict, JobStore, events_channel, job_key, results_key,
+    ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, job_key, results_key,
 )
 
 
@@ -153,3 +153,79 @@ def test_list_is_newest_first_and_pages(jobs):
     ids = [new_job(jobs, 1) for _ in range(3)]
     total, page = jobs.list(0, 2)
     assert [r.id for r in page] == ids[::-1][:2] and total >= 3
+
+
+# -- admission control: the queue depth ------------------------------------------------------
+
+@pytest.fixture
+def empty_queue(client):
+    """A Redis with no jobs, so the depth is this test's alone."""
+    client.flushdb()
+    return client
+
+
+def test_depth_counts_items_until_their_results_are_written(jobs, empty_queue):
+    job_id = new_job(jobs, 3)
+    assert jobs.depth() == 3
+    jobs.put_result(job_id, 0, "{}")
+    jobs.put_result(job_id, 0, "{}")  # a re-delivery takes nothing more off
+    assert jobs.depth() == 2
+    jobs.put_result(job_id, 1, "{}")
+    jobs.put_result(job_id, 2, "{}")
+    assert jobs.depth() == 0
+
+
+def test_cancel_takes_the_unfinished_items_off_once(jobs, empty_queue):
+    job_id = new_job(jobs, 4)
+    jobs.put_result(job_id, 0, "{}")
+    jobs.cancel(job_id)
+    jobs.cancel(job_id)
+    assert jobs.depth() == 0
+    jobs.put_result(job_id, 1, "{}")  # the item that was running when the cancel came
+    assert jobs.depth() == 0
+
+
+def test_a_job_past_the_limit_is_refused_with_nothing_written(jobs, empty_queue):
+    new_job(jobs, 3)
+    job_id = uuid.uuid4().hex
+    with pytest.raises(QueueFull, match="3 of 4 queued"):
+        jobs.create(job_id, ["affordance"] * 2, [{"i": 0}, {"i": 1}], max_queued=4)
+    assert jobs.get(job_id) is None and jobs.depth() == 3
+    assert not [k for k in empty_queue.keys("*") if job_id.encode() in k]
+    assert not empty_queue.zscore("graspdb:jobs", job_id) and not empty_queue.sismember(ACTIVE, job_id)
+    assert jobs.create(job_id, ["affordance"], [{"i": 0}], max_queued=4)  # one still fits
+    assert jobs.depth() == 4
+
+
+def test_concurrent_admissions_never_pass_the_limit(server, empty_queue):
+    """Eight threads race 30 one-item jobs each into a queue of 50: exactly 50 get in."""
+    admitted, refused = [], []
+
+    def submit():
+        store = JobStore(redis.Redis.from_url(server.url), expiry=60)
+        for _ in range(30):
+            job_id = uuid.uuid4().hex
+            try:
+                store.create(job_id, ["affordance"], [{"i": 0}], max_queued=50)
+                admitted.append(job_id)
+            except QueueFull:
+                refused.append(job_id)
+
+    threads = [threading.Thread(target=submit) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert (len(admitted), len(refused)) == (50, 190)
+    assert int(empty_queue.get(QUEUE_DEPTH)) == 50 == empty_queue.scard(ACTIVE)
+
+
+def test_reconcile_recomputes_the_depth_from_the_active_jobs(jobs, empty_queue, client):
+    done_one = new_job(jobs, 3)
+    jobs.put_result(done_one, 0, "{}")
+    cancelled = new_job(jobs, 2)
+    jobs.cancel(cancelled)
+    expired = new_job(jobs, 5)
+    client.delete(job_key(expired))  # expired unfinished: its items were still counted
+    client.set(QUEUE_DEPTH, 99)
+    assert jobs.reconcile_depth() == 2 == jobs.depth()

@@ -130,7 +130,7 @@ def submit(
             if record is None or record.state in ("done", "cancelled") or ctx.redis.llen(QUEUE):
                 return job_id
             pending = ctx.jobs.missing(job_id, record.total)
-    enqueue(ctx.celery, job_id, pending)
+    enqueue(ctx.celery, ctx.settings, job_id, kinds, pending)
     return job_id
 
 
@@ -183,6 +183,8 @@ def item_response(result: dict | None):
         )
     if error.get("type") == "store_error":
         return error_response(503, f"store unavailable: {error.get('message')}", {"Retry-After": "10"})
+    if error.get("type") == "timeout":  # the worker behind the gateway did not answer in time
+        return error_response(504, error.get("message", "the item ran past its time limit"))
     return error_response(500, error.get("message", "internal error"))
 
 
@@ -192,7 +194,8 @@ COMMON_RESPONSES = {
     409: {"model": MessageBody, "description": "The job was cancelled"},
     413: {"model": MessageBody},
     422: {"model": ValidationErrorBody},
-    503: {"model": MessageBody, "description": "Redis or the store is unavailable"},
+    503: {"model": MessageBody, "description": "Redis or the store is unavailable, or the queue is full"},
+    504: {"model": MessageBody, "description": "The item ran past its kind's time limit"},
 }
 
 

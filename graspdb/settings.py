@@ -12,6 +12,9 @@ from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+# Seconds between an item's soft time limit (the handler is interrupted and records a timeout)
+# and its hard one (the pool process is killed): time to unwind out of a C call.
+HARD_LIMIT_GRACE = 10.0
 
 
 class Settings(BaseSettings):
@@ -81,11 +84,25 @@ class Settings(BaseSettings):
         description="Seconds before an unacknowledged task (its worker died) is re-delivered; "
                     "keep it above the longest item.",
     )
+    item_time_limit: float = Field(
+        default=120.0, gt=0,
+        description="Seconds one item may run (Celery soft time limit) before it ends as a timeout "
+                    "error; a pool process still busy 10 s later is killed and replaced (hard limit).",
+    )
+    item_time_limits: dict[str, float] = Field(
+        default_factory=dict,
+        description='Per-kind time limits overriding item_time_limit, JSON: {"retrieve": 300}.',
+    )
     requeue_after: float = Field(
         default=120.0, gt=0,
         description="Seconds without progress after which a worker re-enqueues a job's missing items "
                     "(while the queue is empty: the safety net for a lost message).",
     )
+
+    def time_limits(self, kind: str) -> tuple[float, float]:
+        """``(soft, hard)`` seconds for an item of ``kind`` (hard = soft + HARD_LIMIT_GRACE)."""
+        soft = self.item_time_limits.get(kind, self.item_time_limit)
+        return soft, soft + HARD_LIMIT_GRACE
 
     def store_path(self, profile: str | None = None) -> Path:
         """Where the store lives: ``GRASPDB_STORE`` or ``models_store/data/<profile>``."""

@@ -7,6 +7,11 @@ Reliability choices (issue 4, DESIGN.md "Service"):
   Redis transport re-delivers unacknowledged messages after ``visibility_timeout``).
 - ``worker_prefetch_multiplier=1``: a worker holds one message per pool process, so a crash
   strands at most that many and a long item never hides short ones behind it.
+- Every message carries its kind's soft and hard time limits (``GRASPDB_ITEM_TIME_LIMIT[S]``):
+  at the soft limit the handler is interrupted and the item ends as a ``timeout`` error; at the
+  hard limit (10 s later) the pool process is killed and replaced, and the main process records
+  the same error (``workers.tasks.ItemTask.on_failure``). Either way the job finishes and the
+  worker goes on serving. Time limits need the prefork pool (the default), not solo/threads.
 - JSON only (no pickle on the wire); task arguments are ``(job_id, index)`` — the request
   itself, with its arrays, lives in Redis (``workers.payloads``).
 - Results are not kept by Celery (``task_ignore_result``): each item's result is written into
@@ -104,10 +109,14 @@ def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]
     return [name.decode() for name in pipe.execute()[1]]
 
 
-def enqueue(celery: Celery, job_id: str, indices) -> None:
-    """Publish one task per item index (by name: the API never imports the algorithms)."""
+def enqueue(celery: Celery, settings: Settings, job_id: str, kinds: list[str], indices,
+            countdown: float | None = None) -> None:
+    """Publish one task per item index (by name: the API never imports the algorithms), each
+    with its kind's soft and hard time limits (``Settings.time_limits``)."""
     for index in indices:
-        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE)
+        soft, hard = settings.time_limits(kinds[int(index)])
+        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
+                         time_limit=hard, countdown=countdown)
 
 
 class Housekeeper(threading.Thread):
@@ -129,10 +138,10 @@ class Housekeeper(threading.Thread):
                 client.zadd(WORKERS_KEY, {self.hostname: time.time()})
                 if client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY)):
                     if client.llen(QUEUE) == 0:
-                        for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
+                        for job_id, missing, kinds in jobs.stalled(time.time(), self.settings.requeue_after):
                             log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
                                         job_id, self.settings.requeue_after, len(missing))
-                            enqueue(app, job_id, missing)
+                            enqueue(app, self.settings, job_id, kinds, missing)
                     jobs.reconcile_depth()
             except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
                 log.warning("housekeeping skipped: %s", exc)

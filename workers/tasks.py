@@ -13,8 +13,16 @@ Outcomes of an item:
 - ``{"error": {"type": "store_error", "message"}}`` when the store lacks the kind's model (503);
 - ``{"error": {"type": "internal_error", "message"}}`` for anything else (a bug; logged with its
   traceback; the API answers 500) — it is recorded, not retried, because it would fail again;
+- ``{"error": {"type": "timeout", "message", "limit_s"}}`` when the item ran past its kind's
+  time limit (the API answers 504): at the soft limit the handler is interrupted in its pool
+  process; at the hard limit the process is killed and the worker's main process records it;
 - Redis unreachable: retried with exponential back-off (``task_max_retries``); after that the
   message is dropped and the job's stalled-item sweep re-enqueues the item later.
+
+One run of an item at a time: a run holds the item's lease (``workers.item_lease``) while it
+works; a second delivery of the same item (re-delivered after ``visibility_timeout``, or
+re-enqueued by the sweep) finds it held and puts itself back on the queue for when the lease
+would lapse, so it runs only if the first run died.
 """
 from __future__ import annotations
 
@@ -24,10 +32,13 @@ from typing import Any, Callable
 
 import numpy as np
 import redis as redis_lib
+from billiard.exceptions import SoftTimeLimitExceeded, TimeLimitExceeded
+from celery import Task
 
-from graspdb.settings import get_settings
+from graspdb.settings import HARD_LIMIT_GRACE, get_settings
 from models_store.errors import InputError, StoreError
-from workers.celery_app import TASK_NAME, app, redis_client
+from workers.celery_app import TASK_NAME, app, enqueue, redis_client
+from workers.item_lease import ItemLease, lease_key
 from workers.jobstore import JobStore
 from workers.resources import Resources, get_resources
 
@@ -66,6 +77,15 @@ def input_error(exc: InputError) -> dict:
     return {"error": {"type": "input_error", "field": exc.field, "message": exc.message}}
 
 
+def timeout_error(limit: float, killed: bool = False) -> dict:
+    """The result document of an item that ran past its time limit."""
+    how = "its process was killed after not stopping" if killed else "it was stopped"
+    return {"error": {"type": "timeout", "limit_s": limit,
+                      "message": f"the item ran past its time limit of {limit:g} s and {how}; "
+                                 "ask for less work (fewer candidates, points, exemplars) or raise "
+                                 "GRASPDB_ITEM_TIME_LIMIT(S)"}}
+
+
 def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
     """The item's result document (never raises for input or algorithm errors)."""
     try:
@@ -77,7 +97,7 @@ def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
     except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
         log.error("%s item: %s", kind_name, exc)
         return {"error": {"type": "store_error", "message": str(exc)}}
-    except TRANSIENT:  # Redis unreachable: the task retries (an OSError of the handler is a bug)
+    except (*TRANSIENT, SoftTimeLimitExceeded):  # retried / recorded as a timeout by run_item
         raise
     except Exception as exc:  # a bug: record it so the job finishes, keep the traceback in the log
         log.exception("%s item failed", kind_name)
@@ -95,8 +115,23 @@ def job_store() -> JobStore:
     return _jobs
 
 
+class ItemTask(Task):
+    """The item task's class: records a hard time limit, which kills the pool process."""
+
+    def on_failure(self, exc, task_id, args, kwargs, einfo) -> None:
+        # Runs in the worker's main process (the pool process is gone), so the lease it held
+        # is released here: the item is finished.
+        if isinstance(exc, TimeLimitExceeded) and len(args) == 2:
+            job_id, index = args
+            jobs = job_store()
+            soft = float(exc.args[0]) - HARD_LIMIT_GRACE if exc.args else float("nan")
+            jobs.put_result(job_id, index, json.dumps(timeout_error(soft, killed=True)))
+            jobs.redis.delete(lease_key(job_id, index))
+
+
 @app.task(
     name=TASK_NAME,
+    base=ItemTask,
     bind=True,
     autoretry_for=TRANSIENT,
     retry_backoff=1,
@@ -105,23 +140,36 @@ def job_store() -> JobStore:
     max_retries=get_settings().task_max_retries,
 )
 def run_item(self, job_id: str, index: int) -> None:
-    """Run item ``index`` of job ``job_id`` unless it is done, cancelled or expired."""
+    """Run item ``index`` of job ``job_id`` unless it is done, cancelled, expired or running
+    elsewhere (then it is re-enqueued for when that run's lease would lapse)."""
     jobs = job_store()
     record = jobs.get(job_id)
     if record is None or record.cancelled or jobs.has_result(job_id, index):
         return
-    if record.started_at is None:  # the job's first item: one write per job, not per item
-        jobs.mark_started(job_id)
-    try:
-        request = jobs.load_item(job_id, index)
-    except InputError as exc:  # an uploaded cloud it names expired
-        result = input_error(exc)
-    else:
-        if request is None:
+    lease = ItemLease(jobs.redis, job_id, index)
+    if not lease.acquire():
+        wait = lease.remaining() + 0.5
+        log.info("job %s item %d: running elsewhere; re-enqueued for %.1fs from now", job_id, index, wait)
+        enqueue(app, get_settings(), job_id, record.kinds, [index], countdown=wait)
+        return
+    with lease:
+        if jobs.has_result(job_id, index):  # the previous holder finished just before
             return
-        result = run_handler(record.kinds[index], get_resources(get_settings()), request)
-    if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False)):
-        log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
+        if record.started_at is None:  # the job's first item: one write per job, not per item
+            jobs.mark_started(job_id)
+        soft = (self.request.timelimit or (None, None))[1]
+        try:
+            request = jobs.load_item(job_id, index)
+            if request is None:
+                return
+            result = run_handler(record.kinds[index], get_resources(get_settings()), request)
+        except InputError as exc:  # an uploaded cloud it names expired
+            result = input_error(exc)
+        except SoftTimeLimitExceeded:
+            log.warning("job %s item %d (%s): past its time limit of %s s", job_id, index, record.kinds[index], soft)
+            result = timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0])
+        if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False)):
+            log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
 
 
 # -- kinds ---------------------------------------------------------------------------------

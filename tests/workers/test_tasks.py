@@ -113,3 +113,49 @@ def test_celery_is_configured_for_at_least_once_delivery():
     assert tasks.app.conf.task_acks_late and tasks.app.conf.task_reject_on_worker_lost
     assert tasks.app.conf.worker_prefetch_multiplier == 1
     assert tasks.run_item.max_retries >= 1 and tasks.run_item.retry_backoff
+
+
+def test_an_item_past_its_soft_time_limit_ends_as_a_timeout(jobs, calls, monkeypatch):
+    from billiard.exceptions import SoftTimeLimitExceeded
+
+    def slow(resources, request):
+        raise SoftTimeLimitExceeded()  # what billiard raises in the handler at the soft limit
+
+    monkeypatch.setitem(tasks.HANDLERS, "slow", slow)
+    job_id = job(jobs, ["slow", "echo"])
+    tasks.run_item(job_id, 0)
+    tasks.run_item(job_id, 1)
+    record = jobs.get(job_id, with_results=True)
+    assert record.state == "done"
+    error = record.results[0]["error"]
+    assert error["type"] == "timeout" and error["limit_s"] == 120.0 and "time limit of 120 s" in error["message"]
+    assert record.results[1] == {"sum": [2.0, 2.0, 3.0], "n": 2}
+
+
+def test_a_hard_time_limit_is_recorded_by_the_main_process(jobs, calls):
+    from billiard.exceptions import TimeLimitExceeded
+
+    from workers.item_lease import ItemLease, lease_key
+
+    job_id = job(jobs, ["echo"])
+    assert ItemLease(jobs.redis, job_id, 0).acquire()  # held by the pool process that was killed
+    tasks.run_item.on_failure(TimeLimitExceeded(130.0), "task-id", (job_id, 0), {}, None)
+    record = jobs.get(job_id, with_results=True)
+    assert record.state == "done" and record.results[0]["error"]["type"] == "timeout"
+    assert record.results[0]["error"]["limit_s"] == 120.0 and not jobs.redis.exists(lease_key(job_id, 0))
+
+
+def test_an_item_running_elsewhere_is_re_enqueued_not_run(jobs, calls, monkeypatch):
+    from workers.item_lease import ItemLease
+
+    sent = []
+    monkeypatch.setattr(tasks, "enqueue", lambda app, settings, job_id, kinds, indices, countdown: sent.append(
+        (job_id, list(indices), countdown)))
+    job_id = job(jobs, ["echo"])
+    holder = ItemLease(jobs.redis, job_id, 0, ttl=5)
+    assert holder.acquire()
+    tasks.run_item(job_id, 0)
+    assert calls == [] and sent[0][:2] == (job_id, [0]) and 4.5 < sent[0][2] <= 5.5
+    holder.__exit__(None, None, None)
+    tasks.run_item(job_id, 0)
+    assert len(calls) == 1 and jobs.get(job_id).state == "done"

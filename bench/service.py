@@ -19,6 +19,17 @@ worker`` processes (prefork, one pool process each), the API under uvicorn, the 
    it is down, recover by itself once Redis is back, and every job it accepted (202) must finish.
 5. **everysec**: the one-client overhead again with Redis fsyncing once a second instead of on
    every write, to show what per-write durability costs on this machine's disk.
+6. **Malformed uploads**: ``--fuzz`` examples each of the fuzz test's three strategies
+   (tests/api/test_upload_fuzz.py: generated valid PLY/PCD files, byte- and line-mutated ones,
+   generated headers) sent to ``POST /v1/clouds`` over HTTP; statuses counted, every 201's
+   stored points compared with an independent reader (plyfile, open3d).
+7. **Admission control**: an API with ``GRASPDB_MAX_QUEUED_ITEMS`` = ``--queue-limit`` under
+   clients submitting one-item jobs and 5-item batches without waiting, faster than the
+   workers drain them: 202s and 503s counted, the queue depth sampled (it must never pass the
+   limit), every accepted job must finish and no refused one may leave a record.
+8. **Time limit**: an API with a one-second retrieve limit sends a legitimately slow retrieval
+   (the largest the endpoint allows) followed by an affordance item: the first must end as a
+   ``timeout`` error about a second after it started, the second run normally on the same worker.
 """
 from __future__ import annotations
 
@@ -311,6 +322,157 @@ def redis_crash(url: str, server: EmbeddedRedis, body: dict, down_seconds: float
     }
 
 
+# -- hardening: uploads, admission control, time limits ---------------------------------------
+
+def upload_fuzz(url: str, redis_url: str, examples: int) -> dict:
+    """The fuzz test's strategies against the running API; statuses and, per 201, agreement with
+    the points a generated file was written from or (mutated, generated headers) another reader."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from tests.api import test_upload_fuzz as fuzz
+    from workers.payloads import get_array
+
+    client = redis_lib.Redis.from_url(redis_url)
+    strategies = {
+        "generated valid files": st.one_of(fuzz.ply_files, fuzz.pcd_files),
+        "mutated files": fuzz.mutated(st.one_of(fuzz.ply_files, fuzz.pcd_files.filter(lambda f: b"SIZE 4 4 4" in f[0]))
+                                      ).map(lambda data: (data, None)),
+        "generated headers": st.builds(
+            lambda kind, ply, pcd, body: (("\n".join(["ply", *ply, "end_header"]) + "\n").encode() if kind == "ply"
+                                          else ("\n".join(pcd) + "\n").encode()) + body,
+            st.sampled_from(["ply", "pcd"]), st.lists(fuzz.ply_lines, max_size=10), st.lists(fuzz.pcd_lines, max_size=12),
+            st.binary(max_size=64)).map(lambda data: (data, None)),
+    }
+    out = {}
+    with httpx.Client(base_url=url, timeout=60) as http:
+        for name, strategy in strategies.items():
+            counts = {"statuses": {}, "oracle_agrees": 0, "oracle_disagrees": 0, "examples": []}
+
+            @settings(max_examples=examples, derandomize=True, database=None, deadline=None,
+                      suppress_health_check=list(HealthCheck))
+            @given(file=strategy)
+            def send(file: tuple[bytes, np.ndarray | None]) -> None:
+                data, points = file
+                response = http.post("/v1/clouds", files={"file": ("cloud", data, "application/octet-stream")})
+                status = str(response.status_code)
+                counts["statuses"][status] = counts["statuses"].get(status, 0) + 1
+                answer = (get_array(client, response.json()["cloud_id"]) if response.status_code == 201
+                          else response.json())
+                try:
+                    if points is None:
+                        fuzz.assert_answer(response.status_code, answer, data)
+                    else:
+                        np.testing.assert_array_equal(answer, points)
+                    counts["oracle_agrees"] += response.status_code == 201
+                except AssertionError:
+                    counts["oracle_disagrees"] += 1
+                    counts["examples"].append(data[:200].decode("latin-1"))
+                if response.status_code >= 500:
+                    counts["examples"].append(data[:200].decode("latin-1"))
+
+            send()
+            counts["statuses"] = dict(sorted(counts["statuses"].items()))
+            out[name] = counts
+    client.close()
+    return out
+
+
+def admission_control(stack: "Stack", limit: int, seconds: float, clients: int) -> dict:
+    """Clients submitting faster than the workers drain, against an API bounded to ``limit`` items."""
+    api = ApiProcess({**stack.env, "GRASPDB_MAX_QUEUED_ITEMS": str(limit)}, stack.root / "api-admission.log").start()
+    client = redis_lib.Redis.from_url(stack.redis.url)
+    before = client.zcard(JOBS_INDEX)
+    statuses: dict[str, int] = {}
+    retry_after: set[str] = set()
+    accepted: list[str] = []
+    depth: list[int] = []
+    stop = threading.Event()
+    lock = threading.Lock()
+    single = {"items": [{"kind": "affordance", "request": affordance_request(2)}]}
+    batch = {"items": [{"kind": "affordance", "request": affordance_request(1 + j)} for j in range(5)]}
+
+    def submitter(k: int) -> None:
+        with httpx.Client(base_url=api.url, timeout=30) as http:
+            i = 0
+            while not stop.is_set():
+                body = batch if (i + k) % 4 == 0 else single
+                r = http.post("/v1/jobs", json=body)
+                with lock:
+                    key = f"{r.status_code} ({len(body['items'])} item{'s' if len(body['items']) > 1 else ''})"
+                    statuses[key] = statuses.get(key, 0) + 1
+                    if r.status_code == 202:
+                        accepted.append(r.json()["id"])
+                    elif r.status_code == 503:
+                        retry_after.add(r.headers.get("retry-after", "missing"))
+                i += 1
+                time.sleep(0.02)
+
+    def sampler() -> None:
+        while not stop.is_set():
+            depth.append(int(client.get("graspdb:queue:items") or 0))
+            time.sleep(0.05)
+
+    threads = [threading.Thread(target=submitter, args=(k,)) for k in range(clients)] + [threading.Thread(target=sampler)]
+    t0 = time.monotonic()
+    for t in threads:
+        t.start()
+    time.sleep(seconds)
+    stop.set()
+    for t in threads:
+        t.join()
+    with httpx.Client(base_url=api.url, timeout=30) as http:
+        finished = [wait_job(http, j, timeout=600) for j in accepted]
+    drained = time.monotonic() - t0
+    records = client.zcard(JOBS_INDEX) - before
+    final_depth = int(client.get("graspdb:queue:items") or 0)
+    client.close()
+    api.stop()
+    return {
+        "limit": limit, "clients": clients, "seconds": seconds, "statuses": dict(sorted(statuses.items())),
+        "retry_after": sorted(retry_after), "max_depth_sampled": max(depth), "depth_samples": len(depth),
+        "accepted": len(accepted), "job_records_written": records,
+        "completed": sum(1 for j in finished if j["state"] == "done" and all(r and "error" not in r for r in j["results"])),
+        "depth_after_drain": final_depth, "seconds_to_drain": drained,
+    }
+
+
+def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
+    """A slow retrieval past a ``limit``-second retrieve limit, then an ordinary item."""
+    from api.retrieve import MAX_EXEMPLARS, MAX_SAMPLE_POINTS
+    from tests.scenes import box_view
+
+    points, eye = box_view(pixels=120)
+    slow = {"cloud": {"points_b64": encode_b64_points(points), "viewpoint": eye.tolist(), "frame_id": "table"},
+            "sample_points": MAX_SAMPLE_POINTS, "max_exemplars": MAX_EXEMPLARS, "max_candidates": 200}
+    t = time.perf_counter()
+    direct("retrieve", slow)
+    unlimited = time.perf_counter() - t
+    env = {**stack.env, "GRASPDB_ITEM_TIME_LIMITS": json.dumps({"retrieve": limit})}
+    api = ApiProcess(env, stack.root / "api-timelimit.log").start()
+    jobs = JobStore(redis_lib.Redis.from_url(stack.redis.url), 60)
+    with httpx.Client(base_url=api.url, timeout=120) as http:
+        job_id = http.post("/v1/jobs", json={"items": [{"kind": "retrieve", "request": slow},
+                                                       {"kind": "affordance", "request": affordance_request(3)}]}
+                           ).json()["id"]
+        job = wait_job(http, job_id, timeout=300)
+        inline = http.post("/v1/shapes/retrieve", json=slow, params={"wait": 60})
+        after = http.post("/v1/affordance", json=affordance_request(2), params={"wait": 30})
+    record = jobs.get(job_id)
+    jobs.redis.close()
+    api.stop()
+    first, second = job["results"]
+    return {
+        "limit_s": limit, "request": f"`POST /v1/shapes/retrieve`, {len(points)} points, sample_points "
+                                     f"{MAX_SAMPLE_POINTS}, max_exemplars {MAX_EXEMPLARS}, max_candidates 200",
+        "direct_seconds_without_limit": unlimited,
+        "first_item": (first or {}).get("error", {}).get("type", "answer"),
+        "second_item_answered": bool(second and "error" not in second),
+        "job_seconds_start_to_done": record.finished_at - record.started_at,
+        "inline_status": inline.status_code, "next_request_status": after.status_code,
+    }
+
+
 # -- report -------------------------------------------------------------------------------------
 
 def overhead_row(label: str, workers: str, seq: dict) -> str:
@@ -354,6 +516,11 @@ def write_report(result: dict) -> None:
     missing = "" if "classify" in result["load"] else (
         "\n**The classify kind was not registered when this ran**: only affordance is measured.\n")
     wc, w = result["worker_crash"], result["redis_set_ms"]
+    fuzz_rows = "\n".join(
+        f"| {name} | {sum(f['statuses'].values())} | {f['statuses']} | "
+        f"**{sum(v for k, v in f['statuses'].items() if k.startswith('5'))}** | {f['oracle_agrees']} | "
+        f"**{f['oracle_disagrees']}** |" for name, f in result["upload_fuzz"].items())
+    ad, tl = result["admission"], result["time_limit"]
     text = f"""# Service: fault and load test
 
 `python bench/service.py` ({result['date']}, {result['machine']}; load average {result['loadavg']} before
@@ -404,6 +571,50 @@ out* = result written → answer received (pub/sub wake-up, results read, respon
 | kind | workers | gateway in ms | queue ms | worker ms | gateway out ms |
 |---|---|---|---|---|---|
 {chr(10).join(phase_rows)}
+
+## Malformed uploads (fuzz)
+
+`POST /v1/clouds` over HTTP with the fuzz test's strategies (tests/api/test_upload_fuzz.py,
+derandomized, {result['args']['fuzz']} examples each): valid PLY (ascii, binary little/big endian,
+extra properties, faces, CRLF) and PCD (ascii, binary, padding fields, NaN points) files; the
+same files with 1–4 byte or line edits (flip, insert, delete, truncate, drop/duplicate/swap a
+line, replace a header word); generated PLY and PCD headers over random bodies. A 201 is
+checked against the points a generated file was written from, and for the other two against
+an independent reader of the same bytes (plyfile's complete read; open3d's PCD reader).
+
+| strategy | uploads | statuses | 5xx | 201s with the expected points | disagreements |
+|---|---|---|---|---|---|
+{fuzz_rows}
+
+Before issue 11 the same kind of campaign (318 uploads) got 11 answers 500; the cases it and the
+fuzz test found are regression tests (`CORPUS` in tests/api/test_cloud_files.py).
+
+## Admission control under load
+
+An API with `GRASPDB_MAX_QUEUED_ITEMS={ad['limit']}`; {ad['clients']} clients submitting without waiting
+(one-item jobs, every fourth a 5-item batch, 20 ms apart) for {ad['seconds']:.0f} s against the
+2 worker processes, which drain far slower than that.
+
+| statuses | `Retry-After` on 503 | highest depth sampled ({ad['depth_samples']} samples) | accepted | job records written | accepted and completed | depth after drain |
+|---|---|---|---|---|---|---|
+| {ad['statuses']} | {', '.join(ad['retry_after'])} s | **{ad['max_depth_sampled']}** (limit {ad['limit']}) | {ad['accepted']} | {ad['job_records_written']} | **{ad['completed']}** | {ad['depth_after_drain']} |
+
+A batch is admitted whole or refused whole: the depth check and the job record are one
+WATCH/MULTI transaction, so a refused request writes nothing (records written = accepted).
+
+## Time limit
+
+An API with `GRASPDB_ITEM_TIME_LIMITS={{"retrieve": {tl['limit_s']:g}}}` sent a batch of two
+items: a slow retrieval ({tl['request']}; **{tl['direct_seconds_without_limit']:.1f} s** as a direct
+call without a limit) and an affordance item.
+
+| first item | job start → done s | second item (same workers) | same request inline | next request |
+|---|---|---|---|---|
+| `{tl['first_item']}` | {tl['job_seconds_start_to_done']:.1f} | {'answered' if tl['second_item_answered'] else '**failed**'} | {tl['inline_status']} | {tl['next_request_status']} |
+
+The soft limit interrupts the handler in its pool process (Celery's prefork pool checks its
+timers about once a second, so an item ends between the limit and a second after it); the
+worker records the timeout, acknowledges the message and takes the next one.
 
 ## Worker killed mid-batch (SIGKILL)
 
@@ -501,6 +712,9 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=4, help="concurrent clients of the concurrent run")
     parser.add_argument("--batch", type=int, default=60, help="items in the worker-crash batch (≥ 50)")
     parser.add_argument("--redis-down", type=float, default=3.0, help="seconds Redis stays down")
+    parser.add_argument("--fuzz", type=int, default=300, help="uploads per fuzz strategy")
+    parser.add_argument("--queue-limit", type=int, default=20, help="GRASPDB_MAX_QUEUED_ITEMS of the admission run")
+    parser.add_argument("--admission-seconds", type=float, default=20, help="duration of the admission run")
     args = parser.parse_args()
 
     store = tiny_store_path()
@@ -537,6 +751,12 @@ def main() -> None:
                 }
                 print(kind, n_workers, "worker(s):", json.dumps(load[kind][n_workers]), flush=True)
         result["load"] = load
+        result["upload_fuzz"] = upload_fuzz(stack.api.url, stack.redis.url, args.fuzz)
+        print("upload fuzz:", json.dumps({k: v["statuses"] for k, v in result["upload_fuzz"].items()}), flush=True)
+        result["admission"] = admission_control(stack, args.queue_limit, args.admission_seconds, args.clients)
+        print("admission:", json.dumps(result["admission"]), flush=True)
+        result["time_limit"] = time_limit(stack, direct, 1.0)
+        print("time limit:", json.dumps(result["time_limit"]), flush=True)
         result["worker_crash"] = worker_crash(stack.api.url, stack.redis.url, stack.workers, batch, expected,
                                               stack.logs)
         print("worker crash:", json.dumps(result["worker_crash"]), flush=True)

@@ -4,19 +4,8 @@ from __future__ import annotations
 import time
 import uuid
 
-import pytest
-import redis
 
-from graspdb.embedded_redis import EmbeddedRedis
 from workers.item_lease import ItemLease, lease_key
-
-
-@pytest.fixture(scope="module")
-def client(tmp_path_factory):
-    with EmbeddedRedis(tmp_path_factory.mktemp("redis"), fsync="everysec") as server:
-        c = redis.Redis.from_url(server.url)
-        yield c
-        c.close()
 
 
 def test_second_run_cannot_take_a_held_lease_and_learns_when_it_lapses(client):

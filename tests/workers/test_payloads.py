@@ -5,19 +5,9 @@ import json
 
 import numpy as np
 import pytest
-import redis
 
-from graspdb.embedded_redis import EmbeddedRedis
 from models_store.errors import InputError
 from workers.payloads import ArrayRef, array_key, get_array, pack, put_array, unpack
-
-
-@pytest.fixture(scope="module")
-def client(tmp_path_factory):
-    with EmbeddedRedis(tmp_path_factory.mktemp("redis"), fsync="everysec") as server:
-        c = redis.Redis.from_url(server.url)
-        yield c
-        c.close()
 
 
 def test_pack_moves_arrays_out_and_unpack_restores_them(client):

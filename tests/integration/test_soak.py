@@ -1,0 +1,29 @@
+"""The soak benchmark for about a minute: ``graspdb serve --workers 2`` under mixed load must end
+with no error, no lost job, no restarted process and memory flat after warm-up."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.integration.servers import REPO
+
+pytestmark = pytest.mark.integration
+
+
+def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
+    run = subprocess.run(
+        [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "20",
+         "--job-expiry", "30", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )
+    result = json.loads((tmp_path / "soak.json").read_text())
+    checks = result["checks"]
+    assert checks["errors"] == 0 and checks["lost"] == 0 and checks["restarts"] == 0, result["errors"]
+    assert checks["requests"] > 20 and checks["batches"] > 2  # the load really ran, every kind
+    assert {"classify", "retrieve", "affordance"} <= set(result["per_minute"][0]["kinds_p50_ms"])
+    assert checks["max_growth"] < 0.10, result["memory_growth"]
+    assert result["passed"] and run.returncode == 0, run.stdout[-2000:]
+    assert (tmp_path / "soak.png").stat().st_size > 0 and "## Verdict: **pass**" in (tmp_path / "soak.md").read_text()

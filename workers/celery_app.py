@@ -25,7 +25,8 @@ Reliability choices (issue 4, DESIGN.md "Service"):
   still queued nothing is lost yet, and re-enqueuing a backlog would only grow it. Tasks are
   idempotent, so a re-enqueued item that already ran is a no-op. Under the same lock it
   recomputes the queue depth admission control bounds (``JobStore.reconcile_depth``), so a job
-  that expired unfinished does not hold its items' places for ever.
+  that expired unfinished does not hold its items' places for ever, and drops expired jobs from
+  the listing index (otherwise pruned only when someone lists jobs: a slow leak under steady load).
 """
 from __future__ import annotations
 
@@ -143,6 +144,7 @@ class Housekeeper(threading.Thread):
                                         job_id, self.settings.requeue_after, len(missing))
                             enqueue(app, self.settings, job_id, kinds, missing)
                     jobs.reconcile_depth()
+                    jobs.prune_index()
             except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
                 log.warning("housekeeping skipped: %s", exc)
             if self.stopping.wait(HEARTBEAT_EVERY):

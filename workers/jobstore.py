@@ -301,11 +301,16 @@ class JobStore:
 
     def list(self, offset: int, limit: int) -> tuple[int, list[JobRecord]]:
         """Newest first; expired ids are pruned from the index on the way."""
-        self.redis.zremrangebyscore(JOBS_INDEX, "-inf", time.time() - self.expiry)
+        self.prune_index()
         total = self.redis.zcard(JOBS_INDEX)
         ids = [i.decode() for i in self.redis.zrevrange(JOBS_INDEX, offset, offset + limit - 1)]
         records = [r for r in (self.get(i) for i in ids) if r is not None]
         return total, records
+
+    def prune_index(self) -> int:
+        """Drop expired jobs' ids from the listing index (the housekeeping does it too, so the
+        index does not grow for ever when nobody lists jobs); returns how many."""
+        return int(self.redis.zremrangebyscore(JOBS_INDEX, "-inf", time.time() - self.expiry))
 
     def load_item(self, job_id: str, index: int):
         """The item's request with its arrays loaded, or None when the job expired."""

@@ -229,3 +229,11 @@ def test_reconcile_recomputes_the_depth_from_the_active_jobs(jobs, empty_queue, 
     client.delete(job_key(expired))  # expired unfinished: its items were still counted
     client.set(QUEUE_DEPTH, 99)
     assert jobs.reconcile_depth() == 2 == jobs.depth()
+
+
+def test_prune_index_drops_only_expired_ids(client):
+    short = JobStore(client, expiry=1)
+    old, new = uuid.uuid4().hex, uuid.uuid4().hex
+    client.zadd("graspdb:jobs", {old: time.time() - 5, new: time.time()})
+    assert short.prune_index() >= 1
+    assert client.zscore("graspdb:jobs", old) is None and client.zscore("graspdb:jobs", new) is not None

@@ -124,7 +124,7 @@ class ItemTask(Task):
         if isinstance(exc, TimeLimitExceeded) and len(args) == 2:
             job_id, index = args
             jobs = job_store()
-            soft = float(exc.args[0]) - HARD_LIMIT_GRACE if exc.args else float("nan")
+            soft = float(exc.args[0]) - HARD_LIMIT_GRACE if exc.args else get_settings().item_time_limit
             jobs.put_result(job_id, index, json.dumps(timeout_error(soft, killed=True)))
             jobs.redis.delete(lease_key(job_id, index))
 

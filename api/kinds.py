@@ -100,9 +100,9 @@ def submit(
     IdempotencyConflict when the key was used with another body, and QueueFull (nothing
     written) when the job's items would take the queue past ``max_queued_items``; a batch
     larger than that limit could never be admitted and is an InputError on ``items``. A
-    replayed key returns the first job; when the first request died before writing it, this one writes and enqueues it;
-    when it died after writing, before enqueuing (nothing is queued, the job is unfinished),
-    this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
+    replayed key returns the first job; when the first request died before writing it, this
+    one writes and enqueues it; when it died after writing, before enqueuing (nothing is
+    queued, the job is unfinished), this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
     once.
     """
     limit = ctx.settings.max_queued_items

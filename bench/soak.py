@@ -12,7 +12,7 @@ plus its pool processes) and of Redis (plus Redis's own ``used_memory``) and the
 latency is summarised per minute (p50/p99). Pass: no error (every answer 200/202, every item
 without an error result, no process restarted), no lost job (every accepted job finishes), and
 each process's memory after warm-up grows by less than 10 % (median of the first minute after
-``--warmup`` against the median of the last minute).
+``--warmup`` against the median of the last minute; a third of the rest each in a short run).
 
 Jobs live ``--job-expiry`` seconds here (default 120; the service's default is a week) so
 Redis reaches the steady state it would reach after a week in production within the run: with
@@ -277,9 +277,11 @@ def per_minute(requests: list[dict], batches: list[dict], t0: float) -> list[dic
     return rows
 
 
-def memory_growth(samples: list[dict], warmup: float, window: float = 60.0) -> dict:
-    """Per role: median RSS over the first ``window`` s after warm-up vs over the last ``window`` s."""
+def memory_growth(samples: list[dict], warmup: float) -> dict:
+    """Per role: median RSS over the first window after warm-up vs over the last window (a
+    minute, or a third of the time after warm-up in a shorter run)."""
     end = samples[-1]["t"]
+    window = min(60.0, (end - warmup) / 3)
     out = {}
     for role in ROLES + ("redis_used",):
         def values(lo, hi):
@@ -293,27 +295,37 @@ def memory_growth(samples: list[dict], warmup: float, window: float = 60.0) -> d
 
 
 def plot(result: dict, path: Path) -> None:
+    """RSS in MB (log scale), RSS relative to its value after warm-up, latency per minute."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    samples, minutes = result["samples"], result["per_minute"]
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    t = [s["t"] / 60 for s in samples]
+    samples, minutes, growth = result["samples"], result["per_minute"], result["memory_growth"]
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    t = np.array([s["t"] / 60 for s in samples])
     for role in ROLES:
-        ax1.plot(t, [s["rss_mb"].get(role, np.nan) for s in samples], label=f"{role} RSS")
+        rss = np.array([s["rss_mb"].get(role, np.nan) for s in samples])
+        (line,) = ax1.plot(t, rss, label=role)
+        if role in growth:
+            ax2.plot(t, 100 * (rss / growth[role]["after_warmup_mb"] - 1), color=line.get_color(), label=role)
     ax1.plot(t, [s["redis_used_mb"] for s in samples], "--", label="redis used_memory")
-    ax1.axvline(result["args"]["warmup"] / 60, color="grey", lw=0.8, ls=":", label="end of warm-up")
-    ax1.set_ylabel("MB")
+    ax1.set_yscale("log")
+    ax1.set_ylabel("RSS, MB")
     ax1.set_title(f"Soak: graspdb serve --workers 2, {result['seconds'] / 60:.0f} min of mixed load")
-    ax1.legend(fontsize=7, ncol=2)
+    ax1.legend(fontsize=7, ncol=3)
+    for limit in (-100 * GROWTH_LIMIT, 100 * GROWTH_LIMIT):
+        ax2.axhline(limit, color="red", lw=0.8, ls="--")
+    ax2.set_ylabel("RSS vs after warm-up, %")
+    ax2.legend(fontsize=7, ncol=4)
+    for ax in (ax1, ax2):
+        ax.axvline(result["args"]["warmup"] / 60, color="grey", lw=0.8, ls=":")
     m = [r["minute"] + 0.5 for r in minutes]
-    ax2.plot(m, [r["p50_ms"] for r in minutes], "o-", label="p50")
-    ax2.plot(m, [r["p99_ms"] for r in minutes], "s-", label="p99")
-    ax2.set_xlabel("minute")
-    ax2.set_ylabel("request latency, ms")
-    ax2.legend(fontsize=8)
+    ax3.plot(m, [r["p50_ms"] for r in minutes], "o-", label="p50")
+    ax3.plot(m, [r["p99_ms"] for r in minutes], "s-", label="p99")
+    ax3.set_xlabel("minute (dotted: end of warm-up)")
+    ax3.set_ylabel("request latency, ms")
+    ax3.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -365,7 +377,8 @@ Errors seen:
 
 ## Memory (RSS, MB; a worker = its main process + its pool process)
 
-Median of the minute after warm-up against the median of the last minute.
+Median of the minute after warm-up against the median of the last minute (a third of the time
+after warm-up each, in a run shorter than five minutes).
 
 | process | after warm-up MB | end MB | growth |
 |---|---|---|---|
@@ -391,7 +404,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--think", type=float, default=0.2, help="seconds a client waits between requests")
     parser.add_argument("--job-expiry", type=int, default=120, help="GRASPDB_JOB_EXPIRY of the served stack")
     parser.add_argument("--out", type=Path, default=RESULTS, help="directory of soak.md/.json/.png")
+    parser.add_argument("--report-only", action="store_true", help="rewrite soak.md/.png from --out's soak.json")
     args = parser.parse_args(argv)
+    if args.report_only:
+        result = json.loads((args.out / "soak.json").read_text())
+        write_report(result, args.out)
+        return result
     if args.warmup is None:
         args.warmup = min(max(args.seconds / 10, 20.0), 180.0)
 

@@ -15,8 +15,8 @@ pytestmark = pytest.mark.integration
 
 def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
     run = subprocess.run(
-        [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "20",
-         "--job-expiry", "30", "--out", str(tmp_path)],
+        [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "30",
+         "--job-expiry", "15", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=600, cwd=REPO,
     )
     result = json.loads((tmp_path / "soak.json").read_text())

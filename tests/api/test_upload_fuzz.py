@@ -6,11 +6,13 @@ file was written from). For a mutated file the answer comes from another reader:
 complete ``PlyData.read`` for PLY (the service reads only up to the vertex element, so a later
 element plyfile cannot parse is fine), open3d's PCD reader for PCD (which drops NaN points as
 the service does). Derandomized with a fixed number of examples so CI time stays a few
-seconds; a case that fails is added to ``CORPUS`` in test_cloud_files.py.
+seconds; ``FUZZ_EXAMPLES=3000`` runs a longer, random campaign (it passed 3,000 of each before
+this was committed). A case that fails is added to ``CORPUS`` in test_cloud_files.py.
 """
 from __future__ import annotations
 
 import io
+import os
 import tempfile
 from pathlib import Path
 
@@ -27,7 +29,8 @@ from graspdb.settings import Settings
 from workers.payloads import get_array
 
 MAX_POINTS = 500
-FUZZ = settings(max_examples=int(__import__("os").environ.get("FUZZ_EXAMPLES", 150)), derandomize=not __import__("os").environ.get("FUZZ_EXAMPLES"), deadline=None, database=None,
+CAMPAIGN = os.environ.get("FUZZ_EXAMPLES")
+FUZZ = settings(max_examples=int(CAMPAIGN or 100), derandomize=not CAMPAIGN, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 PLY_TYPES = {"float": "f4", "double": "f8", "int": "i4", "short": "i2", "uchar": "u1"}

@@ -7,6 +7,11 @@ Reliability choices (issue 4, DESIGN.md "Service"):
   Redis transport re-delivers unacknowledged messages after ``visibility_timeout``).
 - ``worker_prefetch_multiplier=1``: a worker holds one message per pool process, so a crash
   strands at most that many and a long item never hides short ones behind it.
+- Every message carries its kind's soft and hard time limits (``GRASPDB_ITEM_TIME_LIMIT[S]``):
+  at the soft limit the handler is interrupted and the item ends as a ``timeout`` error; at the
+  hard limit (10 s later) the pool process is killed and replaced, and the main process records
+  the same error (``workers.tasks.ItemTask.on_failure``). Either way the job finishes and the
+  worker goes on serving. Time limits need the prefork pool (the default), not solo/threads.
 - JSON only (no pickle on the wire); task arguments are ``(job_id, index)`` — the request
   itself, with its arrays, lives in Redis (``workers.payloads``).
 - Results are not kept by Celery (``task_ignore_result``): each item's result is written into
@@ -18,7 +23,10 @@ Reliability choices (issue 4, DESIGN.md "Service"):
   while the queue is empty: the safety net for a message lost between the broker and a worker
   (Redis restarted without the last write, a crash inside kombu's delivery). With messages
   still queued nothing is lost yet, and re-enqueuing a backlog would only grow it. Tasks are
-  idempotent, so a re-enqueued item that already ran is a no-op.
+  idempotent, so a re-enqueued item that already ran is a no-op. Under the same lock it
+  recomputes the queue depth admission control bounds (``JobStore.reconcile_depth``), so a job
+  that expired unfinished does not hold its items' places for ever, and drops expired jobs from
+  the listing index (otherwise pruned only when someone lists jobs: a slow leak under steady load).
 """
 from __future__ import annotations
 
@@ -102,10 +110,14 @@ def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]
     return [name.decode() for name in pipe.execute()[1]]
 
 
-def enqueue(celery: Celery, job_id: str, indices) -> None:
-    """Publish one task per item index (by name: the API never imports the algorithms)."""
+def enqueue(celery: Celery, settings: Settings, job_id: str, kinds: list[str], indices,
+            countdown: float | None = None) -> None:
+    """Publish one task per item index (by name: the API never imports the algorithms), each
+    with its kind's soft and hard time limits (``Settings.time_limits``)."""
     for index in indices:
-        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE)
+        soft, hard = settings.time_limits(kinds[int(index)])
+        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
+                         time_limit=hard, countdown=countdown)
 
 
 class Housekeeper(threading.Thread):
@@ -125,12 +137,14 @@ class Housekeeper(threading.Thread):
         while True:
             try:
                 client.zadd(WORKERS_KEY, {self.hostname: time.time()})
-                if (client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY))
-                        and client.llen(QUEUE) == 0):
-                    for job_id, missing, _ in jobs.stalled(time.time(), self.settings.requeue_after):
-                        log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
-                                    job_id, self.settings.requeue_after, len(missing))
-                        enqueue(app, job_id, missing)
+                if client.set(SWEEP_LOCK, self.hostname, nx=True, ex=int(2 * HEARTBEAT_EVERY)):
+                    if client.llen(QUEUE) == 0:
+                        for job_id, missing, kinds in jobs.stalled(time.time(), self.settings.requeue_after):
+                            log.warning("job %s: no progress for %.0fs, re-enqueuing %d items",
+                                        job_id, self.settings.requeue_after, len(missing))
+                            enqueue(app, self.settings, job_id, kinds, missing)
+                    jobs.reconcile_depth()
+                    jobs.prune_index()
             except (redis_lib.RedisError, OSError) as exc:  # broker down: try again next beat
                 log.warning("housekeeping skipped: %s", exc)
             if self.stopping.wait(HEARTBEAT_EVERY):

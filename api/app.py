@@ -1,8 +1,9 @@
 """The FastAPI gateway: ``create_app(settings=None)``; ``uvicorn --factory api.app:create_app``.
 
 Routes (DESIGN.md "Service"): health, store, cloud upload, one endpoint per algorithm kind
-(``KIND_MODULES``), and batch jobs over those same kinds. The OpenAPI document at
-``/openapi.json`` is the contract the tests drive.
+(``KIND_MODULES``), and batch jobs over those same kinds; for people, the 3-D viewer
+(``/viewer``) and the API docs (``/docs``, ``/redoc``), both served from the package. The
+OpenAPI document at ``/openapi.json`` is the contract the tests drive.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from api import auth, clouds, errors, health, jobs, limits, store
+from api import auth, clouds, docs, errors, health, jobs, limits, store, viewer
 from api.context import Context, StoreHolder
 from api.kinds import Kind
 from graspdb.settings import Settings, get_settings
@@ -21,7 +22,7 @@ from workers.celery_app import make_celery, redis_client
 from workers.jobstore import JobStore
 
 # One module per algorithm kind; each defines KIND and router (see api.kinds).
-KIND_MODULES = ("api.affordance", "api.classify", "api.retrieve")
+KIND_MODULES = ("api.affordance", "api.classify", "api.retrieve", "api.segment")
 
 # Algorithm endpoints block a thread while they wait for their answer (up to wait_max).
 THREAD_TOKENS = 200
@@ -54,13 +55,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="1",
         summary="Grasp planning against a precomputed grasp database",
         lifespan=lifespan,
+        docs_url=None,  # api.docs serves both pages with vendored assets (no CDN)
+        redoc_url=None,
     )
     app.state.ctx = ctx
     errors.install(app)
     kinds, kind_routers = load_kinds()
     for router in (health.router, store.router, clouds.router, *kind_routers,
-                   jobs.build_router(kinds, settings.max_batch_items)):
+                   jobs.build_router(kinds, settings.max_batch_items), docs.build_router(app), viewer.router):
         app.include_router(router)
+    app.mount(viewer.STATIC_URL, viewer.static_files(), name="static")
     # The last added is the outermost: the key is checked before the body is looked at.
     app.add_middleware(limits.BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     api_key = settings.api_key.get_secret_value() if settings.api_key else ""

@@ -25,6 +25,7 @@ Quaternion = Annotated[
 # a query near the bound may exceed ±MAX_MAGNITUDE, and an answer must never fail its own schema.
 OutVec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3, description="[x, y, z]")]
 Matrix3 = Annotated[list[OutVec3], Field(min_length=3, max_length=3)]
+Row4 = Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
 # Paging of every list endpoint (the bound keeps an offset inside Redis's 64-bit indices).
 MAX_OFFSET = 10**9
 PAGE_OFFSET = Query(0, ge=0, le=MAX_OFFSET, description="items to skip")

@@ -4,9 +4,10 @@ A request names its cloud in exactly one of three ways (DESIGN.md "Conventions")
 
 - ``points``: ``[[x, y, z], …]`` in JSON (small clouds);
 - ``points_b64``: base64 of little-endian float32, N×3 row-major (12 bytes a point);
-- ``cloud_id``: the id ``POST /v1/clouds`` returned for an uploaded PLY or PCD file
-  (multipart field ``file``); the upload is kept ``upload_expiry`` seconds and can be named by
-  any number of requests without sending it again.
+- ``cloud_id``: the id ``POST /v1/clouds`` returned for an uploaded PLY, PCD or ``.npy``
+  file (multipart field ``file``); the upload is kept ``upload_expiry`` seconds and can be
+  named by any number of requests without sending it again; ``GET /v1/clouds/{id}`` gives its
+  points back (the viewer draws what the server parsed, with no second parser).
 
 Decoding is the only numerics in ``api/``: the arrays are checked (shape, finite, count) here so
 a bad cloud is a 422 naming its field before anything is queued. PCD's convention of NaN for
@@ -17,17 +18,19 @@ from __future__ import annotations
 
 import base64
 import binascii
+import io
 import re
 
 import numpy as np
-from fastapi import APIRouter, Depends, UploadFile
+from fastapi import APIRouter, Depends, Path, UploadFile
 from pydantic import ConfigDict, Field, model_validator
 
 from api.base import MAX_MAGNITUDE, FrameId, MessageBody, Schema, ValidationErrorBody, Vec3
 from api.context import Context, context
-from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points  # noqa: F401 (encode: re-exported)
+from api.errors import error_response
+from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points
 from models_store.errors import InputError
-from workers.payloads import ArrayRef, array_key, put_array
+from workers.payloads import ArrayRef, array_key, get_array, put_array
 
 CLOUD_ID = r"^[0-9a-f]{32}$"
 SOURCES = ("points", "points_b64", "cloud_id")
@@ -236,15 +239,38 @@ def read_pcd(data: bytes, field: str = "file") -> np.ndarray:
     return xyz[np.isfinite(xyz).all(axis=1)]
 
 
+NPY_MAGIC = b"\x93NUMPY"
+
+
+def read_npy(data: bytes, field: str = "file") -> np.ndarray:
+    """An ``.npy`` file's points as (n, 3) float64: a numeric N×3 array, or a structured one
+    with ``x``, ``y``, ``z`` fields. Loaded with ``allow_pickle=False`` (no code from a file)."""
+    try:
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise InputError(field, f"not a readable .npy array ({exc})") from None
+    if arr.dtype.names is not None:
+        if not {"x", "y", "z"} <= set(arr.dtype.names):
+            raise InputError(field, f".npy structured array has fields {list(arr.dtype.names)}, no x, y, z")
+        return np.stack([arr[a].astype(np.float64).ravel() for a in "xyz"], axis=1)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(field, f".npy array of dtype {arr.dtype} is not numeric coordinates")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(field, f".npy array has shape {list(arr.shape)}, expected N×3 coordinates")
+    return arr.astype(np.float64)
+
+
 def read_cloud_file(data: bytes, max_points: int, field: str = "file") -> np.ndarray:
-    """A PLY or PCD file's points (detected from its first bytes), checked like any cloud."""
+    """A PLY, PCD or ``.npy`` file's points (detected from its first bytes), checked like any cloud."""
     head = data[:64].lstrip()
-    if head.startswith(b"ply"):
+    if data.startswith(NPY_MAGIC):
+        points = read_npy(data, field)
+    elif head.startswith(b"ply"):
         points = read_ply(data, field)
     elif head.startswith(b"# .PCD") or re.match(rb"(VERSION|FIELDS)\b", head):
         points = read_pcd(data, field)
     else:
-        raise InputError(field, "neither a PLY nor a PCD file")
+        raise InputError(field, "neither a PLY, a PCD nor a .npy file")
     return check_points(points, field, max_points)
 
 
@@ -268,9 +294,32 @@ router = APIRouter(prefix="/v1/clouds", tags=["clouds"])
     response_model=CloudUploaded,
     responses={401: {"model": MessageBody}, 413: {"model": MessageBody}, 422: {"model": ValidationErrorBody},
                503: {"model": MessageBody}},
-    summary="Upload a PLY or PCD point cloud (multipart field 'file')",
+    summary="Upload a PLY, PCD or .npy point cloud (multipart field 'file')",
 )
 def upload_cloud(file: UploadFile, ctx: Context = Depends(context)) -> CloudUploaded:
     points = read_cloud_file(file.file.read(), ctx.settings.max_points)
     cloud_id = put_array(ctx.redis, points.astype(np.float32), ctx.settings.upload_expiry)
     return CloudUploaded(cloud_id=cloud_id, points=len(points), expires_in=ctx.settings.upload_expiry)
+
+
+class CloudPoints(CloudUploaded):
+    """An uploaded cloud's points, as the server parsed and stores them."""
+
+    points_b64: str = Field(description="base64 of little-endian float32 N×3")
+
+
+@router.get(
+    "/{cloud_id}",
+    response_model=CloudPoints,
+    responses={401: {"model": MessageBody}, 404: {"model": MessageBody}, 503: {"model": MessageBody}},
+    summary="An uploaded cloud's points (as stored: float32, the file's frame)",
+)
+def get_cloud(cloud_id: str = Path(pattern=CLOUD_ID, description="id POST /v1/clouds returned"),
+              ctx: Context = Depends(context)):
+    try:
+        points = get_array(ctx.redis, cloud_id)
+    except InputError:
+        return error_response(404, f"unknown or expired cloud id {cloud_id!r} (uploads live "
+                                   f"{ctx.settings.upload_expiry} s): upload the file again")
+    return CloudPoints(cloud_id=cloud_id, points=len(points), expires_in=max(int(ctx.redis.ttl(array_key(cloud_id))), 0),
+                       points_b64=encode_b64_points(points))

@@ -1,4 +1,5 @@
-"""Batch jobs: ``POST /v1/jobs``, ``GET /v1/jobs[/{id}]``, ``DELETE /v1/jobs/{id}``.
+"""Batch jobs: ``POST /v1/jobs``, ``GET /v1/jobs[/{id}]``, ``DELETE /v1/jobs/{id}``, and
+``GET /v1/jobs/{id}/items/{index}/inputs`` (what an item was asked, e.g. to draw its cloud).
 
 A job is a list of items ``{"kind", "request"}``, each request validated against its kind's
 endpoint schema; results come back per item, in order: that endpoint's answer, ``{"error":
@@ -10,6 +11,7 @@ restarts and any API replica can answer for any job.
 from datetime import datetime
 from typing import Annotated, Any, Literal, Union
 
+import numpy as np
 from fastapi import APIRouter, Depends, Path
 from fastapi.responses import JSONResponse
 from pydantic import Field, create_model
@@ -20,9 +22,12 @@ from api.errors import error_response
 from api.kinds import (
     IDEMPOTENCY_HEADER, JobAccepted, JobState, Kind, Progress, accepted, iso, progress_of, submit,
 )
+from graspdb.wire import encode_b64_points
+from models_store.errors import InputError
 from workers.jobstore import JobRecord
 
 JOB_ID = Path(pattern=r"^[0-9a-f]{32}$", description="job id")
+ITEM_INDEX = Path(ge=0, le=10**6, description="item index in the job, from 0")
 
 
 class JobSummary(Schema):
@@ -46,6 +51,28 @@ class JobPage(Schema):
     total: int
     offset: int
     limit: int
+
+
+class ItemInputs(Schema):
+    """A job item's decoded inputs, as its worker reads them.
+
+    Arrays (clouds, the viewpoint) are ``{"b64": base64 of little-endian float32, "shape": […]}``;
+    everything else is as the request gave it (``history``, ``top_k`` …).
+    """
+
+    kind: str
+    inputs: dict[str, Any]
+
+
+def encode_arrays(node: Any) -> Any:
+    """The unpacked item with each numpy array as ``{"b64", "shape"}`` (float32), recursively."""
+    if isinstance(node, np.ndarray):
+        return {"b64": encode_b64_points(node.reshape(-1)), "shape": list(node.shape)}
+    if isinstance(node, dict):
+        return {k: encode_arrays(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [encode_arrays(v) for v in node]
+    return node
 
 
 def summary(record: JobRecord) -> dict:
@@ -119,6 +146,23 @@ def build_router(kinds: dict[str, Kind], max_items: int) -> APIRouter:
         if record is None:
             return error_response(404, f"no job {job_id} (unknown or expired)")
         return Job(**summary(record), results=record.results)
+
+    @router.get("/{job_id}/items/{index}/inputs", response_model=ItemInputs,
+                responses={**not_found, 410: {"model": MessageBody}},
+                summary="A job item's decoded inputs (cloud, viewpoint, history, parameters)")
+    def get_item_inputs(job_id: str = JOB_ID, index: int = ITEM_INDEX, ctx: Context = Depends(context)):
+        record = ctx.jobs.get(job_id)
+        if record is None:
+            return error_response(404, f"no job {job_id} (unknown or expired)")
+        if index >= record.total:
+            return error_response(404, f"job {job_id} has {record.total} items, no item {index}")
+        try:
+            inputs = ctx.jobs.load_item(job_id, index)
+        except InputError as exc:  # an uploaded cloud it named expired
+            return error_response(410, f"job {job_id} item {index}: {exc.message}")
+        if inputs is None:
+            return error_response(404, f"no job {job_id} (unknown or expired)")
+        return ItemInputs(kind=record.kinds[index], inputs=encode_arrays(inputs))
 
     @router.delete("/{job_id}", response_model=JobSummary, responses=not_found,
                    summary="Cancel a job: items not yet run are skipped")

@@ -8,19 +8,15 @@ distribution, and optionally points sampled from the shape distribution.
 """
 from __future__ import annotations
 
-from typing import Annotated
-
 from pydantic import Field
 
-from api.base import FiniteFloat, FrameId, OutVec3, Pose, Schema
+from api.base import FiniteFloat, FrameId, OutVec3, Pose, Row4, Schema
 from api.classify import MAX_CANDIDATES, MAX_GRASPS, GraspOut, SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
 
 MAX_SAMPLE_POINTS = 100_000
 MAX_EXEMPLARS = 10_000
-
-Row4 = Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
 
 
 class RetrieveRequest(Schema):

@@ -223,3 +223,41 @@ def segment_scene(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0,
     if any(viewpoint_inside(points[c], plane, viewpoint) for c in clusters):
         raise InputError("cloud.viewpoint", "lies inside an object on the table")
     return Segmentation(table=plane, table_mask=table_mask, clusters=clusters)
+
+
+def segment_labels(scene: Segmentation, n: int) -> np.ndarray:
+    """Per-point segment labels ``(n,) int64``: 0 table, k ≥ 1 cluster k (largest first), -1 neither.
+
+    A table inlier that DBSCAN also clustered (an object's foot within ``table_threshold``
+    of the plane) is labelled with its cluster: it is part of the object.
+    """
+    labels = np.full(n, -1, dtype=np.int64)
+    labels[scene.table_mask] = 0
+    for k, cluster in enumerate(scene.clusters, start=1):
+        labels[cluster] = k
+    return labels
+
+
+def describe_segmentation(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> dict:
+    """The segmentation of a scene as the ``POST /v1/scenes/segment`` answer.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, any frame
+    viewpoint : (3,) float, metres, same frame
+    seed : int
+        RANSAC seed; 0 is what classify and retrieve use, so the answer is their segmentation.
+
+    Returns
+    -------
+    dict
+        ``labels`` (n,) int (:func:`segment_labels`), ``table`` {normal (3,), offset m},
+        ``clusters`` [{points, centroid (3,) m}], largest first.
+    """
+    points, viewpoint = check_cloud(points, viewpoint)
+    scene = segment_scene(points, viewpoint, seed)
+    return {
+        "labels": segment_labels(scene, len(points)),
+        "table": {"normal": scene.table.normal, "offset": scene.table.offset},
+        "clusters": [{"points": len(c), "centroid": points[c].mean(axis=0)} for c in scene.clusters],
+    }

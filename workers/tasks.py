@@ -160,3 +160,11 @@ def retrieve(resources: Resources, request: dict) -> dict:
                           positive_only=request["positive_only"], sample_points=request["sample_points"],
                           max_exemplars=request["max_exemplars"], max_candidates=request["max_candidates"],
                           frame_id=request["frame_id"])
+
+
+@kind("segment")
+def segment(resources: Resources, request: dict) -> dict:
+    """``POST /v1/scenes/segment``: the table plane and object clusters classify samples from."""
+    from workers.scene import describe_segmentation
+
+    return {**describe_segmentation(request["points"], request["viewpoint"]), "frame_id": request["frame_id"]}

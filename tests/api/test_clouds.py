@@ -1,12 +1,14 @@
-"""Cloud decoding: base64 float32, JSON arrays, PLY and PCD files (known points, known errors)."""
+"""Cloud decoding: base64 float32, JSON arrays, PLY, PCD and .npy files (known points, known errors),
+and an upload read back by id."""
 from __future__ import annotations
 
 import base64
+import io
 
 import numpy as np
 import pytest
 
-from api.clouds import check_points, decode_b64_points, read_cloud_file, read_pcd, read_ply
+from api.clouds import check_points, decode_b64_points, read_cloud_file, read_npy, read_pcd, read_ply
 from graspdb.wire import encode_b64_points
 from models_store.errors import InputError
 
@@ -89,10 +91,68 @@ def test_pcd_binary_compressed_is_refused_with_advice():
 
 
 def test_unknown_file_type_is_refused():
-    with pytest.raises(InputError, match="neither a PLY nor a PCD"):
+    with pytest.raises(InputError, match="neither a PLY, a PCD nor a .npy"):
         read_cloud_file(b"OFF\n3 0 0\n", 10)
 
 
 def test_pcd_of_only_nan_points_is_an_empty_cloud():
     with pytest.raises(InputError, match="empty cloud"):
         read_cloud_file(pcd("ascii", b"nan nan nan\n", n=1), 10)
+
+
+def npy(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("dtype", ["<f4", ">f8", "<i2"])
+def test_npy_n_by_3_of_any_numeric_dtype(dtype):
+    np.testing.assert_array_equal(read_cloud_file(npy(POINTS.astype(dtype)), 10), POINTS.astype(dtype).astype(float))
+
+
+def test_npy_structured_xyz_fields():
+    table = np.zeros(3, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4")])
+    for i, a in enumerate("xyz"):
+        table[a] = POINTS[:, i]
+    np.testing.assert_allclose(read_npy(npy(table)), POINTS, rtol=1e-6)
+
+
+@pytest.mark.parametrize("data, message", [
+    (npy(np.zeros((4, 2))), r"shape \[4, 2\], expected N×3"),
+    (npy(np.array(["a", "b", "c"])), "not numeric"),
+    (npy(np.zeros(3, dtype=[("a", "<f4")])), "no x, y, z"),
+    (npy(np.zeros((0, 3))), "empty cloud"),
+    (npy(POINTS)[:70], "not a readable .npy"),
+])
+def test_bad_npy_names_the_file(data, message):
+    with pytest.raises(InputError, match=message) as err:
+        read_cloud_file(data, 10)
+    assert err.value.field == "file"
+
+
+def test_pickled_npy_is_refused_not_loaded():
+    with pytest.raises(InputError, match="not a readable .npy"):
+        read_npy(npy_pickled())
+
+
+def npy_pickled() -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    return buf.getvalue()
+
+
+def test_uploaded_cloud_reads_back_as_stored(client):
+    up = client.post("/v1/clouds", files={"file": ("c.npy", npy(POINTS))})
+    assert up.status_code == 201, up.text
+    back = client.get(f"/v1/clouds/{up.json()['cloud_id']}")
+    assert back.status_code == 200
+    body = back.json()
+    assert body["points"] == 3 and 0 < body["expires_in"] <= 24 * 3600
+    np.testing.assert_array_equal(decode_b64_points(body["points_b64"], "p", 10), POINTS.astype(np.float32))
+
+
+def test_unknown_cloud_is_404_saying_upload_again(client):
+    response = client.get("/v1/clouds/" + "0" * 32)
+    assert response.status_code == 404
+    assert "upload the file again" in response.json()["detail"]

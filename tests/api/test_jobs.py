@@ -1,7 +1,10 @@
 """Batch jobs at the API: validation, idempotency, paging, cancel, records outliving the app."""
 from __future__ import annotations
 
+import base64
 import uuid
+
+import numpy as np
 
 from tests.api.test_affordance import GOOD
 
@@ -120,3 +123,37 @@ def test_missing_kind_is_422_on_kind(client):
     response = client.post("/v1/jobs", json={"items": [ITEM, {"request": GOOD}]})
     assert response.status_code == 422
     assert response.json()["detail"][0]["loc"] == ["body", "items", 1, "kind"]
+
+
+def test_item_inputs_give_back_the_decoded_cloud_and_parameters(client):
+    history = [{"position": [0.0, 0.0, 0.0], "force": [0.0, 0.0, -2.0], "torque": [0.0, 0.1, 0.0], "success": True}]
+    request = {"object": {"points": [[0.0, 0.0, 0.0], [0.04, 0.0, 0.01]], "frame_id": "table"}, "history": history}
+    job_id = client.post("/v1/jobs", json={"items": [{"kind": "affordance", "request": request}]}).json()["id"]
+    body = client.get(f"/v1/jobs/{job_id}/items/0/inputs").json()
+    assert body["kind"] == "affordance"
+    points = body["inputs"]["object_points"]
+    assert points["shape"] == [2, 3]
+    np.testing.assert_allclose(
+        np.frombuffer(base64.b64decode(points["b64"]), dtype="<f4").reshape(points["shape"]),
+        request["object"]["points"], atol=1e-7)
+    assert body["inputs"]["history"] == history and body["inputs"]["frame_id"] == "table"
+
+
+def test_item_inputs_of_an_unknown_job_or_item_are_404(client):
+    assert client.get(f"/v1/jobs/{uuid.uuid4().hex}/items/0/inputs").status_code == 404
+    job_id = client.post("/v1/jobs", json={"items": [ITEM]}).json()["id"]
+    response = client.get(f"/v1/jobs/{job_id}/items/1/inputs")
+    assert response.status_code == 404 and "has 1 items" in response.json()["detail"]
+
+
+def test_item_inputs_whose_upload_expired_are_410(client, redis_server):
+    import redis
+
+    up = client.post("/v1/clouds", files={"file": ("c.ply", b"ply\nformat ascii 1.0\nelement vertex 1\n"
+                                                   b"property float x\nproperty float y\nproperty float z\n"
+                                                   b"end_header\n0 0 0\n")}).json()
+    job_id = client.post("/v1/jobs", json={"items": [{"kind": "affordance", "request": {
+        "object": {"cloud_id": up["cloud_id"]}}}]}).json()["id"]
+    redis.Redis.from_url(redis_server.url).delete(f"graspdb:array:{up['cloud_id']}")
+    response = client.get(f"/v1/jobs/{job_id}/items/0/inputs")
+    assert response.status_code == 410 and "expired" in response.json()["detail"]

@@ -1,6 +1,10 @@
 """The store endpoints against the real tiny store."""
 from __future__ import annotations
 
+import base64
+
+import numpy as np
+
 from models_store.store import Store
 
 
@@ -45,3 +49,36 @@ def test_missing_store_is_503_naming_it(make_client, tmp_path):
     response = client.get("/v1/store")
     assert response.status_code == 503
     assert "nowhere" in response.json()["detail"]
+
+
+def test_views_are_listed_per_object_and_filtered_by_split(client, tiny_store):
+    store = Store.open(tiny_store)
+    test_ids = [i for i in store.object_ids if store.object(i)["split"] == "test"]
+    page = client.get("/v1/store/views", params={"split": "test", "limit": 500}).json()
+    assert page["total"] == sum(len(store.object_array(i, "view_viewpoint")) for i in test_ids)
+    assert sorted({v["object_id"] for v in page["items"]}) == sorted(test_ids)
+    first = page["items"][0]
+    offsets = store.object_array(first["object_id"], "view_offsets")
+    assert first["points"] == offsets[first["view"] + 1] - offsets[first["view"]]
+    assert first["viewpoint"] == store.object_array(first["object_id"], "view_viewpoint")[first["view"]].tolist()
+
+
+def test_view_cloud_is_the_stored_points(client, tiny_store):
+    store = Store.open(tiny_store)
+    object_id = store.object_ids[0]
+    body = client.get(f"/v1/store/objects/{object_id}/views/1").json()
+    offsets = store.object_array(object_id, "view_offsets")
+    expected = store.object_array(object_id, "view_points")[offsets[1]: offsets[2]]
+    points = np.frombuffer(base64.b64decode(body["points_b64"]), dtype="<f4").reshape(-1, 3)
+    np.testing.assert_array_equal(points, expected)
+    assert body["frame_id"] == "table" and body["points"] == len(expected)
+    np.testing.assert_array_equal(body["object_transform"], store.object_array(object_id, "view_pose")[1])
+
+
+def test_unknown_view_is_404_naming_the_views_there_are(client, tiny_store):
+    store = Store.open(tiny_store)
+    object_id = store.object_ids[0]
+    n_views = len(store.object_array(object_id, "view_viewpoint"))
+    response = client.get(f"/v1/store/objects/{object_id}/views/{n_views}")
+    assert response.status_code == 404 and f"has {n_views} views" in response.json()["detail"]
+    assert client.get("/v1/store/objects/nothing/views/0").status_code == 404

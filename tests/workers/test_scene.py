@@ -6,7 +6,7 @@ import pytest
 
 from models_store.errors import InputError
 from tests.scenes import box_view
-from workers.scene import SceneParams, check_cloud, segment_scene, viewpoint_inside
+from workers.scene import SceneParams, check_cloud, describe_segmentation, segment_scene, viewpoint_inside
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +79,19 @@ def test_bad_cloud_or_viewpoint_names_the_field(view, mutate, viewpoint, field, 
     with pytest.raises(InputError) as err:
         check_cloud(mutate(points), eye if viewpoint == "eye" else viewpoint)
     assert err.value.field == field and message in err.value.message
+
+
+def test_segment_labels_are_table_zero_and_clusters_by_size(view):
+    points, eye = view
+    near = points[points[:, 2] > 0.008] + [0.0, 0.2, 0.0]
+    cloud = np.concatenate([points, near[::2]])
+    answer = describe_segmentation(cloud, eye)
+    labels = answer["labels"]
+    on_table = np.abs(cloud[:, 2]) < SceneParams().table_threshold
+    above = cloud[:, 2] > SceneParams().min_height
+    assert (labels[on_table & ~above] == 0).all()
+    assert (labels[:len(points)][above[:len(points)]] == 1).all()  # the first box: the larger cluster
+    assert (labels[len(points):] == 2).all()  # the half-sampled copy
+    assert [c["points"] for c in answer["clusters"]] == [int(above[:len(points)].sum()), len(near[::2])]
+    np.testing.assert_allclose(answer["clusters"][1]["centroid"], near[::2].mean(axis=0))
+    np.testing.assert_allclose(answer["table"]["normal"], [0, 0, 1], atol=1e-3)

@@ -236,6 +236,8 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     driver.find_elements("css selector", "#results li")[2].click()
     assert driver.find_elements("css selector", "#results li")[2].get_attribute("class") == "selected"
     assert json.loads(driver.find_element("id", "selected-json").text) == answer["grasps"][2]
+    driver.find_element("id", "copy-json").click()
+    wait_for(driver, "window.viewer.state.message === 'selected JSON copied'", 10, "the copy confirmation")
     driver.save_screenshot(str(RESULTS / "viewer_classify.png"))
     classify_job = shown(driver)["jobId"]
 

@@ -110,6 +110,20 @@ function cloudExtent(points) {
   return { centre: c, radius: r };
 }
 
+/** Bounding sphere (centre, radius, m) of the points labelled as objects (label ≥ 1). */
+function objectsSphere(points, labels) {
+  const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
+  labels.forEach((l, i) => {
+    if (l < 1) return;
+    for (let k = 0; k < 3; k++) {
+      lo[k] = Math.min(lo[k], points[3 * i + k]);
+      hi[k] = Math.max(hi[k], points[3 * i + k]);
+    }
+  });
+  const centre = lo.map((x, k) => (x + hi[k]) / 2);
+  return { centre, radius: Math.hypot(...hi.map((x, k) => x - lo[k])) / 2 };
+}
+
 /** Show a new cloud; the viewpoint, when known, is shown and the scene segmented from it. */
 async function setCloud(points, source, label, frameId, vp) {
   if (!points.length) throw new Error(`${label}: the cloud is empty`);
@@ -120,7 +134,7 @@ async function setCloud(points, source, label, frameId, vp) {
   state.shown = null;
   ui.title.textContent = 'Results';
   const { centre, radius } = cloudExtent(points);
-  if (vp) setViewpoint(vp);
+  setViewpoint(vp);
   scene.setCloud(points, new Float32Array(points.length));
   let zmin = Infinity;
   for (let i = 2; i < points.length; i += 3) zmin = Math.min(zmin, points[i]);
@@ -146,6 +160,8 @@ async function segment() {
     const { centre, radius } = cloudExtent(state.cloud.points);
     scene.setTable(answer.table.normal, answer.table.offset, centre, Math.max(4 * radius, 0.2));
     colourCloud();
+    const objects = objectsSphere(state.cloud.points, state.segmentation.labels);
+    scene.frame(vp, objects.centre, objects.radius);
     setStatus(`segmented: table + ${answer.clusters.length} object(s)`);
   } catch (err) {
     state.segmentation = null;

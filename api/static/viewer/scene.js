@@ -3,14 +3,16 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/OrbitControls.js';
 
-const POINT_SIZE = 3; // pixels
+const POINT_SIZE = 2; // pixels
+const GRID_AXES = '#6b717c';
+const GRID_LINES = '#434852';
 
 export class Scene {
   constructor(container) {
     this.container = container;
     this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
     this.renderer.setPixelRatio(window.devicePixelRatio);
-    this.renderer.setClearColor('#ffffff');
+    this.renderer.setClearColor('#2b2f36'); // dark, as RViz: light wireframes and colour maps stand out
     container.prepend(this.renderer.domElement);
     this.scene = new THREE.Scene();
     this.camera = new THREE.PerspectiveCamera(45, 1, 0.005, 50);
@@ -19,7 +21,7 @@ export class Scene {
     this.controls = new OrbitControls(this.camera, this.renderer.domElement);
     this.controls.addEventListener('change', () => this.render());
     this.scene.add(new THREE.AmbientLight('#ffffff', 1.6), this.sun());
-    this.grid = new THREE.GridHelper(1, 20, '#a0a0a0', '#d8d8d8');
+    this.grid = new THREE.GridHelper(1, 20, GRID_AXES, GRID_LINES);
     this.viewpoint = new THREE.Group();
     this.cloud = new THREE.Points(new THREE.BufferGeometry(),
       new THREE.PointsMaterial({ size: POINT_SIZE, sizeAttenuation: false, vertexColors: true }));
@@ -65,19 +67,23 @@ export class Scene {
   }
 
   setCloudOpacity(opacity) {
-    Object.assign(this.cloud.material, { transparent: opacity < 1, opacity });
+    Object.assign(this.cloud.material, { transparent: opacity < 1, opacity, needsUpdate: true });
     this.render();
   }
 
-  /** Aim the camera at the cloud from the side of `eye` (the sensor), far enough to see it all. */
-  frame(eye) {
+  /**
+   * Aim the camera at the sphere (`centre`, `radius`; default: the cloud's bounding sphere) from
+   * near the sensor at `eye`, turned 30° about z: a partial view is only surface from its own side.
+   */
+  frame(eye, centre, radius) {
     const sphere = this.cloud.geometry.boundingSphere;
     if (!sphere) return;
-    const centre = sphere.center.clone();
-    const from = eye ? new THREE.Vector3(...eye).sub(centre) : new THREE.Vector3(1, -1, 0.8);
-    from.normalize().multiplyScalar(Math.max(sphere.radius, 0.05) * 2.6);
-    this.camera.position.copy(centre).add(from);
-    this.controls.target.copy(centre);
+    const c = centre ? new THREE.Vector3(...centre) : sphere.center.clone();
+    const r = radius ?? sphere.radius;
+    const from = eye ? new THREE.Vector3(...eye).sub(c) : new THREE.Vector3(1, -1, 0.8);
+    from.applyAxisAngle(new THREE.Vector3(0, 0, 1), Math.PI / 6).normalize().multiplyScalar(Math.max(r * 8, 0.45));
+    this.camera.position.copy(c).add(from);
+    this.controls.target.copy(c);
     this.controls.update();
     this.render();
   }
@@ -90,7 +96,7 @@ export class Scene {
     const cells = 20;
     this.scene.remove(this.grid);
     this.grid.dispose();
-    this.grid = new THREE.GridHelper(size, cells, '#a0a0a0', '#d8d8d8');
+    this.grid = new THREE.GridHelper(size, cells, GRID_AXES, GRID_LINES);
     this.grid.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), n); // GridHelper lies in x-z
     this.grid.position.copy(c);
     this.scene.add(this.grid);
@@ -102,10 +108,10 @@ export class Scene {
     this.viewpoint.clear();
     if (!eye) return this.render();
     const at = new THREE.Vector3(...eye);
-    const marker = new THREE.Mesh(new THREE.SphereGeometry(0.008), new THREE.MeshBasicMaterial({ color: '#d62728' }));
+    const marker = new THREE.Mesh(new THREE.SphereGeometry(0.008), new THREE.MeshBasicMaterial({ color: '#ff5a4e' }));
     marker.position.copy(at);
     const sight = new THREE.Line(new THREE.BufferGeometry().setFromPoints([at, new THREE.Vector3(...target)]),
-      new THREE.LineDashedMaterial({ color: '#d62728', dashSize: 0.01, gapSize: 0.01 }));
+      new THREE.LineDashedMaterial({ color: '#ff5a4e', dashSize: 0.01, gapSize: 0.01 }));
     sight.computeLineDistances();
     this.viewpoint.add(marker, sight);
     this.render();

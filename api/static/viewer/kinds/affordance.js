@@ -6,6 +6,7 @@ import { registerKind } from './registry.js';
 
 const SIGMAS = 2; // ellipsoid radii in standard deviations
 const MIN_RADIUS = 0.001; // m: a (near) degenerate covariance still shows as a dot
+const XRAY = { depthTest: false, transparent: true }; // the centre of mass lies inside the object: drawn through it
 
 /** Eigen-decomposition of a symmetric 3×3 matrix (cyclic Jacobi): {values: [3], vectors: columns}. */
 export function symmetricEigen(m) {
@@ -38,7 +39,7 @@ function ellipsoid(com) {
   const { values, vectors } = symmetricEigen(com.covariance);
   const radii = values.map((l) => Math.max(SIGMAS * Math.sqrt(Math.max(l, 0)), MIN_RADIUS));
   const mesh = new THREE.Mesh(new THREE.SphereGeometry(1, 24, 16),
-    new THREE.MeshStandardMaterial({ color: '#e377c2', transparent: true, opacity: 0.35, depthWrite: false }));
+    new THREE.MeshStandardMaterial({ color: '#e377c2', opacity: 0.35, depthWrite: false, ...XRAY }));
   const basis = new THREE.Matrix4().set(
     vectors[0][0] * radii[0], vectors[0][1] * radii[1], vectors[0][2] * radii[2], com.position[0],
     vectors[1][0] * radii[0], vectors[1][1] * radii[1], vectors[1][2] * radii[2], com.position[1],
@@ -48,13 +49,11 @@ function ellipsoid(com) {
   return mesh;
 }
 
-function ball(position, radius, colour) {
-  const mesh = new THREE.Mesh(new THREE.SphereGeometry(radius, 16, 12), new THREE.MeshStandardMaterial({ color: colour }));
+function ball(position, radius, colour, material = {}) {
+  const mesh = new THREE.Mesh(new THREE.SphereGeometry(radius, 16, 12), new THREE.MeshStandardMaterial({ color: colour, ...material }));
   mesh.position.set(...position);
   return mesh;
 }
-
-const EXAMPLE_HISTORY = '[]';
 
 registerKind({
   name: 'affordance',
@@ -62,7 +61,7 @@ registerKind({
   path: '/v1/affordance',
   params: [
     { name: 'cluster', label: 'object (segment #)', type: 'int', value: 1, min: 1, max: 1000 },
-    { name: 'history', label: 'history: [{position, force, torque, success}]', type: 'json', value: EXAMPLE_HISTORY },
+    { name: 'history', label: 'history: [{position, force, torque, success}]', type: 'json', value: '[]' },
   ],
   request(input, p) {
     return { object: input.objectPoints(p.cluster), history: p.history };
@@ -76,7 +75,7 @@ registerKind({
     view.dimCloud();
     const items = [];
     const mass = answer.mass;
-    view.add(ball(answer.com.position, 0.004, '#e377c2'), 'com', items.length);
+    view.add(ball(answer.com.position, 0.004, '#e377c2', XRAY), 'com', items.length);
     view.add(ellipsoid(answer.com), 'com', items.length);
     items.push({ label: `centre of mass  ${answer.com.position.map((x) => x.toFixed(3)).join(', ')} m  `
       + `(${(mass.value * 1000).toFixed(0)} ± ${(mass.std * 1000).toFixed(0)} g)`, colour: '#e377c2', json: answer.com });

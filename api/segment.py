@@ -6,12 +6,10 @@ viewer colouring a cloud by segment, a robot masking its target — sees what th
 """
 from __future__ import annotations
 
-import numpy as np
 from pydantic import Field
 
 from api.base import FiniteFloat, FrameId, OutVec3, Schema
-from api.classify import SceneCloud
-from api.clouds import decode_cloud
+from api.classify import SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
 
@@ -42,9 +40,7 @@ class SegmentResponse(Schema):
 
 
 def to_payload(request: SegmentRequest, ctx: Context) -> dict:
-    return {"points": decode_cloud(request.cloud, "cloud", ctx),
-            "viewpoint": np.asarray(request.cloud.viewpoint, dtype=np.float64),
-            "frame_id": request.cloud.frame_id}
+    return scene_payload(request.cloud, None, ctx)
 
 
 KIND = Kind(

@@ -151,6 +151,19 @@ class ApiProcess:
             self.process.wait(20)
 
 
+def wait_serving(url: str, process: subprocess.Popen, log: Path, timeout: float = 90.0) -> None:
+    """Until ``graspdb serve`` at ``url`` reports a live worker on ``/readyz`` (its log on failure)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if httpx.get(url + "/readyz", timeout=2).json().get("workers"):
+                return
+        except (httpx.TransportError, ValueError):
+            pass
+        assert process.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.2)
+
+
 def wait_job(client: httpx.Client, job_id: str, timeout: float) -> dict:
     """Poll ``GET /v1/jobs/{id}`` until done; returns the job document."""
     deadline = time.monotonic() + timeout

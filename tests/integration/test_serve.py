@@ -12,7 +12,7 @@ import httpx
 import pytest
 
 from graspdb.embedded_redis import free_port
-from tests.integration.servers import REPO, alive
+from tests.integration.servers import REPO, alive, wait_serving
 from tests.integration.test_service import request
 
 pytestmark = pytest.mark.integration
@@ -35,15 +35,7 @@ def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_s
                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(url + "/readyz", timeout=2).json().get("workers"):
-                    break
-            except (httpx.TransportError, ValueError):
-                pass
-            assert serve.poll() is None and time.monotonic() < deadline, log.read_text()
-            time.sleep(0.2)
+        wait_serving(url, serve, log)
         answer = httpx.post(url + "/v1/affordance", json=request(3), params={"wait": 30}, timeout=60)
         assert answer.status_code == 200, answer.text
         assert len(answer.json()["probabilities"]) == 3

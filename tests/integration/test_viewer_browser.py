@@ -25,7 +25,7 @@ import pytest
 import redis as redis_lib
 
 from graspdb.embedded_redis import free_port
-from tests.integration.servers import REPO
+from tests.integration.servers import REPO, wait_serving
 from tests.scenes import BOX_EYE, box_view
 
 pytestmark = pytest.mark.integration
@@ -63,15 +63,7 @@ def server(redis_server, tiny_store, tmp_path_factory):
                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(url + "/readyz", timeout=2).json().get("workers"):
-                    break
-            except (httpx.TransportError, ValueError):
-                pass
-            assert serve.poll() is None and time.monotonic() < deadline, log.read_text()
-            time.sleep(0.2)
+        wait_serving(url, serve, log)
         yield url, redis_lib.Redis.from_url(redis_server.url)
     finally:
         serve.send_signal(signal.SIGINT)

@@ -12,6 +12,7 @@ import workers.resources
 import workers.tasks as tasks
 from graspdb.embedded_redis import EmbeddedRedis
 from models_store.errors import InputError, StoreError
+from tests.scenes import box_view
 from models_store.store import Store
 from workers.jobstore import JobStore
 from workers.resources import Resources
@@ -113,3 +114,10 @@ def test_celery_is_configured_for_at_least_once_delivery():
     assert tasks.app.conf.task_acks_late and tasks.app.conf.task_reject_on_worker_lost
     assert tasks.app.conf.worker_prefetch_multiplier == 1
     assert tasks.run_item.max_retries >= 1 and tasks.run_item.retry_backoff
+
+
+def test_segment_handler_answers_labels_per_point_and_echoes_the_frame():
+    points, eye = box_view(size=0.06)
+    answer = tasks.run_handler("segment", None, {"points": points, "viewpoint": eye, "frame_id": "table"})
+    assert answer["frame_id"] == "table" and len(answer["labels"]) == len(points)
+    assert set(answer["labels"]) <= {-1, 0, 1} and len(answer["clusters"]) == 1

@@ -205,6 +205,10 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     upload(driver, cloud)
     wait_for(driver, "document.getElementById('status').textContent.startsWith('segmented')", what="segmentation")
     assert driver.execute_script("return window.viewer.state.segmentation.clusters.length") == 1
+    set_value(driver, "colour-by", "height")
+    assert "height above the table" in driver.find_element("id", "legend").text
+    set_value(driver, "colour-by", "segment")
+    assert "object 1" in driver.find_element("id", "legend").text
 
     # The upload expires: running on it says so in words, the cloud stays on screen.
     cloud_id = driver.execute_script("return window.viewer.state.cloud.source.cloud_id")
@@ -223,6 +227,8 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     settle(driver)
     answer = shown(driver)["answer"]
     assert len(answer["grasps"]) == 6
+    progress = driver.execute_script("return window.viewer.state.progress")
+    assert progress["state"] == "done" and progress["progress"] == {"done": 1, "total": 1}
     assert driver.execute_script("return window.viewer.count('grasp')") == 6
     assert len(driver.find_elements("css selector", "#results li")) == 6
     driver.find_elements("css selector", "#results li")[2].click()
@@ -267,6 +273,16 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     wait_for(driver, "window.viewer.state.shown?.kind === 'classify'", what="the opened job")
     assert driver.execute_script("return window.viewer.count('grasp')") == 6
     assert driver.execute_script("return window.viewer.state.cloud.points.length") == 3 * len(points)
+
+    # A store test view: its cloud and viewpoint come with it, and it is segmented.
+    view = httpx.get(url + "/v1/store/views", params={"split": "test", "limit": 1},
+                     headers={"X-API-Key": API_KEY}).json()["items"][0]
+    set_value(driver, "views", view["url"])
+    driver.find_element("id", "open-view").click()
+    wait_for(driver, "document.getElementById('status').textContent.startsWith('segmented')", what="the view segmented")
+    assert driver.execute_script("return window.viewer.state.cloud.points.length") == 3 * view["points"]
+    assert [float(driver.find_element("id", f"vp-{a}").get_attribute("value")) for a in "xyz"] == pytest.approx(
+        view["viewpoint"], abs=1e-4)
     viewer_urls = requested_urls(driver)
 
     # The API docs render with no internet; nothing but loopback was ever asked for.

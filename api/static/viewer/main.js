@@ -25,7 +25,8 @@ const state = {
   results: null, // the Results on screen
   shown: null, // {kind, jobId, answer, inputs}
   lastGrasps: [], // the last classify answer's grasps (what retrieve retrieves for)
-  job: null, // {id, cancelled} while a job runs
+  job: null, // {id, cancelled, started} while a job runs
+  progress: null, // the last GET /v1/jobs/{id} polled: {state, progress: {done, total}, …}
   message: '',
 };
 
@@ -224,6 +225,7 @@ function decodeInputs(node) {
 }
 
 function progressShown(job) {
+  state.progress = job;
   $('progress-box').hidden = false;
   $('progress').max = job.progress.total;
   $('progress').value = job.progress.done;

@@ -102,6 +102,7 @@ function colourCloud() {
   drawLegend();
 }
 
+/** Centroid (m) and horizontal radius about it (m) of a cloud: where and how wide the grid is. */
 function cloudExtent(points) {
   let r = 0;
   const c = centroid(points);

@@ -54,6 +54,7 @@ export class Results {
 
   /** Grasps drawn as hands coloured by score (the answer's range), listed best first. */
   graspList(title, grasps, labelOf) {
+    if (!this.gripper) throw new Error('no gripper to draw with: GET /v1/store failed when the page loaded (reload it)');
     const scores = grasps.map((g) => g.score);
     const lo = Math.min(...scores), hi = Math.max(...scores);
     const t = (s) => (hi > lo ? (s - lo) / (hi - lo) : 1);

@@ -166,7 +166,16 @@ def history(points: np.ndarray) -> list[dict]:
     return attempts
 
 
+def stem_point(grasp: dict, gripper: dict) -> list[float]:
+    """The middle of a drawn grasp's approach stem, world frame (api/static/viewer/gripper.js: 6 cm behind the palm)."""
+    x, y, z, w = grasp["pose"]["orientation"]
+    approach = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])  # the hand's +z
+    behind = -gripper["finger_length"] / 2 - gripper["palm_depth"] - 0.03
+    return (np.array(grasp["pose"]["position"]) + behind * approach).tolist()
+
+
 def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(server, driver, tmp_path):
+    from selenium.webdriver.common.actions.action_builder import ActionBuilder
     from selenium.webdriver.support import expected_conditions
     from selenium.webdriver.support.ui import WebDriverWait
 
@@ -234,8 +243,16 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     driver.find_elements("css selector", "#results li")[2].click()
     assert driver.find_elements("css selector", "#results li")[2].get_attribute("class") == "selected"
     assert json.loads(driver.find_element("id", "selected-json").text) == answer["grasps"][2]
+    stem = stem_point(answer["grasps"][4], driver.execute_script("return window.viewer.state.gripper"))
+    at = driver.execute_script("return window.viewer.project(arguments[0])", stem)
+    click = ActionBuilder(driver)  # a click in the scene, on the stem of grasp #5
+    click.pointer_action.move_to_location(int(at["x"]), int(at["y"]))
+    click.pointer_action.click()
+    click.perform()
+    assert driver.execute_script("return window.viewer.state.results.selectedIndex") == 4
     driver.find_element("id", "copy-json").click()
     wait_for(driver, "window.viewer.state.message === 'selected JSON copied'", 10, "the copy confirmation")
+    driver.find_elements("css selector", "#results li")[0].click()  # the best grasp, for the picture
     driver.save_screenshot(str(RESULTS / "viewer_classify.png"))
     classify_job = shown(driver)["jobId"]
 

@@ -7,7 +7,7 @@ const VIRIDIS = ['#440154', '#472d7b', '#3b528b', '#2c728e', '#21918c', '#28ae80
 const STOPS = VIRIDIS.map((hex) => new THREE.Color(hex));
 
 // Tableau 10: table first (grey), then the object clusters.
-export const PALETTE = ['#9d9d9d', '#4e79a7', '#f28e2b', '#e15759', '#76b7b2', '#59a14f', '#edc948', '#b07aa1',
+export const PALETTE = ['#7d7d7d', '#4e79a7', '#f28e2b', '#e15759', '#76b7b2', '#59a14f', '#edc948', '#b07aa1',
   '#ff9da7', '#9c755f'];
 export const UNLABELLED = '#d9d9d9';
 

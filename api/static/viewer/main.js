@@ -399,6 +399,12 @@ window.viewer = {
   /** Overlay objects of a kind now in the scene ('grasp', 'exemplar', 'attempt', 'com', …). */
   count: (kind) => scene.objects(kind).length,
   select: (i) => state.results?.select(i),
+  /** Page coordinates {x, y} where the world point [x, y, z] (m) appears on the canvas. */
+  project: (point) => {
+    const p = new THREE.Vector3(...point).project(scene.camera);
+    const rect = scene.renderer.domElement.getBoundingClientRect();
+    return { x: rect.left + ((p.x + 1) / 2) * rect.width, y: rect.top + ((1 - p.y) / 2) * rect.height };
+  },
   get busy() { return state.job !== null; },
   ready: start(),
 };

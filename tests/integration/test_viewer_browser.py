@@ -137,6 +137,18 @@ def shown(driver) -> dict:
         "const s = window.viewer.state.shown; return s && {kind: s.kind, jobId: s.jobId, answer: s.answer}")
 
 
+def run_kind(driver, kind: str, **params) -> dict:
+    """Fill the kind's form, press its button, wait for its new answer to be drawn; the answer."""
+    before = (shown(driver) or {}).get("jobId")
+    for name, value in params.items():
+        set_value(driver, f"param-{kind}-{name}", value)
+    driver.find_element("id", f"run-{kind}").click()
+    wait_for(driver, f"window.viewer.state.shown?.kind === '{kind}' && window.viewer.state.shown.jobId !== '{before}'",
+             what=f"the {kind} answer")
+    settle(driver)
+    return shown(driver)["answer"]
+
+
 def set_value(driver, element_id: str, value) -> None:
     driver.execute_script(
         "const e = document.getElementById(arguments[0]); e.value = arguments[1];"
@@ -229,12 +241,7 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     redis.restore(f"graspdb:array:{cloud_id}", 0, saved)
 
     # Classify: every grasp drawn, one clicked, its JSON shown.
-    set_value(driver, "param-classify-top_k", 6)
-    set_value(driver, "param-classify-max_candidates", 40)
-    driver.find_element("id", "run-classify").click()
-    wait_for(driver, "window.viewer.state.shown?.kind === 'classify'", what="the classify answer")
-    settle(driver)
-    answer = shown(driver)["answer"]
+    answer = run_kind(driver, "classify", top_k=6, max_candidates=40)
     assert len(answer["grasps"]) == 6
     progress = driver.execute_script("return window.viewer.state.progress")
     assert progress["state"] == "done" and progress["progress"] == {"done": 1, "total": 1}
@@ -257,12 +264,7 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     classify_job = shown(driver)["jobId"]
 
     # Retrieve for the top 3 classified grasps: exemplar meshes placed, categories charted.
-    set_value(driver, "param-retrieve-top_k", 3)
-    set_value(driver, "param-retrieve-max_candidates", 40)
-    driver.find_element("id", "run-retrieve").click()
-    wait_for(driver, "window.viewer.state.shown?.kind === 'retrieve'", what="the retrieve answer")
-    settle(driver)
-    answer = shown(driver)["answer"]
+    answer = run_kind(driver, "retrieve", top_k=3, max_candidates=40)
     assert len(answer["results"]) == 3
     assert driver.execute_script("return window.viewer.count('grasp')") == 3
     first = answer["results"][0]
@@ -272,11 +274,7 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
 
     # Affordance on the cube (segment 1) with three lifts: the map, the centre of mass, the attempts.
     attempts = history(points)
-    set_value(driver, "param-affordance-history", json.dumps(attempts))
-    driver.find_element("id", "run-affordance").click()
-    wait_for(driver, "window.viewer.state.shown?.kind === 'affordance'", what="the affordance answer")
-    settle(driver)
-    answer = shown(driver)["answer"]
+    answer = run_kind(driver, "affordance", history=json.dumps(attempts))
     cube = driver.execute_script("return window.viewer.state.segmentation.clusters[0].points")
     assert len(answer["probabilities"]) == cube
     assert driver.execute_script("return window.viewer.count('attempt')") == 3
@@ -300,6 +298,8 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     assert driver.execute_script("return window.viewer.state.cloud.points.length") == 3 * view["points"]
     assert [float(driver.find_element("id", f"vp-{a}").get_attribute("value")) for a in "xyz"] == pytest.approx(
         view["viewpoint"], abs=1e-4)
+    uncaught = [e["message"] for e in driver.get_log("browser") if "Uncaught" in e["message"]]
+    assert not uncaught, uncaught
     viewer_urls = requested_urls(driver)
 
     # The API docs render with no internet; nothing but loopback was ever asked for.

@@ -63,6 +63,11 @@ class Data:
         """Exemplar rows of a set (``"all"`` = small ∪ medium ∪ large) and split, ``(k,)`` int64."""
         return self.table.rows(eval_set, split)
 
+    def executable(self, rows: np.ndarray, standoff: int) -> np.ndarray:
+        """The ``rows`` whose grasp at stand-off index ``standoff`` the guarded approach can execute."""
+        rows = np.asarray(rows)
+        return rows[np.isfinite(np.asarray(self.table.depth[rows, standoff]))]
+
     def labels(self, rows: np.ndarray, standoff: int) -> np.ndarray:
         """Binary labels ``(k,)`` uint8 of ``rows`` at stand-off index ``standoff``."""
         return np.asarray(self.table.label[rows, standoff])

@@ -2,7 +2,8 @@
 
 For each object set (bottles, small, medium, large, all = small ∪ medium ∪ large) and stand-off,
 a forest with the paper's parameters (:data:`workers.forest.FOREST_PARAMS`) is trained on the
-set's train split once per seed and scored on the set's test split: accuracy and MCC at the
+set's train split once per seed (every exemplar, as the served forests are) and scored on the
+set's test split's executable grasps (the service drops the ``unreachable`` ones before scoring): accuracy and MCC at the
 majority vote (p > 0.5), ROC AUC, mean and standard deviation over the seeds (the paper: mean
 over 10 trials).
 
@@ -119,8 +120,9 @@ def evaluate(data: common.Data, *, seeds: list[int], booster_params: dict = BOOS
             train, test = data.rows(name, "train"), data.rows(name, "test")
             for s in range(n_standoffs):
                 bar.set_postfix_str(f"{name} s-off {s}")
-                out[(name, s)] = evaluate_cell(data.X[train], data.labels(train, s), data.X[test],
-                                               data.labels(test, s), seeds, booster_params, bar)
+                scored = data.executable(test, s)
+                out[(name, s)] = evaluate_cell(data.X[train], data.labels(train, s), data.X[scored],
+                                               data.labels(scored, s), seeds, booster_params, bar)
     return out
 
 

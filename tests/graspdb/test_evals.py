@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from graspdb.evals import _common as common
-from graspdb.evals import classify, grid, shape, topgrasp
+from graspdb.evals import calibration, classify, grid, shape, topgrasp
 from models_store.store import Store
 from workers.forest import fit_forest, positive_probability
 from workers.geometry import frames_from_normals, grasp_poses
@@ -196,17 +196,34 @@ def test_top_grasp_pipeline_ranks_labeller_successes_first_on_a_test_object(data
     scenes, skipped = topgrasp.object_scenes(model, int(bottle), seed=0, poses=1, views=1, candidates=30)
     assert skipped == 0 and len(scenes) == 1
     scene = scenes[0]
-    assert len(scene.label) == 30 * 8 * 2
-    assert np.all(np.diff(scene.probability) <= 0)  # ranked, best first
+    assert 0 < len(scene.label) <= 30 * 8 * 2  # unreachable candidates are dropped
+    assert np.all(np.diff(scene.probability) <= 0)  # ranked by calibrated score, best first
     summary = topgrasp.summarise(scenes)
     assert summary["auc"] > 0.8
     assert summary["top5"] > summary["random"]
+
+
+# -- calibration ------------------------------------------------------------------------
+
+def test_calibration_on_the_tiny_store_maps_test_votes_monotonically_and_reports_both_eces(data):
+    result = calibration.evaluate(data, seed=0)
+    assert set(result) == {0, 1}
+    test = np.flatnonzero(data.table.object_split[data.table.object] == "test")
+    for s, v in result.items():
+        # every executable grasp of the test objects, nothing else
+        assert len(v["vote"]) == len(v["score"]) == len(v["label"]) == len(data.executable(test, s)) > 0
+        order = np.argsort(v["vote"], kind="stable")
+        assert np.all(np.diff(v["score"][order]) >= -1e-12)  # isotonic: monotone in the vote share
+    rows = calibration.summary_rows(result, data.table.standoffs)
+    pooled = rows[-1]
+    assert pooled["grasps"] == sum(len(v["label"]) for v in result.values())
+    assert 0.0 <= pooled["ece_score"] <= 1.0 and 0.0 <= pooled["ece_vote"] <= 1.0
 
 
 def test_eval_commands_are_registered():
     from graspdb.cli import build_parser
 
     parser = build_parser()
-    for name in ("grid", "classify", "shape", "topgrasp"):
+    for name in ("grid", "classify", "shape", "topgrasp", "calibration"):
         args = parser.parse_args(["eval", name, "--quick"])
         assert isinstance(args, argparse.Namespace) and args.quick and callable(args.func)

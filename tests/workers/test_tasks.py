@@ -12,6 +12,7 @@ import workers.resources
 import workers.tasks as tasks
 from graspdb.embedded_redis import EmbeddedRedis
 from models_store.errors import InputError, StoreError
+from tests.scenes import box_view
 from models_store.store import Store
 from workers.jobstore import JobStore
 from workers.resources import Resources
@@ -159,3 +160,9 @@ def test_an_item_running_elsewhere_is_re_enqueued_not_run(jobs, calls, monkeypat
     holder.__exit__(None, None, None)
     tasks.run_item(job_id, 0)
     assert len(calls) == 1 and jobs.get(job_id).state == "done"
+
+def test_segment_handler_answers_labels_per_point_and_echoes_the_frame():
+    points, eye = box_view(size=0.06)
+    answer = tasks.run_handler("segment", None, {"points": points, "viewpoint": eye, "frame_id": "table"})
+    assert answer["frame_id"] == "table" and len(answer["labels"]) == len(points)
+    assert set(answer["labels"]) <= {-1, 0, 1} and len(answer["clusters"]) == 1

@@ -30,7 +30,7 @@ import numpy as np
 
 from models_store.errors import StoreError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: grasps where the guarded approach stops, exemplar depth, calibration maps
 MANIFEST = "manifest.json"
 
 

@@ -8,11 +8,15 @@ leaf → exemplar index of each (:mod:`workers.leaf_index`). Layout under the st
     forests/leaves_<s>/*.npy           its LeafIndex arrays
     forests/calibration_<s>/{x,y}.npy  its vote share -> success probability map (workers.calibration)
 
-Calibration (issue 8): the map of stand-off s is fitted on the *validation* objects' executable
-grasps, scored by a forest with the same parameters trained on the *train* objects only, so the
-votes it learns from are out-of-sample as a served forest's are on a new object. Simplification,
-named: it is then applied to the served forest, which has seen more data (all splits); the
-evaluation (``graspdb eval calibration``) measures the map the same way on the test split.
+Calibration (issue 8): the map of stand-off s is fitted on out-of-fold votes — the objects
+are split into ``CALIBRATION_FOLDS`` groups, a forest with the same parameters is trained on all
+but one group and scores the executable grasps of that one (:func:`cross_fitted_calibration`)
+— so every vote it learns from is out-of-sample, as a served forest's is on a new object, and
+every object contributes. With a dozen objects a split, a map fitted on one split (the
+validation objects only) learns that split's objects, not the population: measured on the test
+split it came out *worse* than the raw votes. Simplification, named: the map is then applied to
+the served forest, which has seen all the objects; the evaluation (``graspdb eval calibration``)
+cross-fits over the train and validation objects and measures on the test split.
 
 Simplification, named: the served forests learn from *every* object — all four sets and all
 three splits. seed-000's "all" set (small ∪ medium ∪ large, train split) is for measuring; a
@@ -27,8 +31,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from models_store.store import Store
-from models_store.store import load_array, save_arrays
+from models_store.store import Store, load_array, save_arrays
 from workers.calibration import Calibration, fit_calibration
 from workers.forest import FOREST_PARAMS, exemplar_features, exemplar_table, fit_forest, positive_probability, save_forest
 from workers.leaf_index import build_leaf_index, save_leaf_index
@@ -36,6 +39,8 @@ from workers.leaf_index import build_leaf_index, save_leaf_index
 STAGE = "forests"
 #: Trees fitted in parallel while a store is built (-1: every core).
 BUILD_JOBS = -1
+#: Object folds of the calibration's cross-fitting.
+CALIBRATION_FOLDS = 4
 
 
 def forest_file(root: Path, standoff: int) -> Path:
@@ -59,9 +64,15 @@ def load_calibration(root: Path, standoff: int) -> Calibration:
     return Calibration(np.asarray(load_array(d / "x.npy")), np.asarray(load_array(d / "y.npy")))
 
 
-def held_out_calibration(X: np.ndarray, y: np.ndarray, fit_rows: np.ndarray, calibration_rows: np.ndarray,
-                         random_state: int) -> Calibration:
-    """A forest fitted on ``fit_rows``, its votes on ``calibration_rows`` mapped to their labels (isotonic).
+def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fit_rows: np.ndarray,
+                             calibration_rows: np.ndarray, random_state: int, n_folds: int = 4,
+                             n_jobs: int = 1) -> Calibration:
+    """Isotonic map of out-of-fold forest votes to labels, folds by object.
+
+    The objects of ``calibration_rows`` are dealt into ``n_folds`` folds (random order from
+    ``random_state``); for each fold a forest is trained on the ``fit_rows`` of the other folds'
+    objects (and of objects in no fold) and scores the fold's ``calibration_rows``; the pooled
+    (vote, label) pairs are fitted by :func:`workers.calibration.fit_calibration`.
 
     Parameters
     ----------
@@ -69,12 +80,32 @@ def held_out_calibration(X: np.ndarray, y: np.ndarray, fit_rows: np.ndarray, cal
         Exemplar features.
     y : (e,) {0, 1}
         Labels of one stand-off.
-    fit_rows, calibration_rows : (k,) int
-        Disjoint exemplar rows (by object: the train and validation splits).
+    group : (e,) int
+        Object of each exemplar.
+    fit_rows : (k,) int
+        Rows the forests may train on.
+    calibration_rows : (m,) int
+        Rows the map is fitted on (e.g. the executable grasps).
     random_state : int
+        Seed of the fold assignment and of the forests.
+    n_folds : int
+    n_jobs : int
+        Trees fitted in parallel.
     """
-    forest = fit_forest(X[fit_rows], y[fit_rows], random_state=random_state, n_jobs=BUILD_JOBS)
-    return fit_calibration(positive_probability(forest, X[calibration_rows]), y[calibration_rows])
+    objects = np.unique(group[calibration_rows])
+    rng = np.random.default_rng(random_state)
+    fold_of = dict(zip(rng.permutation(objects).tolist(), np.arange(len(objects)) % n_folds))
+    fold = np.array([fold_of.get(int(g), -1) for g in group])
+    votes, labels = [], []
+    for f in range(min(n_folds, len(objects))):
+        train = fit_rows[fold[fit_rows] != f]
+        held = calibration_rows[fold[calibration_rows] == f]
+        forest = fit_forest(X[train], y[train], random_state=random_state, n_jobs=n_jobs)
+        votes.append(positive_probability(forest, X[held]))
+        labels.append(y[held])
+    if not votes:
+        return fit_calibration(np.array([]), np.array([]))
+    return fit_calibration(np.concatenate(votes), np.concatenate(labels))
 
 
 def forest_seed(seed: int, standoff: int) -> int:
@@ -106,26 +137,26 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     table = exemplar_table(store)
     X = exemplar_features(store)
     positives, calibration_rows = [], []
-    split = table.split
+    every = np.arange(len(X))
     for s in tqdm(range(len(table.standoffs)), desc="store: forests", unit="forest", disable=not progress):
         y = np.asarray(table.label[:, s])
         # the build has the machine to itself: trees in parallel (same trees), then served single-threaded
         forest = fit_forest(X, y, random_state=forest_seed(config.seed, s), n_jobs=BUILD_JOBS).set_params(n_jobs=1)
         save_forest(forest, forest_file(root, s))
         save_leaf_index(build_leaf_index(forest, X), leaf_dir(root, s))
-        executable = np.isfinite(np.asarray(table.depth[:, s]))
-        held_out = np.flatnonzero(executable & (split == "validation"))
-        calibration = held_out_calibration(X, y, np.flatnonzero(split == "train"), held_out, forest_seed(config.seed, s))
+        executable = np.flatnonzero(np.isfinite(np.asarray(table.depth[:, s])))
+        calibration = cross_fitted_calibration(X, y, np.asarray(table.object), every, executable,
+                                               forest_seed(config.seed, s), CALIBRATION_FOLDS, BUILD_JOBS)
         save_arrays(calibration_dir(root, s), calibration.arrays())
         positives.append(int(y.sum()))
-        calibration_rows.append(int(len(held_out)))
+        calibration_rows.append(int(len(executable)))
     return {
         "params": dict(FOREST_PARAMS),
         "standoffs": [float(s) for s in table.standoffs],
         "training_rows": int(len(X)),
         "training_positives": positives,
         "training": "every exemplar (all sets, all splits)",
-        "calibration": "isotonic, on validation-split executable grasps scored by a train-split forest",
+        "calibration": f"isotonic, on out-of-fold votes ({CALIBRATION_FOLDS} folds by object) of every executable grasp",
         "calibration_rows": calibration_rows,
         "seconds": round(time.time() - t0, 1),
     }

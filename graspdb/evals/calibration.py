@@ -2,8 +2,8 @@
 
 Per stand-off, the evaluation's classifier is built as the store's is (:mod:`workers.forest_stage`,
 :func:`graspdb.evals.topgrasp.train_classifier`): a forest trained on the *train* objects and
-an isotonic map (:mod:`workers.calibration`) fitted on its votes on the *validation* objects'
-executable grasps. On the *test* objects' executable grasps — exemplars, i.e. the store's own
+an isotonic map (:mod:`workers.calibration`) fitted on out-of-fold votes over the train and
+validation objects' executable grasps (4 folds by object). On the *test* objects' executable grasps — exemplars, i.e. the store's own
 rendered views, every candidate a scene would give — it reports the reliability diagram and the
 expected calibration error (10 equal-width bins) of the raw vote share (*before*) and of the
 calibrated score (*after*), per stand-off and pooled. ``graspdb eval topgrasp`` measures the
@@ -109,8 +109,9 @@ def render(rows: list[dict], data: common.Data, seed: int) -> str:
         "",
         common.store_line(data.store),
         "",
-        f"Forests trained on the train split (seed {seed}), isotonic maps fitted on the validation split's "
-        "executable grasps, measured on every executable grasp of the test objects' stored views. "
+        f"Forests trained on the train split (seed {seed}), isotonic maps fitted on out-of-fold votes "
+        "(4 folds by object) over the train and validation objects' executable grasps, measured on every "
+        "executable grasp of the test objects' stored views. "
         "ECE: 10 equal-width bins. Command: `graspdb eval calibration`.",
         "",
         table,

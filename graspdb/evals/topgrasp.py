@@ -41,9 +41,10 @@ from models_store.errors import InputError
 from models_store.labeller import GraspLabeller, LabelParams
 from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
 from graspdb.evals.calibration import reliability_plot
-from workers.calibration import expected_calibration_error, fit_calibration
+from workers.calibration import expected_calibration_error
 from workers.classify import TemplateClassifier, assemble_classifier, score_scene
-from workers.forest import fit_forest, positive_probability
+from workers.forest import fit_forest
+from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 from workers.leaf_index import build_leaf_index
 
 TOP_K = (1, 5, 10)
@@ -65,18 +66,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
     """The served classifier's structure with forests fitted on the train split of every set only.
 
-    Each forest's calibration is fitted as the store's is (:mod:`workers.forest_stage`): its
-    votes on the validation split's executable grasps against their labels.
+    Each forest's calibration is cross-fitted as the store's is
+    (:func:`workers.forest_stage.cross_fitted_calibration`), over the train and validation objects'
+    executable grasps: the test objects stay unseen by forests and calibrations alike.
     """
     table = data.table
     split = table.object_split[table.object]
     train = np.flatnonzero(split == "train")
     forests, calibrations = [], []
     for s in range(len(table.standoffs)):
-        forest = fit_forest(data.X[train], data.labels(train, s), random_state=seed)
-        held_out = np.flatnonzero((split == "validation") & np.isfinite(np.asarray(table.depth[:, s])))
-        calibrations.append(fit_calibration(positive_probability(forest, data.X[held_out]), data.labels(held_out, s)))
-        forests.append(forest)
+        y = np.asarray(table.label[:, s])
+        forests.append(fit_forest(data.X[train], y[train], random_state=seed))
+        held = np.flatnonzero((split != "test") & np.isfinite(np.asarray(table.depth[:, s])))
+        calibrations.append(cross_fitted_calibration(data.X, y, np.asarray(table.object), train, held, seed,
+                                                     CALIBRATION_FOLDS))
     return assemble_classifier(data.store, forests, [build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
                                calibrations)
 
@@ -238,8 +241,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
         "",
         "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
-        "scene pooled, for the raw vote share and for the served `score` (isotonic map fitted on the validation "
-        "split, `workers.calibration`).",
+        "scene pooled, for the raw vote share and for the served `score` (isotonic map cross-fitted on the train "
+        "and validation objects, `workers.forest_stage.cross_fitted_calibration`).",
         "",
         "Figures: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
         "`topgrasp_reliability.png` (reliability of the top-20 candidates' scores).",

@@ -15,9 +15,10 @@ def make_store(root):
     manifest = {
         "format_version": FORMAT_VERSION, "complete": True, "profile": "test", "seed": 0,
         "objects": [{"id": "box-0000", "category": "box", "set": "small", "split": "train",
-                     "mesh": "objects/box-0000/mesh.ply"}],
+                     "mesh": "objects/box-0000/mesh.ply", "grasps": 2, "positive_grasps": 1}],
         "counts": {"grasps": 2, "positive_grasps": 1, "templates": 1, "views": 1, "feature_dim": 900},
         "standoffs": [0.008, 0.02], "n_rolls": 8, "gripper": {}, "template": {}, "labeller": {},
+        "table_clearance": 0.003, "origin_voxel": 0.015,
         "files": checksum_tree(root, ["objects", "exemplars"]),
     }
     write_json_atomic(root / MANIFEST, manifest)
@@ -32,6 +33,7 @@ def test_sound_store_verifies_and_loads(tmp_path):
     assert store.array("exemplars/label").tolist() == [[1, 0]]
     summary = store.summary()
     assert summary["positive_fraction"] == 0.5 and summary["categories"] == {"box": 1}
+    assert summary["set_positive_fraction"] == {"small": 0.5}
 
 
 def test_tampered_array_is_refused_naming_the_file(tmp_path):

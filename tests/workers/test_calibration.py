@@ -45,3 +45,19 @@ def test_arrays_round_trip():
     c = Calibration(np.array([0.0, 0.5, 1.0]), np.array([0.0, 0.2, 0.9]))
     again = Calibration(**c.arrays())
     np.testing.assert_allclose(again(np.array([0.25, 0.75])), [0.1, 0.55])
+
+
+def test_cross_fitted_calibration_learns_from_out_of_fold_votes_only():
+    # two kinds of templates by object: feature 1 -> always succeeds, feature 0 -> never.
+    # Out of fold, each object's votes come from forests that never saw it, so the map is learnt
+    # from honest votes: a vote of 1 maps to 1 and a vote of 0 to 0.
+    from workers.forest_stage import cross_fitted_calibration
+
+    rng = np.random.default_rng(0)
+    group = np.repeat(np.arange(8), 50)
+    kind = np.repeat(np.arange(8) % 2, 50)
+    X = np.column_stack([kind + rng.normal(0, 0.01, len(kind)), rng.random((len(kind), 3))]).astype(np.float32)
+    y = kind.astype(np.uint8)
+    rows = np.arange(len(y))
+    calibration = cross_fitted_calibration(X, y, group, rows, rows, random_state=0, n_folds=4)
+    np.testing.assert_allclose(calibration(np.array([0.0, 1.0])), [0.0, 1.0])

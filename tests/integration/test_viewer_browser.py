@@ -250,13 +250,19 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     driver.find_elements("css selector", "#results li")[2].click()
     assert driver.find_elements("css selector", "#results li")[2].get_attribute("class") == "selected"
     assert json.loads(driver.find_element("id", "selected-json").text) == answer["grasps"][2]
-    stem = stem_point(answer["grasps"][4], driver.execute_script("return window.viewer.state.gripper"))
-    at = driver.execute_script("return window.viewer.project(arguments[0])", stem)
-    click = ActionBuilder(driver)  # a click in the scene, on the stem of grasp #5
-    click.pointer_action.move_to_location(int(at["x"]), int(at["y"]))
+    gripper = driver.execute_script("return window.viewer.state.gripper")
+    stems = [driver.execute_script("return window.viewer.project(arguments[0])", stem_point(g, gripper))
+             for g in answer["grasps"]]
+    # grasps at one surface point (two stand-offs, or two the table stopped alike) share a stem:
+    # click the grasp whose stem is farthest on screen from every other one
+    xy = np.array([[p["x"], p["y"]] for p in stems])
+    gap = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.diag([np.inf] * len(xy))
+    pick = int(np.argmax(gap.min(axis=1)))
+    click = ActionBuilder(driver)  # a click in the scene, on the stem of that grasp
+    click.pointer_action.move_to_location(int(stems[pick]["x"]), int(stems[pick]["y"]))
     click.pointer_action.click()
     click.perform()
-    assert driver.execute_script("return window.viewer.state.results.selectedIndex") == 4
+    assert driver.execute_script("return window.viewer.state.results.selectedIndex") == pick
     driver.find_element("id", "copy-json").click()
     wait_for(driver, "window.viewer.state.message === 'selected JSON copied'", 10, "the copy confirmation")
     driver.find_elements("css selector", "#results li")[0].click()  # the best grasp, for the picture

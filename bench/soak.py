@@ -242,7 +242,7 @@ class Load:
 
 def sample(serve: Serve, redis_client: redis_lib.Redis, t0: float) -> dict:
     """RSS (MB) of each role, Redis's used_memory, the queue depth and the pids."""
-    row: dict = {"t": time.time() - t0, "rss_mb": {}, "pids": {}}
+    row: dict = {"t": time.time() - t0, "rss_mb": {}, "pids": {}, "loadavg": os.getloadavg()[0]}
     for role, procs in serve.processes().items():
         total = 0
         for p in procs:
@@ -346,6 +346,15 @@ def plot(result: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def minute_row(r: dict, loadavg: list[float]) -> str:
+    """One row of the per-minute latency table (load average: the machine's, sampled)."""
+    kinds = ", ".join(f"{k} {v:.0f}" for k, v in r["kinds_p50_ms"].items())
+    batch = "" if r["batch_p50_ms"] is None else f"{r['batch_p50_ms']:.0f}"
+    load = f"{np.mean(loadavg):.1f}" if loadavg else "not sampled"
+    return (f"| {r['minute']} | {r['requests']} | {r['p50_ms']:.0f} | {r['p99_ms']:.0f} | {kinds} | "
+            f"{r['batches']} | {batch} | {load} |")
+
+
 def write_report(result: dict, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "soak.json").write_text(json.dumps(result, indent=1) + "\n")
@@ -354,16 +363,17 @@ def write_report(result: dict, out: Path) -> None:
     growth_rows = "\n".join(
         f"| {role} | {g['after_warmup_mb']:.1f} | {g['end_mb']:.1f} | {100 * g['growth']:+.1f} % |"
         for role, g in result["memory_growth"].items())
-    minute_rows = "\n".join(
-        f"| {r['minute']} | {r['requests']} | {r['p50_ms']:.0f} | {r['p99_ms']:.0f} | "
-        f"{', '.join(f'{k} {v:.0f}' for k, v in r['kinds_p50_ms'].items())} | {r['batches']} | "
-        f"{'' if r['batch_p50_ms'] is None else round(r['batch_p50_ms'])} |"
-        for r in result["per_minute"])
+    load_by_minute: dict[int, list[float]] = defaultdict(list)
+    for smp in result["samples"]:
+        if "loadavg" in smp:
+            load_by_minute[int(smp["t"] // 60)].append(smp["loadavg"])
+    minute_rows = "\n".join(minute_row(r, load_by_minute.get(r["minute"], [])) for r in result["per_minute"])
     checks = result["checks"]
     short = ("" if result["seconds"] >= 1800 else
              f"\n**This run lasted {result['seconds'] / 60:.1f} min, not the 30 min the soak is meant for** "
              "(the time available for it); the numbers below are for that duration.\n")
     errors = "\n".join(f"- {e}" for e in result["errors"][:20]) or "- none"
+    note = f"\n**Notes on this run** (the operator's): {result['note']}\n" if result.get("note") else ""
     rm = result.get("redis_memory")
     redis_note = ("the bundled redis-server keeps freed memory (see bench/soak.py, JUDGED)." if rm is None else
                   f"this redis-server allocates with `{rm['allocator']}` (no jemalloc, no active defragmentation), "
@@ -379,7 +389,7 @@ affordance inline (`?wait=30`, {a['think']} s between requests) and one client s
 6-item batch (two of each kind) every 2 s after the previous one finished. Jobs expire after
 {a['job_expiry']} s (see the docstring: Redis reaches its steady state within the run). Memory
 sampled every {SAMPLE_EVERY:.0f} s; warm-up {a['warmup']:.0f} s. Raw numbers: `soak.json`.
-{short}
+{short}{note}
 ## Verdict: {'**pass**' if result['passed'] else '**fail**'}
 
 | check | result |
@@ -409,8 +419,8 @@ after warm-up each, in a run shorter than five minutes). `redis_used` is Redis's
 
 ## Latency per minute (inline requests, all kinds; batch = submit → job done)
 
-| minute | requests | p50 ms | p99 ms | p50 per kind, ms | batches | batch p50 ms |
-|---|---|---|---|---|---|---|
+| minute | requests | p50 ms | p99 ms | p50 per kind, ms | batches | batch p50 ms | load average (1 min) |
+|---|---|---|---|---|---|---|---|
 {minute_rows}
 """
     (out / "soak.md").write_text(text)
@@ -426,9 +436,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--job-expiry", type=int, default=120, help="GRASPDB_JOB_EXPIRY of the served stack")
     parser.add_argument("--out", type=Path, default=RESULTS, help="directory of soak.md/.json/.png")
     parser.add_argument("--report-only", action="store_true", help="rewrite soak.md/.png from --out's soak.json")
+    parser.add_argument("--note", help="observations of the operator, kept in the JSON and shown in soak.md")
     args = parser.parse_args(argv)
     if args.report_only:
         result = json.loads((args.out / "soak.json").read_text())
+        if args.note:
+            result["note"] = args.note
         judge(result)
         write_report(result, args.out)
         return result
@@ -440,6 +453,8 @@ def main(argv: list[str] | None = None) -> dict:
                     "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                     "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
                     "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}}
+    if args.note:
+        result["note"] = args.note
     root = Path(tempfile.mkdtemp(prefix="graspdb-soak-"))
     serve = Serve(root, store, args.job_expiry)
     samples: list[dict] = []

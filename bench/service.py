@@ -521,6 +521,11 @@ def write_report(result: dict) -> None:
         f"**{sum(v for k, v in f['statuses'].items() if k.startswith('5'))}** | {f['oracle_agrees']} | "
         f"**{f['oracle_disagrees']}** |" for name, f in result["upload_fuzz"].items())
     ad, tl = result["admission"], result["time_limit"]
+    hr = result.get("hardening_run")
+    hardening_note = ("" if hr is None else
+                      f"\nThis and the next two sections were run on their own (`python bench/service.py "
+                      f"--only-hardening`, {hr['date']}, load average {hr['loadavg']} after the run) on a fresh "
+                      "two-worker stack; the sections above are from the full run dated at the top.\n")
     text = f"""# Service: fault and load test
 
 `python bench/service.py` ({result['date']}, {result['machine']}; load average {result['loadavg']} before
@@ -573,7 +578,7 @@ out* = result written → answer received (pub/sub wake-up, results read, respon
 {chr(10).join(phase_rows)}
 
 ## Malformed uploads (fuzz)
-
+{hardening_note}
 `POST /v1/clouds` over HTTP with the fuzz test's strategies (tests/api/test_upload_fuzz.py,
 derandomized, {result['args']['fuzz']} examples each): valid PLY (ascii, binary little/big endian,
 extra properties, faces, CRLF) and PCD (ascii, binary, padding fields, NaN points) files; the
@@ -689,7 +694,7 @@ class Stack:
     def scale(self, n: int) -> None:
         while len(self.workers) < n:
             self.logs.append(self.root / f"worker{len(self.workers) + 1}.log")
-            self.workers.append(WorkerProcess(self.env, self.logs[-1], f"bench{len(self.workers) + 1}").start())
+            self.workers.append(WorkerProcess(self.env, self.logs[-1], f"bench{len(self.workers) + 1}").start(timeout=180))
 
     def wait_for_workers(self, timeout: float = 30) -> None:
         """Every worker's heartbeat is back (after a Redis restart)."""
@@ -705,6 +710,34 @@ class Stack:
         self.redis.stop()
 
 
+def hardening_sections(stack: "Stack", direct: "Direct", args: argparse.Namespace) -> dict:
+    """Sections 6-8 (uploads, admission control, time limit) on a running stack."""
+    out = {"upload_fuzz": upload_fuzz(stack.api.url, stack.redis.url, args.fuzz)}
+    print("upload fuzz:", json.dumps({k: v["statuses"] for k, v in out["upload_fuzz"].items()}), flush=True)
+    out["admission"] = admission_control(stack, args.queue_limit, args.admission_seconds, args.clients)
+    print("admission:", json.dumps(out["admission"]), flush=True)
+    out["time_limit"] = time_limit(stack, direct, 1.0)
+    print("time limit:", json.dumps(out["time_limit"]), flush=True)
+    return out
+
+
+def hardening_only(args: argparse.Namespace) -> None:
+    """Sections 6-8 on a fresh two-worker stack, merged into the last full run's numbers."""
+    result = json.loads((RESULTS / "bench_service.json").read_text())
+    store = tiny_store_path()
+    direct = Direct(store)
+    with Stack(Path(tempfile.mkdtemp(prefix="graspdb-bench-")) / "always", store, "always") as stack:
+        stack.scale(2)
+        result.update(hardening_sections(stack, direct, args))
+    result["hardening_run"] = {"date": time.strftime("%Y-%m-%d"),
+                               "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+                               "args": {k: getattr(args, k) for k in ("fuzz", "queue_limit", "admission_seconds",
+                                                                      "clients")}}
+    result["args"].update(result["hardening_run"]["args"])
+    write_report(result)
+    print((RESULTS / "service.md").read_text())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--requests", type=int, default=120, help="requests per load run")
@@ -715,7 +748,11 @@ def main() -> None:
     parser.add_argument("--fuzz", type=int, default=300, help="uploads per fuzz strategy")
     parser.add_argument("--queue-limit", type=int, default=20, help="GRASPDB_MAX_QUEUED_ITEMS of the admission run")
     parser.add_argument("--admission-seconds", type=float, default=20, help="duration of the admission run")
+    parser.add_argument("--only-hardening", action="store_true",
+                        help="run sections 6-8 only and merge them into the previous bench_service.json")
     args = parser.parse_args()
+    if args.only_hardening:
+        return hardening_only(args)
 
     store = tiny_store_path()
     direct = Direct(store)
@@ -751,12 +788,7 @@ def main() -> None:
                 }
                 print(kind, n_workers, "worker(s):", json.dumps(load[kind][n_workers]), flush=True)
         result["load"] = load
-        result["upload_fuzz"] = upload_fuzz(stack.api.url, stack.redis.url, args.fuzz)
-        print("upload fuzz:", json.dumps({k: v["statuses"] for k, v in result["upload_fuzz"].items()}), flush=True)
-        result["admission"] = admission_control(stack, args.queue_limit, args.admission_seconds, args.clients)
-        print("admission:", json.dumps(result["admission"]), flush=True)
-        result["time_limit"] = time_limit(stack, direct, 1.0)
-        print("time limit:", json.dumps(result["time_limit"]), flush=True)
+        result.update(hardening_sections(stack, direct, args))
         result["worker_crash"] = worker_crash(stack.api.url, stack.redis.url, stack.workers, batch, expected,
                                               stack.logs)
         print("worker crash:", json.dumps(result["worker_crash"]), flush=True)

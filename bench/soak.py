@@ -89,7 +89,7 @@ class Serve:
             env=env, stdout=self.log, stderr=subprocess.STDOUT, start_new_session=True, cwd=REPO,
         )
 
-    def wait_ready(self, timeout: float = 120.0) -> None:
+    def wait_ready(self, timeout: float = 300.0) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:

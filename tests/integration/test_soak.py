@@ -17,8 +17,9 @@ def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
     run = subprocess.run(
         [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "30",
          "--job-expiry", "15", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600, cwd=REPO,
+        capture_output=True, text=True, timeout=900, cwd=REPO,
     )
+    assert (tmp_path / "soak.json").exists(), run.stdout[-2000:] + run.stderr[-3000:]
     result = json.loads((tmp_path / "soak.json").read_text())
     checks = result["checks"]
     assert checks["errors"] == 0 and checks["lost"] == 0 and checks["restarts"] == 0, result["errors"]

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 from workers.affordance.artifacts import affordance_stage
 from workers.forest_stage import forests_stage
+from workers.fusion.stage import fusion_stage
 
 STAGES: list = [
     ("affordance", affordance_stage),
     ("forests", forests_stage),
+    ("fusion", fusion_stage),
 ]

@@ -1,0 +1,111 @@
+"""plan_cloud on a real tiny-store view: ranking, contributions, naive planner, exclusions, bad input."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models_store.errors import InputError
+from models_store.store import Store
+from workers.fusion.model import load_fusion_model
+from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
+from workers.fusion.representations import BUILDERS
+
+OBJECT = "mug-0007"
+
+
+@pytest.fixture(scope="module")
+def model(tiny_store):
+    return load_fusion_model(Store.open(tiny_store))
+
+
+@pytest.fixture(scope="module")
+def view(model):
+    store = model.store
+    offsets = np.asarray(store.object_array(OBJECT, "view_offsets"))
+    points = np.asarray(store.object_array(OBJECT, "view_points")[offsets[0]:offsets[1]], dtype=np.float64)
+    return points, np.asarray(store.object_array(OBJECT, "view_viewpoint")[0])
+
+
+@pytest.fixture(scope="module")
+def answer(model, view):
+    return plan_cloud(model, *view, representations=["cluster", "recognition"], top_k=8, frame_id="table")
+
+
+def test_grasps_are_best_first_and_their_contributions_sum_to_the_confidence(answer):
+    scores = [g["score"] for g in answer["grasps"]]
+    assert len(scores) == 8 and scores == sorted(scores, reverse=True) and answer["frame_id"] == "table"
+    for g in answer["grasps"]:
+        assert g["confidence"] == g["score"] and 0 <= g["score"] <= 1
+        assert sum(g["contributions"].values()) == pytest.approx(g["score"])
+        assert set(g["contributions"]) == {"cluster", "recognition"}
+        assert g["source"]["representation"] in ("cluster", "recognition")
+        assert sum(g["hypotheses"].values()) == pytest.approx(g["contributions"]["recognition"])
+
+
+def test_the_true_object_is_the_top_hypothesis_and_eq_5_6_weights_sum_to_one(answer):
+    assert answer["hypotheses"][0]["object_id"] == OBJECT
+    p = [h["probability"] for h in answer["hypotheses"]]
+    assert p == sorted(p, reverse=True)
+    assert sum(answer["confidences"].values()) == pytest.approx(1.0)
+    assert answer["confidences"]["cluster"] == pytest.approx(1 - max(p))
+
+
+def test_naive_planner_returns_the_top_models_grasps_above_0_9(model, view):
+    naive = plan_cloud(model, *view, naive=True, top_k=50)
+    assert naive["grasps"] and all(g["score"] > NAIVE_QUALITY for g in naive["grasps"])
+    assert {g["source"]["object_id"] for g in naive["grasps"]} == {naive["hypotheses"][0]["object_id"]}
+
+
+def test_excluding_the_true_model_removes_it_from_recognition_and_regression(model, view):
+    novel = plan_cloud(model, *view, representations=["cluster", "recognition"], exclude_objects=[OBJECT])
+    assert OBJECT not in [h["object_id"] for h in novel["hypotheses"]]
+    assert all(OBJECT not in g["hypotheses"] and g["source"].get("object_id") != OBJECT for g in novel["grasps"])
+
+
+def test_every_builder_is_a_known_representation_name():
+    assert set(BUILDERS) == {"cluster", "recognition", "classify", "history"}
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"representations": ["cluster", "telepathy"]}, "representations[1]"),
+    ({"exclude_objects": ["no-such-object"]}, "exclude_objects[0]"),
+    ({"top_k": 0}, "top_k"),
+    ({"history": [{"position": [0, 0, 0], "force": [0, 0, -5000.0], "torque": [0, 0, 0], "success": True}]},
+     "history[0]"),
+])
+def test_bad_input_names_the_field(model, view, kwargs, field):
+    with pytest.raises(InputError) as err:
+        plan_cloud(model, *view, **kwargs)
+    assert err.value.field.startswith(field)
+
+
+def test_naive_with_every_model_excluded_is_refused_naming_exclude_objects(model, view):
+    with pytest.raises(InputError) as err:
+        plan_cloud(model, *view, naive=True, exclude_objects=model.object_ids)
+    assert err.value.field == "exclude_objects"
+
+
+def test_a_cluster_of_too_few_points_is_refused(model, view):
+    points, viewpoint = view
+    table = points[points[:, 2] < 0.002]
+    few = np.concatenate([table, points[points[:, 2] > 0.02][:40]])
+    with pytest.raises(InputError) as err:
+        plan_cloud(model, few, viewpoint)
+    assert err.value.field == "cloud"
+
+
+def test_an_impossible_force_at_a_valid_position_is_refused(model, view):
+    points, _ = view
+    top = points[np.argmax(points[:, 2])].tolist()
+    history = [{"position": top, "force": [0, 0, -5000.0], "torque": [0, 0, 0], "success": True}]
+    with pytest.raises(InputError) as err:
+        plan_cloud(model, *view, history=history)
+    assert err.value.field == "history[0].force"
+
+
+def test_a_history_joins_as_a_representation(model, view):
+    points, _ = view
+    top = points[np.argmax(points[:, 2])].tolist()
+    history = [{"position": top, "force": [0, 0, -2.0], "torque": [0, 0, 0], "success": True}]
+    answer = plan_cloud(model, *view, representations=["cluster", "history"], history=history, top_k=3)
+    assert "history" in answer["confidences"] and all("history" in g["contributions"] for g in answer["grasps"])

@@ -1,0 +1,71 @@
+"""Recognition recovers a known store object and its pose from a newly rendered view of it."""
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
+from models_store.store import Store
+from workers.fusion.observation import observe
+from workers.fusion.model import load_resting
+from workers.fusion.recognition import load_models, mean_distance, prune, recognise
+
+
+@pytest.fixture(scope="module")
+def store(tiny_store):
+    return Store.open(tiny_store)
+
+
+@pytest.fixture(scope="module")
+def models(store):
+    return load_models(store, load_resting(store))
+
+
+def symmetric_pose_error(mesh, T_true: np.ndarray, T_est: np.ndarray) -> float:
+    """Mean distance of the truly placed vertices to the surface placed by the estimate (ADD-S), m."""
+    est = mesh.copy()
+    est.apply_transform(T_est)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(est.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(est.faces, np.uint32)))
+    truth = np.asarray(mesh.vertices) @ T_true[:3, :3].T + T_true[:3, 3]
+    return float(scene.compute_distance(o3d.core.Tensor(truth.astype(np.float32))).numpy().mean())
+
+
+@pytest.mark.parametrize("object_id, seed", [("mug-0007", 3), ("box-0006", 5), ("hammer-0011", 1)])
+def test_a_rendered_view_is_recognised_as_its_store_object_in_its_pose(store, models, object_id, seed):
+    mesh = store.load_mesh(object_id)
+    rng = np.random.default_rng(seed)
+    T_true, _ = stable_poses(mesh, 1, rng)[0]
+    placed = mesh.copy()
+    placed.apply_transform(T_true)
+    target = placed.bounds.mean(axis=0)
+    view = render_view(placed, sample_viewpoints(1, rng, target=target)[0], target, rng,
+                       noise=NoiseModel(**store.manifest["sensor"]))
+    obs = observe(view.points, view.viewpoint)
+    matches = recognise(obs.cluster, models)
+    assert matches[0].object_id == object_id
+    T_est = obs.T_cloud_table @ matches[0].T_table_object  # view table frame
+    assert symmetric_pose_error(mesh, T_true, T_est) < 0.006
+    assert matches[0].score < 0.006
+
+
+def test_the_prune_bounds_registration_by_max_models_and_drops_misfits(store, models):
+    box = next(m for m in models if m.object_id == "box-0006")
+    T = box.poses[0].T_rest
+    points = np.asarray(box.samples.points) @ T[:3, :3].T + T[:3, 3]
+    points = points[points[:, 2] > 0.005]  # what a sensor could see: not the bottom
+    kept = prune(points, models, max_models=3)
+    assert len(kept) <= 3 and ("box-0006", 0) in [(m.object_id, p.index) for m, p in kept]
+    assert "bottle-0001" not in [m.object_id for m, _ in kept]  # 0.29 m tall: fails the height test
+
+
+def test_mean_distance_is_zero_on_the_surface_and_the_offset_off_it(models):
+    model = models[0]
+    T = model.poses[0].T_rest
+    surface = np.asarray(model.samples.points) @ T[:3, :3].T + T[:3, 3]
+    assert mean_distance(model, surface[:200], T) < 1e-4
+    lifted = T.copy()
+    lifted[2, 3] += 0.5  # the model far above the points: the distance is about the offset
+    assert mean_distance(model, surface[:200], lifted) > 0.3

@@ -1,0 +1,37 @@
+"""The fusion store stage: calibrations fitted into the tiny store, checksummed, no pickle."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from models_store.store import Store
+from workers.fusion.calibration import BinnedLogistic
+from workers.fusion.model import CALIBRATION_FILE, RESTING_FILE, STAGE, load_resting
+
+
+def test_the_stage_writes_its_files_into_the_manifest_checksums(tiny_store):
+    store = Store.open(tiny_store)
+    info = store.manifest["models"][STAGE]
+    assert {f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}"} <= set(store.manifest["files"])
+    assert info["recognition_samples"] >= info["recognition_correct"] > 0 and info["cluster_samples"] > 0
+
+
+def test_calibrations_are_plain_json_and_recognition_falls_with_the_distance(tiny_store):
+    doc = json.loads((tiny_store / STAGE / CALIBRATION_FILE).read_text())
+    rec = BinnedLogistic.from_dict(doc["recognition"])
+    assert len(rec.bin_count) == 25
+    p = rec.predict(np.array([0.001, 0.005, 0.02]))
+    assert p[0] > p[1] > p[2]
+    assert 0 <= doc["confidences"]["classify"] <= 1
+    assert set(doc["confidences"]["history"]) == {str(k) for k in range(6)}
+
+
+def test_resting_poses_put_every_model_on_the_table(tiny_store):
+    store = Store.open(tiny_store)
+    rests = load_resting(store)
+    assert set(rests) == set(store.object_ids)
+    for object_id, T in rests.items():
+        v = np.asarray(store.load_mesh(object_id).vertices)
+        z = np.einsum("kij,nj->kni", T[:, :3, :3], v)[..., 2] + T[:, None, 2, 3]
+        np.testing.assert_allclose(z.min(axis=1), 0.0, atol=1e-9)

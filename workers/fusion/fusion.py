@@ -1,0 +1,129 @@
+"""Collaborative fusion of grasp evaluations over object representations (seed-003 §II-B, eq. 1).
+
+    C(s|g, o) = Σ_{r ∈ R} C(r|o) · C(s|g, r)                                (eq. 1)
+
+Every representation proposes candidates (at least one must, §II-B), the candidates are
+pooled, and every representation scores every pooled candidate; the fused confidence weighs
+each representation's evaluation by its confidence. A representation is anything with the
+:class:`Representation` attributes — the cluster, each recognition hypothesis, the template
+classifier, the exploration history, the prototype fit — so a new one joins by being built
+(:mod:`workers.fusion.representations`), without a change here.
+
+Confidences (decision, beyond the paper): seed-003's eq. 5–6 give the cluster and the
+recognition hypotheses confidences that sum to 1. A further representation brings its own
+calibrated confidence c_r ∈ [0, 1]; all confidences are then divided by their sum, so eq. 1
+stays a convex combination of success probabilities and, with only the paper's
+representations, reduces to it exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Grasps one representation proposes.
+
+    Attributes
+    ----------
+    poses : (m, 4, 4) float — hand frames at closing, table frame
+    depth : (m,) float, metres — TCP depth behind the surface the hand approaches (pre-grasp)
+    sources : list of dict, (m,) — the store ids each came from (``{"object_id", "grasp"}`` …)
+    """
+
+    poses: np.ndarray
+    depth: np.ndarray
+    sources: list
+
+    @classmethod
+    def empty(cls) -> "Candidates":
+        return cls(np.zeros((0, 4, 4)), np.zeros(0), [])
+
+
+class Representation(Protocol):
+    """One interpretation r of the observation.
+
+    Attributes
+    ----------
+    name : str — the group it reports under in ``contributions`` ("cluster", "recognition", …)
+    key : str — unique among the representations of one plan ("recognition:mug-0007")
+    confidence : float — C(r|o) before the normalisation of the module text
+    """
+
+    name: str
+    key: str
+    confidence: float
+
+    def propose(self) -> Candidates:
+        """Its candidate grasps (may be empty)."""
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        """C(s|g, r) of table-frame ``poses (m, 4, 4)``, ``(m,)`` in [0, 1]."""
+
+
+@dataclass(frozen=True)
+class Fused:
+    """Pooled candidates with their fused confidence.
+
+    Attributes
+    ----------
+    poses : (m, 4, 4) float, table frame
+    depth : (m,) float
+    sources : list of dict, (m,) — with ``"representation"``: which one proposed it
+    confidence : (m,) float — C(s|g, o), eq. 1
+    contributions : dict name -> (m,) float — Σ over that group's r of w_r C(s|g, r)
+    evaluations : dict key -> (m,) float — every representation's own C(s|g, r)
+    weights : dict key -> float — normalised confidence w_r of each representation
+    """
+
+    poses: np.ndarray
+    depth: np.ndarray
+    sources: list
+    confidence: np.ndarray
+    contributions: dict = field(default_factory=dict)
+    evaluations: dict = field(default_factory=dict)
+    weights: dict = field(default_factory=dict)
+
+    def ranked(self) -> np.ndarray:
+        """Candidate indices by fused confidence, best first (ties: pool order)."""
+        return np.lexsort((np.arange(len(self.confidence)), -self.confidence))
+
+
+def normalised_weights(representations: list[Representation]) -> dict[str, float]:
+    """``{key: C(r|o) / Σ C}`` (module text); all zero when every confidence is zero."""
+    raw = {r.key: max(float(r.confidence), 0.0) for r in representations}
+    total = sum(raw.values())
+    return {k: (v / total if total > 0 else 0.0) for k, v in raw.items()}
+
+
+def pool(representations: list[Representation]) -> tuple[Candidates, list[str]]:
+    """Every representation's proposals concatenated, and the proposer key of each."""
+    parts = [(r, r.propose()) for r in representations]
+    parts = [(r, c) for r, c in parts if len(c.poses)]
+    if not parts:
+        return Candidates.empty(), []
+    poses = np.concatenate([c.poses for _, c in parts])
+    depth = np.concatenate([c.depth for _, c in parts])
+    sources = [{"representation": r.name, **s} for r, c in parts for s in c.sources]
+    return Candidates(poses, depth, sources), [r.key for r, c in parts for _ in c.sources]
+
+
+def fuse(representations: list[Representation]) -> Fused:
+    """Pool the candidates and score each by every representation (eq. 1)."""
+    candidates, _ = pool(representations)
+    weights = normalised_weights(representations)
+    m = len(candidates.poses)
+    confidence = np.zeros(m)
+    contributions: dict[str, np.ndarray] = {}
+    evaluations: dict[str, np.ndarray] = {}
+    for r in representations:
+        value = np.asarray(r.evaluate(candidates.poses), dtype=np.float64) if m else np.zeros(0)
+        evaluations[r.key] = value
+        part = weights[r.key] * value
+        contributions[r.name] = contributions.get(r.name, np.zeros(m)) + part
+        confidence += part
+    return Fused(candidates.poses, candidates.depth, candidates.sources, confidence, contributions,
+                 evaluations, weights)

@@ -1,0 +1,118 @@
+"""What the collaborative planner serves from: the store's models, grasps and fitted calibrations.
+
+Loaded once per worker (``Resources.model("fusion", load_fusion_model)``) from the store and
+its ``fusion`` stage (:mod:`workers.fusion.stage`): the recognition and cluster calibration
+curves and the representations' confidences. The template classifier and the affordance
+model are loaded on first use, from their own stages.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models_store.errors import StoreError
+from models_store.labeller import LabelParams
+from models_store.store import Store
+from workers.fusion.calibration import BinnedLogistic
+from workers.fusion.database import ModelGrasps, load_grasps
+from workers.fusion.recognition import ModelEntry, load_models
+from workers.fusion.robustness import DELTA
+from workers.gripper import Gripper
+
+STAGE = "fusion"
+CALIBRATION_FILE = "calibration.json"
+RESTING_FILE = "resting_poses.npz"
+#: Recognition hypotheses kept (seed-003's "n model detection results").
+N_HYPOTHESES = 5
+
+
+@dataclass
+class FusionModel:
+    """The loaded planner state.
+
+    Attributes
+    ----------
+    store : Store
+    gripper : Gripper
+    clearance : float, metres — the labeller's table clearance (the table plane respected)
+    standoffs : (s,) float, metres
+    models : list of ModelEntry — every store model, for recognition
+    recognition_calibration, cluster_calibration : BinnedLogistic
+    confidences : dict — ``{"classify": c, "history": {k: c}}`` from the stage
+    n_hypotheses : int
+    delta : float, metres — the eq. 4 perturbation size
+    """
+
+    store: Store
+    gripper: Gripper
+    clearance: float
+    standoffs: np.ndarray
+    models: list[ModelEntry]
+    recognition_calibration: BinnedLogistic
+    cluster_calibration: BinnedLogistic
+    confidences: dict
+    n_hypotheses: int = N_HYPOTHESES
+    delta: float = DELTA
+    _grasps: dict = field(default_factory=dict, repr=False)
+    _classifier: object = field(default=None, repr=False)
+    _affordance: object = field(default=None, repr=False)
+
+    @property
+    def object_ids(self) -> list[str]:
+        return [m.object_id for m in self.models]
+
+    def grasps(self, object_id: str) -> ModelGrasps:
+        """The store grasps of one model (loaded once)."""
+        if object_id not in self._grasps:
+            self._grasps[object_id] = load_grasps(self.store, object_id)
+        return self._grasps[object_id]
+
+    def classifier(self):
+        """The served template classifier (seed-000), loaded on first use."""
+        if self._classifier is None:
+            from workers.classify import load_classifier
+
+            self._classifier = load_classifier(self.store)
+        return self._classifier
+
+    def affordance(self):
+        """The served exploration-history model (seed-001), loaded on first use."""
+        if self._affordance is None:
+            from workers.affordance.artifacts import load_affordance_model
+
+            self._affordance = load_affordance_model(self.store.path)
+        return self._affordance
+
+    def history_confidence(self, k: int) -> float:
+        """C(history|o) for ``k`` attempts: the stage's value at the nearest measured length."""
+        table = {int(n): float(c) for n, c in self.confidences["history"].items()}
+        return table[min(table, key=lambda n: (abs(n - k), -n))]
+
+
+def load_fusion_model(store: Store) -> FusionModel:
+    """The planner of ``store`` (its ``fusion`` stage must exist)."""
+    if STAGE not in store.manifest.get("models", {}):
+        raise StoreError(f"{store.path}: no fusion calibration (rebuild the store with `graspdb store build`)")
+    doc = json.loads((store.path / STAGE / CALIBRATION_FILE).read_text())
+    return FusionModel(
+        store=store,
+        gripper=Gripper.from_dict(store.manifest["gripper"]),
+        clearance=float(LabelParams(**_label_params(store.manifest["labeller"])).table_clearance),
+        standoffs=np.asarray(store.manifest["standoffs"], dtype=np.float64),
+        models=load_models(store, load_resting(store)),
+        recognition_calibration=BinnedLogistic.from_dict(doc["recognition"]),
+        cluster_calibration=BinnedLogistic.from_dict(doc["cluster"]),
+        confidences=doc["confidences"],
+    )
+
+
+def load_resting(store: Store) -> dict[str, np.ndarray]:
+    """The stage's resting poses ``{object id: (k, 4, 4)}``."""
+    with np.load(store.path / STAGE / RESTING_FILE, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _label_params(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

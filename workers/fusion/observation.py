@@ -1,0 +1,99 @@
+"""The observed object in the table frame: what every fusion representation reasons about.
+
+seed-003 §II assumes "the segmentation problem is solved": planar segmentation and Euclidean
+clustering separate the object from its support. Here :func:`workers.scene.segment_scene`
+(RANSAC table + DBSCAN) does it, the largest cluster is the target, and a *table frame* is
+built on the fitted plane: +z the plane normal (towards the sensor), origin the cluster's
+centroid dropped onto the plane, +x the horizontal direction away from the viewpoint. Store
+models rest on z = 0 of their own table frame, so recognition and the cluster planner both work
+in this frame; poses go back to the cloud's frame with ``T_cloud_table``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models_store.errors import InputError
+from workers.geometry import invert, normalize, transform_points
+from workers.scene import check_cloud, segment_scene
+
+#: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
+MIN_CLUSTER_POINTS = 50
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One segmented object.
+
+    Attributes
+    ----------
+    cluster : (k, 3) float, metres, table frame
+        The object's observed points (z = height above the table).
+    viewpoint : (3,) float, metres, table frame
+    T_cloud_table : (4, 4) float
+        Table frame in the request's (cloud) frame.
+    cloud_points : (n, 3) float, metres, cloud frame
+        The whole request cloud (the template classifier needs the table around the object).
+    cloud_viewpoint : (3,) float, cloud frame
+    """
+
+    cluster: np.ndarray
+    viewpoint: np.ndarray
+    T_cloud_table: np.ndarray
+    cloud_points: np.ndarray
+    cloud_viewpoint: np.ndarray
+
+    def to_cloud(self, poses: np.ndarray) -> np.ndarray:
+        """Table-frame poses ``(m, 4, 4)`` in the cloud frame."""
+        return self.T_cloud_table @ poses
+
+
+def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
+    """``T_cloud_table``: +z ``normal``, +x horizontal away from ``viewpoint``, origin ``origin``.
+
+    Parameters
+    ----------
+    normal : (3,) float, unit, cloud frame
+    origin : (3,) float, metres, a point on the plane
+    viewpoint : (3,) float, metres
+    """
+    z = normalize(np.asarray(normal, dtype=np.float64))
+    away = origin - viewpoint
+    x = away - (away @ z) * z
+    if np.linalg.norm(x) < 1e-9:  # looking straight down: any horizontal axis
+        x = np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0])
+    x = normalize(x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, origin
+    return T
+
+
+def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observation:
+    """Segment the request cloud and express its largest object cluster in a table frame.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, cloud frame — the object and the table it stands on
+    viewpoint : (3,) float, metres, cloud frame
+    seed : int — RANSAC seed
+
+    Raises
+    ------
+    InputError
+        ``cloud`` / ``cloud.viewpoint`` (see :func:`workers.scene.segment_scene`), or
+        ``cloud`` when the object cluster has fewer than :data:`MIN_CLUSTER_POINTS` points.
+    """
+    points, viewpoint = check_cloud(points, viewpoint)
+    scene = segment_scene(points, viewpoint, seed)
+    cluster = points[scene.clusters[0]]
+    if len(cluster) < MIN_CLUSTER_POINTS:
+        raise InputError("cloud", f"the object cluster has {len(cluster)} points; the planner needs at least "
+                                  f"{MIN_CLUSTER_POINTS}")
+    centre = cluster.mean(axis=0)
+    origin = centre - scene.table.height(centre[None])[0] * scene.table.normal
+    T = table_frame(scene.table.normal, origin, viewpoint)
+    T_table_cloud = invert(T)
+    return Observation(cluster=transform_points(T_table_cloud, cluster),
+                       viewpoint=transform_points(T_table_cloud, viewpoint[None])[0],
+                       T_cloud_table=T, cloud_points=points, cloud_viewpoint=viewpoint)

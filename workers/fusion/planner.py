@@ -1,0 +1,165 @@
+"""The collaborative grasp planner behind ``POST /v1/grasps/plan`` and ``graspdb plan`` (seed-003).
+
+:func:`plan_cloud` segments the cloud (:mod:`workers.fusion.observation`), builds the
+requested representations (:mod:`workers.fusion.representations`), fuses them by eq. 1
+(:mod:`workers.fusion.fusion`) and returns the ``top_k`` grasps, best first, each with the
+fused confidence, every representation's contribution and the store ids it came from, and the
+recognition hypotheses with their calibrated probabilities and poses.
+
+``naive=True`` is seed-003 §V-A's naive planner: it trusts the top recognition result
+completely and returns that model's store grasps whose success probability exceeds
+``NAIVE_QUALITY`` (0.9), each with that probability as its confidence.
+
+``score`` and ``confidence`` (decision): both are C(s|g, o). Each term of eq. 1 is a
+calibrated success probability and the weights sum to 1, so the fused value is the planner's
+success probability a robot thresholds (seed-003 Fig. 8); ``score`` is the name every graspdb
+grasp carries for it. When nothing can be planned — no hypothesis for the naive planner, no
+candidate at all — the answer is an empty list with a ``reason``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from models_store.errors import InputError
+from workers.classify import pose_doc
+from workers.fusion.fusion import Fused, fuse
+from workers.fusion.model import FusionModel
+from workers.fusion.observation import observe
+from workers.fusion.representations import BUILDERS, DEFAULT, PlanInputs
+from workers.geometry import invert
+
+NAIVE_QUALITY = 0.9
+MAX_TOP_K = 1000
+
+
+def check_names(names, object_ids: list[str], exclude) -> tuple[list[str], set[str]]:
+    """Validated representation names and excluded object ids (InputError naming the entry)."""
+    names = list(DEFAULT if names is None else names)
+    for i, name in enumerate(names):
+        if name not in BUILDERS:
+            raise InputError(f"representations[{i}]", f"unknown representation {name!r}; known: {', '.join(BUILDERS)}")
+    if not names:
+        raise InputError("representations", "empty: name at least one representation")
+    known = set(object_ids)
+    for i, object_id in enumerate(exclude or ()):
+        if object_id not in known:
+            raise InputError(f"exclude_objects[{i}]", f"unknown store object {object_id!r}")
+    return names, set(exclude or ())
+
+
+def table_history(history, obs):
+    """The request's attempts validated on the cloud and expressed in the observation's table frame."""
+    from workers.affordance.history import History
+    from workers.affordance.service import parse_history
+
+    parsed = parse_history(history, obs.cloud_points)
+    if not len(parsed):
+        return None
+    T = invert(obs.T_cloud_table)
+    R = T[:3, :3]
+    return History(parsed.position @ R.T + T[:3, 3], parsed.force @ R.T, parsed.torque @ R.T, parsed.success)
+
+
+def hypothesis_doc(obs, match, probability: float) -> dict:
+    return {"object_id": match.object_id, "probability": float(probability),
+            "pose": pose_doc(obs.T_cloud_table @ match.T_table_object), "score": match.score,
+            "resting_pose": match.pose_index}
+
+
+def grasp_docs(model: FusionModel, obs, fused: Fused, top_k: int) -> list[dict]:
+    """The wire form of the ``top_k`` best fused grasps (cloud frame)."""
+    out = []
+    for i in fused.ranked()[:top_k]:
+        pose = obs.T_cloud_table @ fused.poses[i]
+        hyp = {k.split(":", 1)[1]: float(fused.weights[k] * v[i]) for k, v in fused.evaluations.items()
+               if k.startswith("recognition:")}
+        out.append({
+            "pose": pose_doc(pose),
+            "pregrasp": pose_doc(model.gripper.pregrasp(pose, fused.depth[i])),
+            "width": model.gripper.max_aperture,
+            "score": float(fused.confidence[i]),
+            "confidence": float(fused.confidence[i]),
+            "contributions": {k: float(v[i]) for k, v in fused.contributions.items()},
+            "source": fused.sources[i],
+            "hypotheses": hyp,
+        })
+    return out
+
+
+def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
+    """seed-003's naive planner: the top hypothesis's store grasps with quality > 0.9."""
+    matches = inputs.matches(model)
+    if not matches:
+        return {"grasps": [], "hypotheses": [], "reason": "no store model matches the cluster"}
+    top, probability = inputs.hypotheses(model)
+    best = top[0]
+    grasps = model.grasps(best.object_id)
+    rows = grasps.rows(best.pose_index)
+    rows = rows[grasps.quality[rows] > NAIVE_QUALITY]
+    rows = rows[np.argsort(-grasps.quality[rows], kind="stable")][:top_k]
+    docs = []
+    for r in rows:
+        pose = inputs.obs.T_cloud_table @ best.T_table_object @ grasps.poses[r]
+        q = float(grasps.quality[r])
+        docs.append({"pose": pose_doc(pose), "pregrasp": pose_doc(model.gripper.pregrasp(pose, grasps.depth[r])),
+                     "width": model.gripper.max_aperture, "score": q, "confidence": q,
+                     "contributions": {"recognition": q},
+                     "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},
+                     "hypotheses": {best.object_id: q}})
+    answer = {"grasps": docs, "hypotheses": [hypothesis_doc(inputs.obs, m, p) for m, p in zip(top, probability)]}
+    if not docs:
+        answer["reason"] = f"the top hypothesis {best.object_id} has no store grasp above {NAIVE_QUALITY}"
+    return answer
+
+
+def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *, representations=None,
+               naive: bool = False, exclude_objects=None, history=None, top_k: int = 10, seed: int = 0,
+               frame_id: str = "") -> dict:
+    """Plan grasps for the object in a cloud (module text).
+
+    Parameters
+    ----------
+    model : FusionModel
+    points : (n, 3) float, metres, any frame — the object and the table under it
+    viewpoint : (3,) float, metres, same frame
+    representations : list of str, optional — subset of :data:`BUILDERS` (default all; ``history``
+        contributes only when attempts are sent)
+    naive : bool — the naive planner instead of the collaborative one
+    exclude_objects : list of str, optional — store ids removed from recognition and regression
+    history : list of ``{"position", "force", "torque", "success"}``, optional — earlier attempts,
+        the cloud's frame (seed-001 conventions)
+    top_k : int
+    seed : int — segmentation and subsampling seed
+    frame_id : str — echoed
+
+    Returns
+    -------
+    dict ``{"grasps": [...], "hypotheses": [...], "confidences": {key: C(r|o)}, "frame_id"}``
+    (plus ``"reason"`` when ``grasps`` is empty), best first.
+
+    Raises
+    ------
+    InputError
+        Naming the field: ``cloud`` / ``cloud.viewpoint``, ``representations[i]``,
+        ``exclude_objects[i]`` / ``exclude_objects`` (naive with every model excluded),
+        ``history[i].<key>``, ``top_k``.
+    """
+    if not 1 <= int(top_k) <= MAX_TOP_K:
+        raise InputError("top_k", f"must be in 1…{MAX_TOP_K}, got {top_k}")
+    names, exclude = check_names(representations, model.object_ids, exclude_objects)
+    if naive and exclude >= set(model.object_ids):
+        raise InputError("exclude_objects", "excludes every store model: the naive planner has nothing to recognise")
+    obs = observe(points, viewpoint, seed)
+    inputs = PlanInputs(obs=obs, names=names, exclude=exclude, history=table_history(history, obs), seed=seed)
+    if naive:
+        return {**plan_naive(model, inputs, int(top_k)), "frame_id": frame_id}
+    reps = [r for name in names for r in BUILDERS[name](model, inputs)]
+    fused = fuse(reps)
+    answer = {"grasps": grasp_docs(model, obs, fused, int(top_k)),
+              "hypotheses": [], "confidences": dict(fused.weights), "frame_id": frame_id}
+    if "recognition" in names:
+        top, probability = inputs.hypotheses(model)
+        answer["hypotheses"] = [hypothesis_doc(obs, m, p) for m, p in zip(top, probability)]
+    if not answer["grasps"]:
+        answer["reason"] = "no representation proposed a grasp for this cluster"
+    return answer

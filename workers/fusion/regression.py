@@ -1,0 +1,109 @@
+"""Data-driven regression of grasp success over a set of known grasps (seed-003 §III, eq. 2–3).
+
+Given grasps g_r ∈ G_r with known success C(s|g_r, r), a new grasp g is judged by how well it
+matches them. The similarity N(g, g_r) is the product of a normal density on the Euclidean
+distance between the TCP positions (σ = 0.01 m) and a Dimroth–Watson density on the shortest
+rotation between the orientations, both scaled to 1 at a perfect match:
+
+    N = exp(−|p − p_r|² / 2σ_p²) · exp(−κ sin²(θ/2)),    θ = the shortest rotation angle,
+
+where the Dimroth–Watson density exp(κ (q·q_r)²) over unit quaternions is written with
+(q·q_r)² = cos²(θ/2). κ = 2/σ_θ² makes it a normal of standard deviation σ_θ in θ for small
+angles (sin²(θ/2) ≈ θ²/4); σ_θ = 26° gives κ ≈ 9.7, the paper's value.
+
+    L(g, r) = Σ C(s|g_r, r) N(g, g_r) / Σ N(g, g_r)                      (eq. 2)
+    C(s|g, r) = min(L(g, r), C(s|g*_r, r) N(g, g*_r)),  g*_r = argmax N  (eq. 3)
+
+so a grasp far from every known grasp gets a confidence that drops with the distance
+("regions with no grasps encode negative information").
+
+Vectorised: a k-d tree over the known TCP positions returns, for every query, the neighbours
+within ``cutoff`` σ_p (beyond it N < e^(−cutoff²/2) ≈ 1e-4 at the default 4.3σ); the rotation
+term is computed for those pairs only. Simplification, named: the truncation drops grasps
+whose position term is below 1e-4 — they change L by less than that relative weight.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+SIGMA_POSITION = 0.01
+SIGMA_ROTATION_DEG = 26.0
+CUTOFF_SIGMAS = 4.3
+#: Neighbours examined per query (the k nearest positions within the cutoff).
+MAX_NEIGHBOURS = 64
+
+
+def watson_concentration(sigma_rotation_rad: float) -> float:
+    """κ of the Dimroth–Watson term whose small-angle standard deviation is ``sigma_rotation_rad``."""
+    return 2.0 / sigma_rotation_rad**2
+
+
+@dataclass
+class GraspRegressor:
+    """eq. 2–3 over one set of known grasps (one representation r).
+
+    Parameters
+    ----------
+    poses : (n, 4, 4) float — the known grasps G_r (hand frames at closing), any frame
+    quality : (n,) float in [0, 1] — their C(s|g_r, r)
+    sigma_position : float, metres
+    sigma_rotation_deg : float, degrees
+    """
+
+    poses: np.ndarray
+    quality: np.ndarray
+    sigma_position: float = SIGMA_POSITION
+    sigma_rotation_deg: float = SIGMA_ROTATION_DEG
+    _tree: cKDTree = field(init=False, repr=False)
+    _quat: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
+        self.quality = np.asarray(self.quality, dtype=np.float64).reshape(-1)
+        self._tree = cKDTree(self.poses[:, :3, 3]) if len(self.poses) else None
+        self._quat = Rotation.from_matrix(self.poses[:, :3, :3]).as_quat() if len(self.poses) else np.zeros((0, 4))
+
+    @property
+    def kappa(self) -> float:
+        return watson_concentration(np.deg2rad(self.sigma_rotation_deg))
+
+    def similarity(self, query: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """N(g, g_r) of every query with its neighbours.
+
+        Parameters
+        ----------
+        query : (m, 4, 4) float, same frame as the known grasps
+
+        Returns
+        -------
+        index : (m, K) int — known-grasp rows (``n`` where there is no neighbour)
+        weight : (m, K) float — N(g, g_r), 0 where there is no neighbour
+        """
+        query = np.asarray(query, dtype=np.float64).reshape(-1, 4, 4)
+        m, n = len(query), len(self.poses)
+        if n == 0 or m == 0:
+            return np.full((m, 1), n), np.zeros((m, 1))
+        k = min(MAX_NEIGHBOURS, n)
+        dist, index = self._tree.query(query[:, :3, 3], k=k,
+                                       distance_upper_bound=CUTOFF_SIGMAS * self.sigma_position)
+        dist, index = dist.reshape(m, k), index.reshape(m, k)
+        found = index < n
+        q = Rotation.from_matrix(query[:, :3, :3]).as_quat()
+        dot = np.einsum("mi,mki->mk", q, self._quat[np.where(found, index, 0)])
+        sin2_half = np.clip(1.0 - dot**2, 0.0, 1.0)  # sin²(θ/2) = 1 − cos²(θ/2) = 1 − (q·q_r)²
+        weight = np.exp(-np.where(found, dist, 0.0) ** 2 / (2 * self.sigma_position**2) - self.kappa * sin2_half)
+        return index, np.where(found, weight, 0.0)
+
+    def predict(self, query: np.ndarray) -> np.ndarray:
+        """C(s|g, r) by eq. 3 for ``query (m, 4, 4)``; ``(m,)`` in [0, 1]."""
+        index, weight = self.similarity(query)
+        quality = np.append(self.quality, 0.0)[index]
+        total = weight.sum(axis=1)
+        L = np.where(total > 0, (quality * weight).sum(axis=1) / np.where(total > 0, total, 1.0), 0.0)
+        best = np.argmax(weight, axis=1)
+        rows = np.arange(len(index))
+        return np.minimum(L, quality[rows, best] * weight[rows, best])

@@ -1,0 +1,216 @@
+"""The representations a plan can fuse, and how each is built from one observation.
+
+:data:`BUILDERS` maps a representation name of the request (``"representations": [...]``) to
+a builder ``builder(model, inputs) -> list[Representation]``; :mod:`workers.fusion.fusion`
+only ever sees the resulting list, so a new representation (e.g. ``prototypes``) is one
+builder added here.
+
+* ``cluster`` — :mod:`workers.fusion.cluster_planner`: proposes bounding-box grasps; scores
+  any grasp by its calibrated raw heuristic, made robust by eq. 4; confidence eq. 5.
+* ``recognition`` — one representation per hypothesis among the top ``n_hypotheses``
+  registrations (:mod:`workers.fusion.recognition`): proposes the model's good store grasps
+  placed by the hypothesis pose; scores any grasp by the regression over the model's grasps
+  (eq. 2–3) made robust by eq. 4; confidence eq. 6.
+* ``classify`` — the template classifier (seed-000, :func:`workers.classify.score_scene`) on
+  the whole cloud: proposes its best grasps; scores any grasp by the regression of eq. 2–3
+  over its own scored candidates (seed-003 §IV-D: a planner's grasps "can be evaluated …
+  either explicitly or by using the regression method"; here because extracting a template
+  per pooled candidate would cost more than the whole plan); confidence = its Brier skill on
+  held-out store objects (:mod:`workers.fusion.stage`).
+* ``history`` — the exploration-history affordance model (seed-001) when attempts are sent:
+  scores a grasp by the predicted success of a grasp at its TCP's table position given the
+  attempts (the model's map is for a top-down suction cup: named simplification, the
+  attempts' information about where the object holds — its centre of mass — is what carries
+  over to a parallel-jaw grasp); proposes nothing; confidence = its Brier skill on the
+  store's suction dataset at that history length (:mod:`workers.fusion.stage`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
+from workers.fusion.fusion import Candidates, Representation
+from workers.fusion.hypotheses import confidences
+from workers.fusion.observation import Observation
+from workers.fusion.recognition import Match, recognise
+from workers.fusion.robustness import robust
+from workers.geometry import invert
+
+#: Good store grasps a recognition hypothesis proposes (best first, quality above PROPOSE_QUALITY).
+PROPOSE_PER_HYPOTHESIS = 24
+PROPOSE_QUALITY = 0.5
+#: Grasps the template classifier proposes, and template origins it samples.
+PROPOSE_CLASSIFY = 16
+CLASSIFY_CANDIDATES = 40
+
+
+@dataclass
+class PlanInputs:
+    """What the builders share for one plan.
+
+    Attributes
+    ----------
+    obs : Observation
+    names : list of str — the requested representations
+    exclude : set of str — store object ids left out of recognition and regression
+    history : workers.affordance.history.History or None
+    seed : int
+    """
+
+    obs: Observation
+    names: list
+    exclude: set
+    history: object = None
+    seed: int = 0
+    _matches: list | None = field(default=None, repr=False)
+
+    def matches(self, model) -> list[Match]:
+        """The registrations of the cluster against the non-excluded models (computed once)."""
+        if self._matches is None:
+            models = [m for m in model.models if m.object_id not in self.exclude]
+            self._matches = recognise(self.obs.cluster, models, seed=self.seed)
+        return self._matches
+
+    def hypotheses(self, model) -> tuple[list[Match], np.ndarray]:
+        """The top ``n_hypotheses`` matches and their calibrated P(correct)."""
+        top = self.matches(model)[: model.n_hypotheses]
+        return top, model.recognition_calibration.predict(np.array([m.score for m in top]))
+
+
+@dataclass
+class ClusterRepresentation:
+    name: str
+    key: str
+    confidence: float
+    obs: Observation
+    model: object
+
+    def propose(self) -> Candidates:
+        poses = propose(self.obs.cluster, self.model.gripper, self.model.clearance)
+        return Candidates(poses, np.full(len(poses), max(self.model.standoffs)),
+                          [{} for _ in range(len(poses))])
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        points, box = score_points(self.obs.cluster), bounding_box(self.obs.cluster)
+        calibration = self.model.cluster_calibration
+
+        def explicit(p: np.ndarray) -> np.ndarray:
+            raw = raw_scores(p, points, box, self.model.gripper, self.model.clearance)
+            return np.where(raw > 0, calibration.predict(raw), 0.0)
+
+        return robust(explicit, poses, self.model.delta)
+
+
+@dataclass
+class RecognitionRepresentation:
+    name: str
+    key: str
+    confidence: float
+    match: Match
+    probability: float
+    model: object
+
+    def propose(self) -> Candidates:
+        grasps = self.model.grasps(self.match.object_id)
+        rows = grasps.rows(self.match.pose_index)
+        rows = rows[grasps.quality[rows] > PROPOSE_QUALITY]
+        rows = rows[np.argsort(-grasps.quality[rows], kind="stable")[:PROPOSE_PER_HYPOTHESIS]]
+        return Candidates(self.match.T_table_object @ grasps.poses[rows], grasps.depth[rows],
+                          [{"object_id": self.match.object_id, "grasp": int(i)} for i in rows])
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        regressor = self.model.grasps(self.match.object_id).regressor(self.match.pose_index)
+        to_object = invert(self.match.T_table_object)
+        return robust(lambda p: regressor.predict(to_object @ p), poses, self.model.delta)
+
+
+@dataclass
+class ClassifyRepresentation:
+    name: str
+    key: str
+    confidence: float
+    poses: np.ndarray
+    probability: np.ndarray
+    depth: np.ndarray
+    standoff: np.ndarray
+    roll: np.ndarray
+
+    def propose(self) -> Candidates:
+        best = np.lexsort((np.arange(len(self.probability)), -self.probability))[:PROPOSE_CLASSIFY]
+        return Candidates(self.poses[best], self.depth[best],
+                          [{"standoff": int(self.standoff[i]), "roll": int(self.roll[i])} for i in best])
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        from workers.fusion.regression import GraspRegressor
+
+        return GraspRegressor(self.poses, self.probability).predict(poses)
+
+
+@dataclass
+class HistoryRepresentation:
+    name: str
+    key: str
+    confidence: float
+    affordance: object
+    obs: Observation
+    history: object
+
+    def propose(self) -> Candidates:
+        return Candidates.empty()
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        from models_store.suction import OBSERVATION_PITCH
+        from workers.affordance.features import Observation as TopSurface
+        from workers.affordance.features import resample_surface
+
+        top = TopSurface(resample_surface(self.obs.cluster, OBSERVATION_PITCH))
+        return self.affordance.predict(top, self.history, poses[:, :2, 3])
+
+
+def build_cluster(model, inputs: PlanInputs) -> list[Representation]:
+    if "recognition" in inputs.names:
+        _, probability = inputs.hypotheses(model)
+        c_cluster, _ = confidences(probability)
+    else:
+        c_cluster = 1.0
+    return [ClusterRepresentation("cluster", "cluster", c_cluster, inputs.obs, model)]
+
+
+def build_recognition(model, inputs: PlanInputs) -> list[Representation]:
+    top, probability = inputs.hypotheses(model)
+    _, c = confidences(probability)
+    if "cluster" not in inputs.names:  # eq. 6 without the cluster: the hypotheses share everything
+        c = c / c.sum() if c.sum() > 0 else c
+    return [RecognitionRepresentation("recognition", f"recognition:{m.object_id}", float(ci), m, float(p), model)
+            for m, p, ci in zip(top, probability, c)]
+
+
+def build_classify(model, inputs: PlanInputs) -> list[Representation]:
+    from workers.classify import score_scene
+
+    scored = score_scene(model.classifier(), inputs.obs.cloud_points, inputs.obs.cloud_viewpoint,
+                         max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed)
+    poses = invert(inputs.obs.T_cloud_table) @ scored.poses
+    return [ClassifyRepresentation("classify", "classify", model.confidences["classify"], poses,
+                                   np.asarray(scored.probability, dtype=np.float64), np.asarray(scored.depth),
+                                   np.asarray(scored.standoff), np.asarray(scored.roll))]
+
+
+def build_history(model, inputs: PlanInputs) -> list[Representation]:
+    if inputs.history is None or not len(inputs.history):
+        return []
+    return [HistoryRepresentation("history", "history", model.history_confidence(len(inputs.history)),
+                                  model.affordance(), inputs.obs, inputs.history)]
+
+
+BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
+    "cluster": build_cluster,
+    "recognition": build_recognition,
+    "classify": build_classify,
+    "history": build_history,
+}
+#: Used when a request names none.
+DEFAULT = ("cluster", "recognition", "classify", "history")

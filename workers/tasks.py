@@ -149,6 +149,18 @@ def classify(resources: Resources, request: dict) -> dict:
                           frame_id=request["frame_id"])
 
 
+@kind("plan")
+def plan(resources: Resources, request: dict) -> dict:
+    """``POST /v1/grasps/plan``: seed-003 collaborative grasp planning."""
+    from workers.fusion.model import load_fusion_model
+    from workers.fusion.planner import plan_cloud
+
+    model = resources.model("fusion", load_fusion_model)
+    return plan_cloud(model, request["points"], request["viewpoint"], representations=request["representations"],
+                      naive=request["naive"], exclude_objects=request["exclude_objects"],
+                      history=request["history"], top_k=request["top_k"], frame_id=request["frame_id"])
+
+
 @kind("retrieve")
 def retrieve(resources: Resources, request: dict) -> dict:
     """``POST /v1/shapes/retrieve``: seed-000 shape retrieval for grasps of a scene."""

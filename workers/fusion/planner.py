@@ -90,7 +90,7 @@ def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
     """seed-003's naive planner: the top hypothesis's store grasps with quality > 0.9."""
     matches = inputs.matches(model)
     if not matches:
-        return {"grasps": [], "hypotheses": [], "reason": "no store model matches the cluster"}
+        return {"grasps": [], "hypotheses": [], "confidences": {}, "reason": "no store model matches the cluster"}
     top, probability = inputs.hypotheses(model)
     best = top[0]
     grasps = model.grasps(best.object_id)
@@ -106,10 +106,9 @@ def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
                      "contributions": {"recognition": q},
                      "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},
                      "hypotheses": {best.object_id: q}})
-    answer = {"grasps": docs, "hypotheses": [hypothesis_doc(inputs.obs, m, p) for m, p in zip(top, probability)]}
-    if not docs:
-        answer["reason"] = f"the top hypothesis {best.object_id} has no store grasp above {NAIVE_QUALITY}"
-    return answer
+    return {"grasps": docs, "hypotheses": [hypothesis_doc(inputs.obs, m, p) for m, p in zip(top, probability)],
+            "confidences": {f"recognition:{best.object_id}": 1.0},
+            "reason": None if docs else f"the top hypothesis {best.object_id} has no store grasp above {NAIVE_QUALITY}"}
 
 
 def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *, representations=None,
@@ -134,8 +133,8 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
 
     Returns
     -------
-    dict ``{"grasps": [...], "hypotheses": [...], "confidences": {key: C(r|o)}, "frame_id"}``
-    (plus ``"reason"`` when ``grasps`` is empty), best first.
+    dict ``{"grasps": [...], "hypotheses": [...], "confidences": {key: normalised C(r|o)},
+    "reason", "frame_id"}``, best first; ``reason`` is null unless ``grasps`` is empty.
 
     Raises
     ------
@@ -155,11 +154,10 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
         return {**plan_naive(model, inputs, int(top_k)), "frame_id": frame_id}
     reps = [r for name in names for r in BUILDERS[name](model, inputs)]
     fused = fuse(reps)
-    answer = {"grasps": grasp_docs(model, obs, fused, int(top_k)),
-              "hypotheses": [], "confidences": dict(fused.weights), "frame_id": frame_id}
+    grasps = grasp_docs(model, obs, fused, int(top_k))
+    hypotheses = []
     if "recognition" in names:
         top, probability = inputs.hypotheses(model)
-        answer["hypotheses"] = [hypothesis_doc(obs, m, p) for m, p in zip(top, probability)]
-    if not answer["grasps"]:
-        answer["reason"] = "no representation proposed a grasp for this cluster"
-    return answer
+        hypotheses = [hypothesis_doc(obs, m, p) for m, p in zip(top, probability)]
+    return {"grasps": grasps, "hypotheses": hypotheses, "confidences": dict(fused.weights),
+            "reason": None if grasps else "no representation proposed a grasp for this cluster", "frame_id": frame_id}

@@ -1,0 +1,55 @@
+"""``graspdb plan``: the API's JSON on stdout; bad input a named error (exit 2)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from graspdb.cli import main
+from models_store.store import Store
+from workers.fusion.model import load_fusion_model
+from workers.fusion.planner import plan_cloud
+
+OBJECT = "fruit-0013"
+
+
+@pytest.fixture(scope="module")
+def cloud(tiny_store, tmp_path_factory):
+    store = Store.open(tiny_store)
+    offsets = np.asarray(store.object_array(OBJECT, "view_offsets"))
+    points = np.asarray(store.object_array(OBJECT, "view_points")[offsets[0]:offsets[1]], dtype=np.float64)
+    path = tmp_path_factory.mktemp("scene") / "fruit.npy"
+    np.save(path, points)
+    return path, points, np.asarray(store.object_array(OBJECT, "view_viewpoint")[0])
+
+
+def viewpoint(eye) -> str:
+    return ",".join(map(repr, map(float, eye)))
+
+
+def test_plan_json_is_the_planner_function(cloud, tiny_store, capsys):
+    path, points, eye = cloud
+    code = main(["plan", str(path), "--viewpoint=" + viewpoint(eye), "--top-k", "3", "--exclude-object", OBJECT,
+                 "--representation", "cluster", "--representation", "recognition", "--store", str(tiny_store),
+                 "--json"])
+    assert code == 0
+    printed = json.loads(capsys.readouterr().out)
+    direct = plan_cloud(load_fusion_model(Store.open(tiny_store)), points, eye, top_k=3, exclude_objects=[OBJECT],
+                        representations=["cluster", "recognition"])
+    assert printed == json.loads(json.dumps(direct))
+    assert len(printed["grasps"]) == 3 and OBJECT not in [h["object_id"] for h in printed["hypotheses"]]
+
+
+def test_naive_table_names_the_top_hypothesis(cloud, tiny_store, capsys):
+    path, _, eye = cloud
+    assert main(["plan", str(path), "--viewpoint=" + viewpoint(eye), "--naive", "--store", str(tiny_store)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"hypotheses: {OBJECT}") and "recognition:" + OBJECT in out
+
+
+def test_unknown_object_is_a_named_cli_error(cloud, tiny_store, capsys):
+    path, _, eye = cloud
+    code = main(["plan", str(path), "--viewpoint=" + viewpoint(eye), "--exclude-object", "nope", "--store",
+                 str(tiny_store)])
+    assert code == 2 and "exclude_objects[0]" in capsys.readouterr().err

@@ -13,7 +13,7 @@ import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 from sklearn.metrics import roc_auc_score, roc_curve
@@ -71,6 +71,50 @@ class Data:
 def load_data(store: Store) -> Data:
     """The exemplar table and every row's features (one pass over the stored templates)."""
     return Data(store=store, table=exemplar_table(store), X=exemplar_features(store))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One rendered view of a store object resting on the table, and the judge of grasps on it.
+
+    Attributes
+    ----------
+    T_table_object : (4, 4) float — the resting pose it was rendered in
+    labeller : GraspLabeller — the store's labeller on the full mesh in that pose
+    view : models_store.sensor.View — the rendered cloud (table frame) and its viewpoint
+    """
+
+    T_table_object: np.ndarray
+    labeller: object
+    view: object
+
+
+def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, poses: int, views: int,
+                    margin: float) -> Iterator[Scene]:
+    """New views of a store object with the store's sensor model, most probable resting poses first.
+
+    The object is dropped in its ``poses`` most probable resting poses
+    (:func:`models_store.sensor.stable_poses`) and seen from ``views`` new viewpoints each; the
+    table is cropped ``margin`` beyond the object's footprint (at least 0.3 m). Lazy: the
+    caller may draw from ``rng`` between scenes and the sequence stays reproducible.
+    """
+    from models_store.labeller import GraspLabeller, LabelParams
+    from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
+    from workers.gripper import Gripper
+
+    mesh = store.load_mesh(object_id)
+    noise = NoiseModel(**store.manifest["sensor"])
+    params = LabelParams(**store.manifest["labeller"])
+    gripper = Gripper.from_dict(store.manifest["gripper"])
+    for T_table_object, _ in stable_poses(mesh, poses, rng):
+        placed = mesh.copy()
+        placed.apply_transform(T_table_object)
+        labeller = GraspLabeller(placed, gripper, params, nthreads=1)
+        target = placed.bounds.mean(axis=0)
+        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + margin))
+        for viewpoint in sample_viewpoints(views, rng, target=target):
+            yield Scene(T_table_object, labeller, render_view(placed, viewpoint, target, rng, noise=noise,
+                                                              crop_radius=crop))
 
 
 def mcc(y: np.ndarray, predicted: np.ndarray) -> float:

@@ -35,8 +35,6 @@ from tqdm import tqdm
 from graspdb.evals import _common as common
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from models_store.labeller import GraspLabeller, LabelParams
-from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
 from workers.classify import TemplateClassifier, score_scene
 from workers.forest import fit_forest
 from workers.gripper import Gripper
@@ -121,29 +119,20 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     """
     store, table = model.store, model.exemplars
     object_id = str(table.object_ids[object_index])
-    mesh = store.load_mesh(object_id)
     rng = np.random.default_rng([seed, 7, object_index])
-    noise = NoiseModel(**store.manifest["sensor"])
-    params = LabelParams(**store.manifest["labeller"])
     out, skipped = [], 0
-    for T_table_object, _ in stable_poses(mesh, poses, rng):
-        placed = mesh.copy()
-        placed.apply_transform(T_table_object)
-        labeller = GraspLabeller(placed, model.gripper, params, nthreads=1)
-        target = placed.bounds.mean(axis=0)
-        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + model.spec.diameter / 2 + 0.02))
-        for viewpoint in sample_viewpoints(views, rng, target=target):
-            view = render_view(placed, viewpoint, target, rng, noise=noise, crop_radius=crop)
-            try:
-                scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
-                                     seed=int(rng.integers(2**31)))
-            except InputError:
-                skipped += 1
-                continue
-            order = scored.ranked()
-            robust, label, _ = labeller.label(scored.poses[order], rng)
-            out.append(SceneResult(object_id, str(table.object_set[object_index]),
-                                   scored.probability[order], label, robust))
+    for scene in common.rendered_scenes(store, object_id, rng, poses, views, model.spec.diameter / 2 + 0.02):
+        view = scene.view
+        try:
+            scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
+                                 seed=int(rng.integers(2**31)))
+        except InputError:
+            skipped += 1
+            continue
+        order = scored.ranked()
+        robust, label, _ = scene.labeller.label(scored.poses[order], rng)
+        out.append(SceneResult(object_id, str(table.object_set[object_index]),
+                               scored.probability[order], label, robust))
     return out, skipped
 
 

@@ -1,0 +1,309 @@
+"""``graspdb eval fusion``: the collaborative planner against the naive one (seed-003 §V, Fig. 7–9, Table I).
+
+Each *test* object of the store is dropped on the table in its most probable resting poses
+and rendered from new viewpoints with the store's sensor model
+(:func:`graspdb.evals._common.rendered_scenes`, as ``eval topgrasp`` does). Every scene is
+planned in two conditions:
+
+* *database object* — the object's own model is in the store (it is: the served store holds
+  every object; its calibrations were fitted on the train objects' stored views only);
+* *novel object* — the true model is excluded from recognition and regression
+  (``exclude_objects``), seed-003's "each object was temporarily removed from our model
+  database";
+
+by the *naive* planner (the top recognition result's store grasps with quality > 0.9, its
+quality as confidence) and the *collaborative* planner (eq. 1 over every representation; no
+exploration history is sent). Every returned grasp (the ``top_k`` best) is judged on the full
+mesh in the scene's resting pose by the store's labeller (robust success probability, as the
+store's labels), the ground truth seed-003 gets from GraspIt!. Reported:
+
+* Fig. 7 — planner confidence against ground-truth success, every returned grasp;
+* Fig. 8 — for each confidence threshold, the fraction of the grasps above it whose
+  ground-truth success exceeds t (t = 0.5, 0.8, 0.9);
+* Fig. 9 / Table I — the fraction of returned grasps above ground-truth success 0.8 at a 0.6
+  confidence cutoff, and the top grasp's success per scene (label = robust success ≥ 0.5;
+  seed-003 on the PR2: collaborative 22/25 vs naive 18/25 novel, 22/25 vs 21/25 database);
+* a reliability diagram of the collaborative confidence with its expected calibration error
+  (10 equal-width bins, weighted by count);
+* the ablation — the collaborative planner without each representation in turn, and each of
+  cluster / recognition alone: top-grasp success, precision at the cutoff and ECE.
+
+One recognition per scene and condition serves every planner variant (the representations
+are built once and fused in subsets). Writes ``docs/results/fusion.md``, ``fusion.json``,
+``fusion_fig7.png``, ``fusion_fig8.png`` and ``fusion_reliability.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspdb.evals import _common as common
+from models_store.errors import InputError
+from workers.fusion.fusion import fuse
+from workers.fusion.model import FusionModel, load_fusion_model
+from workers.fusion.observation import observe
+from workers.fusion.planner import plan_naive
+from workers.fusion.representations import BUILDERS, PlanInputs
+
+TOP_K = 10
+CUTOFF = 0.6
+SUCCESS = 0.8
+LABEL_THRESHOLD = 0.5
+THRESHOLDS = (0.5, 0.8, 0.9)
+CONDITIONS = ("database", "novel")
+FULL = ("cluster", "recognition", "classify")
+DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
+N_RELIABILITY_BINS = 10
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("fusion", help="collaborative vs naive planner on test objects (seed-003 §V)",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_arguments(parser)
+    parser.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"resting poses per object ({DEFAULT_POSES})")
+    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help=f"viewpoints per pose ({DEFAULT_VIEWS})")
+    parser.set_defaults(func=run)
+
+
+def variants() -> dict[str, tuple[str, ...]]:
+    """Planner name → representations fused: the full planner, leave-one-out and singles."""
+    out = {"collaborative": FULL}
+    out |= {f"without {name}": tuple(n for n in FULL if n != name) for name in FULL}
+    out |= {f"{name} only": (name,) for name in ("cluster", "recognition")}
+    return out
+
+
+@dataclass
+class Returned:
+    """Grasps one planner returned on one scene, ranked, with their ground truth.
+
+    Attributes
+    ----------
+    object_id, condition, planner : str
+    confidence : (m,) float — planner confidence, best first
+    truth : (m,) float — labeller success probability on the full mesh
+    """
+
+    object_id: str
+    condition: str
+    planner: str
+    confidence: np.ndarray
+    truth: np.ndarray
+
+    @property
+    def top_success(self) -> float:
+        """1 if the first grasp holds (label), 0 if not or if nothing was returned."""
+        return float(len(self.truth) > 0 and self.truth[0] >= LABEL_THRESHOLD)
+
+
+def plan_variants(model: FusionModel, obs, exclude: set[str], seed: int) -> dict[str, np.ndarray]:
+    """Table-frame poses ``(≤ TOP_K, 4, 4)`` and confidences of every planner variant on one scene."""
+    shared = PlanInputs(obs=obs, names=list(FULL), exclude=exclude, seed=seed)
+    classify = BUILDERS["classify"](model, shared)  # independent of the other representations
+    out = {}
+    for name, names in variants().items():
+        inputs = PlanInputs(obs=obs, names=list(names), exclude=exclude, seed=seed, _matches=shared.matches(model))
+        reps = [r for n in names for r in (classify if n == "classify" else BUILDERS[n](model, inputs))]
+        fused = fuse(reps)
+        best = fused.ranked()[:TOP_K]
+        out[name] = (fused.poses[best], fused.confidence[best])
+    naive = plan_naive(model, shared, TOP_K)
+    if naive["grasps"]:
+        top = shared.matches(model)[0]
+        grasps = model.grasps(top.object_id)
+        rows = np.array([g["source"]["grasp"] for g in naive["grasps"]])
+        out["naive"] = (top.T_table_object @ grasps.poses[rows], grasps.quality[rows])
+    else:
+        out["naive"] = (np.zeros((0, 4, 4)), np.zeros(0))
+    return out
+
+
+def evaluate(model: FusionModel, *, seed: int, poses: int, views: int, progress: bool = True) -> dict:
+    """Every test object's scenes in both conditions: ``{"returned": [Returned], "skipped", "scenes"}``."""
+    store = model.store
+    test = [o["id"] for o in store.manifest["objects"] if o["split"] == "test"]
+    returned, skipped, scenes = [], 0, 0
+    for index, object_id in enumerate(tqdm(test, desc="eval fusion: test objects", unit="obj", disable=not progress)):
+        rng = np.random.default_rng([seed, 17, index])
+        for scene in common.rendered_scenes(store, object_id, rng, poses, views, margin=0.08):
+            try:
+                obs = observe(scene.view.points, scene.view.viewpoint, seed)
+            except InputError:
+                skipped += 1
+                continue
+            scenes += 1
+            for condition in CONDITIONS:
+                exclude = {object_id} if condition == "novel" else set()
+                for planner, (P, confidence) in plan_variants(model, obs, exclude, seed).items():
+                    truth = scene.labeller.label(obs.to_cloud(P), rng)[0] if len(P) else np.zeros(0)
+                    returned.append(Returned(object_id, condition, planner, np.asarray(confidence), np.asarray(truth)))
+    return {"returned": returned, "skipped": skipped, "scenes": scenes, "objects": len(test)}
+
+
+def pooled(returned: list[Returned], condition: str, planner: str) -> tuple[np.ndarray, np.ndarray]:
+    mine = [r for r in returned if r.condition == condition and r.planner == planner]
+    if not mine:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate([r.confidence for r in mine]), np.concatenate([r.truth for r in mine])
+
+
+def precision_above(confidence: np.ndarray, truth: np.ndarray, cutoff: float, t: float) -> float:
+    """Fraction of grasps with confidence ≥ ``cutoff`` whose ground-truth success exceeds ``t`` (NaN if none)."""
+    keep = confidence >= cutoff
+    return float((truth[keep] > t).mean()) if keep.any() else float("nan")
+
+
+def reliability(confidence: np.ndarray, truth: np.ndarray, bins: int = N_RELIABILITY_BINS) -> dict:
+    """Per-bin mean confidence and mean ground truth, and the expected calibration error."""
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    which = np.clip(np.searchsorted(edges, confidence, side="right") - 1, 0, bins - 1)
+    count = np.bincount(which, minlength=bins)
+    mean_c = np.bincount(which, confidence, bins) / np.maximum(count, 1)
+    mean_t = np.bincount(which, truth, bins) / np.maximum(count, 1)
+    ece = float((count * np.abs(mean_c - mean_t)).sum() / max(count.sum(), 1))
+    return {"count": count.tolist(), "confidence": mean_c.tolist(), "truth": mean_t.tolist(), "ece": ece}
+
+
+def summarise(result: dict) -> dict:
+    """Per condition and planner: grasps, Table I precision, top-grasp success, ECE."""
+    out = {}
+    for condition in CONDITIONS:
+        for planner in ["naive", *variants()]:
+            mine = [r for r in result["returned"] if r.condition == condition and r.planner == planner]
+            c, t = pooled(result["returned"], condition, planner)
+            out[f"{condition}/{planner}"] = {
+                "scenes": len(mine), "grasps": int(len(c)),
+                "top_success": int(sum(r.top_success for r in mine)),
+                "precision_at_cutoff": precision_above(c, t, CUTOFF, SUCCESS),
+                "above_cutoff": int((c >= CUTOFF).sum()),
+                "precision_all": float((t > SUCCESS).mean()) if len(t) else float("nan"),
+                "mean_confidence": float(c.mean()) if len(c) else float("nan"),
+                "mean_truth": float(t.mean()) if len(t) else float("nan"),
+                "ece": reliability(c, t)["ece"] if len(c) else float("nan"),
+            }
+    return out
+
+
+def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, views: int) -> str:
+    """The markdown report."""
+    head = ["condition", "planner", "scenes", "top grasp succeeds", "grasps returned", f"conf. ≥ {CUTOFF}",
+            f"of those, truth > {SUCCESS}", f"all returned, truth > {SUCCESS}", "mean conf.", "mean truth", "ECE"]
+    def row(key: str) -> list:
+        s = summary[key]
+        condition, planner = key.split("/", 1)
+        return [condition, planner, s["scenes"], f"{s['top_success']}/{s['scenes']}", s["grasps"], s["above_cutoff"],
+                common.fmt(s["precision_at_cutoff"]), common.fmt(s["precision_all"]), common.fmt(s["mean_confidence"]),
+                common.fmt(s["mean_truth"]), common.fmt(s["ece"])]
+    main_rows = [row(f"{c}/{p}") for c in CONDITIONS for p in ("naive", "collaborative")]
+    ablation = [row(f"{c}/{p}") for c in CONDITIONS for p in variants() if p != "collaborative"]
+    return "\n".join([
+        "# Collaborative vs naive grasp planning (seed-003 §V: Fig. 7–9, Table I)",
+        "",
+        store_line,
+        "",
+        f"{result['objects']} test objects × {poses} resting poses × {views} new viewpoints rendered with the store's "
+        f"sensor model ({result['scenes']} scenes, {result['skipped']} skipped: nothing segmented). Every scene planned "
+        f"with the object's model in the store (*database*) and without it (*novel*); the {TOP_K} best grasps of each "
+        "planner judged on the full mesh by the store's labeller (robust success probability). Top grasp succeeds = "
+        f"labeller success ≥ {LABEL_THRESHOLD}. Seed {seed}. Command: `graspdb eval fusion`.",
+        "",
+        "## Table I / Fig. 9 analogue",
+        "",
+        common.markdown_table(head, main_rows),
+        "",
+        "seed-003 (PR2, 25 objects): top grasp collaborative 22/25 vs naive 18/25 (novel), 22/25 vs 21/25 (database); "
+        "Fig. 9: the collaborative planner's grasps above 0.6 confidence mostly exceed 0.8 ground truth in both "
+        "conditions, the naive planner's drop in the novel condition.",
+        "",
+        "## Ablation: which representation adds how much",
+        "",
+        common.markdown_table(head, ablation),
+        "",
+        "Figures: `fusion_fig7.png` (confidence vs ground truth), `fusion_fig8.png` (fraction above t per confidence "
+        "threshold), `fusion_reliability.png` (reliability of the collaborative confidence, with its ECE).",
+        "",
+    ])
+
+
+def plot_fig7(result: dict):
+    plt = common.pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, condition in zip(axes, CONDITIONS):
+        for planner, colour in (("naive", "tab:red"), ("collaborative", "tab:green")):
+            c, t = pooled(result["returned"], condition, planner)
+            ax.scatter(c, t, s=8, alpha=0.5, color=colour, label=planner)
+        ax.plot([0, 1], [0, 1], "k:", lw=1)
+        ax.set_title(f"{condition} objects")
+        ax.set_xlabel("planner confidence")
+        ax.set_xlim(0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("ground-truth success (labeller, full mesh)")
+    axes[0].legend()
+    return fig
+
+
+def plot_fig8(result: dict):
+    plt = common.pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    cutoffs = np.linspace(0, 0.95, 20)
+    for ax, condition in zip(axes, CONDITIONS):
+        for planner, style in (("collaborative", "-"), ("naive", "--")):
+            c, t = pooled(result["returned"], condition, planner)
+            for k, threshold in enumerate(THRESHOLDS):
+                ax.plot(cutoffs, [precision_above(c, t, x, threshold) for x in cutoffs], style, color=f"C{k}",
+                        label=f"{planner}, truth > {threshold}")
+        ax.set_title(f"{condition} objects")
+        ax.set_xlabel("confidence threshold")
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("fraction of grasps above the threshold")
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def plot_reliability(result: dict):
+    plt = common.pyplot()
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for condition, colour in zip(CONDITIONS, ("tab:blue", "tab:orange")):
+        c, t = pooled(result["returned"], condition, "collaborative")
+        if not len(c):
+            continue
+        r = reliability(c, t)
+        used = np.asarray(r["count"]) > 0
+        ax.plot(np.asarray(r["confidence"])[used], np.asarray(r["truth"])[used], "o-", color=colour,
+                label=f"{condition} (ECE {r['ece']:.3f})")
+    ax.plot([0, 1], [0, 1], "k:", lw=1)
+    ax.set_xlabel("collaborative confidence (bin mean)")
+    ax.set_ylabel("ground-truth success (bin mean)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return fig
+
+
+def run(args: argparse.Namespace) -> int:
+    poses, views = (1, 1) if args.quick else (args.poses, args.views)
+    store = common.open_store(args.store)
+    model = load_fusion_model(store)
+    result = evaluate(model, seed=args.seed, poses=poses, views=views)
+    summary = summarise(result)
+    paths = common.write_outputs(args.out, "fusion", render(result, summary, common.store_line(store), args.seed,
+                                                            poses, views),
+                                 {"fusion_fig7": plot_fig7(result), "fusion_fig8": plot_fig8(result),
+                                  "fusion_reliability": plot_reliability(result)})
+    doc = {"seed": args.seed, "poses": poses, "views": views, "top_k": TOP_K, "cutoff": CUTOFF, "success": SUCCESS,
+           "scenes": result["scenes"], "skipped": result["skipped"], "summary": summary,
+           "reliability": {c: reliability(*pooled(result["returned"], c, "collaborative")) for c in CONDITIONS},
+           "returned": [{"object_id": r.object_id, "condition": r.condition, "planner": r.planner,
+                         "confidence": r.confidence.tolist(), "truth": r.truth.tolist()} for r in result["returned"]]}
+    json_path = Path(args.out) / "fusion.json"
+    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
+    for path in [*paths, json_path]:
+        print(path)
+    return 0

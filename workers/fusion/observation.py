@@ -16,10 +16,15 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.geometry import invert, normalize, transform_points
-from workers.scene import check_cloud, segment_scene
+from workers.scene import SceneParams, check_cloud, segment_scene
 
 #: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
 MIN_CLUSTER_POINTS = 50
+#: Cell of the thinning before segmentation, metres.
+VOXEL = 0.004
+#: The segmentation of :mod:`workers.scene`, its RANSAC hypotheses scored on 5,000 points
+#: (the thinned table holds a few thousand; more samples only cost time).
+SEGMENTATION = SceneParams(ransac_sample=5000)
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,20 @@ def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -
     return T
 
 
+def thinned(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
+    """One point per ``voxel`` cell (the first in cloud order), ``(n, 3) -> (m, 3)``.
+
+    A 640×480 view holds ~60k points at 1–2 mm spacing; recognition and the cluster planner
+    use a few hundred, and RANSAC and DBSCAN cost scales with the count, so segmentation runs
+    on the thinned cloud (deterministic: no random draw).
+    """
+    cell = np.floor(points / voxel).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
+    return points[np.sort(first)]
+
+
 def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observation:
     """Segment the request cloud and express its largest object cluster in a table frame.
 
@@ -85,8 +104,9 @@ def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observa
         ``cloud`` when the object cluster has fewer than :data:`MIN_CLUSTER_POINTS` points.
     """
     points, viewpoint = check_cloud(points, viewpoint)
-    scene = segment_scene(points, viewpoint, seed)
-    cluster = points[scene.clusters[0]]
+    thin = thinned(points)
+    scene = segment_scene(thin, viewpoint, seed, SEGMENTATION)
+    cluster = thin[scene.clusters[0]]
     if len(cluster) < MIN_CLUSTER_POINTS:
         raise InputError("cloud", f"the object cluster has {len(cluster)} points; the planner needs at least "
                                   f"{MIN_CLUSTER_POINTS}")

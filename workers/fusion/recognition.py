@@ -246,6 +246,32 @@ def refine(model: ModelEntry, points: np.ndarray, T_init: np.ndarray) -> np.ndar
     return out
 
 
+def register(points: np.ndarray, pairs: list[tuple[ModelEntry, RestingPose]], n_yaws: int = N_YAWS) -> list[Match]:
+    """Coarse alignment, ICP and the raw score of every (model, resting pose) pair (steps 2–4), best first.
+
+    One match per model (its best resting pose); ``points (k, 3)`` table frame, at most
+    ``MAX_POINTS``.
+    """
+    best: dict[str, Match] = {}
+    for model, pose in pairs:
+        coarse = coarse_align(model, pose, points[:COARSE_POINTS], n_yaws)
+        T0 = coarse[int(np.argmin(mean_distance(model, points, coarse)))]
+        candidates = np.stack([T0, refine(model, points, T0)])
+        scores = mean_distance(model, points, candidates)
+        k = int(np.argmin(scores))
+        match = Match(model.object_id, model.index, pose.index, candidates[k], float(scores[k]))
+        if model.object_id not in best or match.score < best[model.object_id].score:
+            best[model.object_id] = match
+    return sorted(best.values(), key=lambda m: m.score)
+
+
+def subsample(cluster: np.ndarray, seed: int = 0) -> np.ndarray:
+    """At most ``MAX_POINTS`` cluster points, a fixed-seed random subset (random order: any prefix is a subsample too)."""
+    if len(cluster) <= MAX_POINTS:
+        return cluster[np.random.default_rng(seed).permutation(len(cluster))]
+    return cluster[np.random.default_rng(seed).choice(len(cluster), MAX_POINTS, replace=False)]
+
+
 def recognise(cluster: np.ndarray, models: list[ModelEntry], *, max_models: int = MAX_MODELS,
               n_yaws: int = N_YAWS, seed: int = 0) -> list[Match]:
     """Register the cluster against the store models (steps 1–4), best (lowest score) first.
@@ -258,17 +284,5 @@ def recognise(cluster: np.ndarray, models: list[ModelEntry], *, max_models: int 
     n_yaws : int — yaws of the coarse alignment
     seed : int — the subsample of at most ``MAX_POINTS`` cluster points
     """
-    points = cluster if len(cluster) <= MAX_POINTS else cluster[
-        np.random.default_rng(seed).choice(len(cluster), MAX_POINTS, replace=False)]
-    best: dict[str, Match] = {}
-    for model, pose in prune(points, models, max_models):
-        coarse = coarse_align(model, pose, points[:COARSE_POINTS], n_yaws)
-        T0 = coarse[int(np.argmin(mean_distance(model, points, coarse)))]
-        T = refine(model, points, T0)
-        candidates = np.stack([T0, T])
-        scores = mean_distance(model, points, candidates)
-        k = int(np.argmin(scores))
-        match = Match(model.object_id, model.index, pose.index, candidates[k], float(scores[k]))
-        if model.object_id not in best or match.score < best[model.object_id].score:
-            best[model.object_id] = match
-    return sorted(best.values(), key=lambda m: m.score)
+    points = subsample(cluster, seed)
+    return register(points, prune(points, models, max_models), n_yaws)

@@ -44,7 +44,7 @@ PROPOSE_PER_HYPOTHESIS = 24
 PROPOSE_QUALITY = 0.5
 #: Grasps the template classifier proposes, and template origins it samples.
 PROPOSE_CLASSIFY = 16
-CLASSIFY_CANDIDATES = 40
+CLASSIFY_CANDIDATES = 24
 
 
 @dataclass

@@ -49,6 +49,7 @@ from workers.fusion.model import FusionModel, load_fusion_model
 from workers.fusion.observation import observe
 from workers.fusion.planner import plan_naive
 from workers.fusion.representations import BUILDERS, PlanInputs
+from workers.geometry import invert, pose_to_matrix
 
 TOP_K = 10
 CUTOFF = 0.6
@@ -112,14 +113,10 @@ def plan_variants(model: FusionModel, obs, exclude: set[str], seed: int) -> dict
         fused = fuse(reps)
         best = fused.ranked()[:TOP_K]
         out[name] = (fused.poses[best], fused.confidence[best])
-    naive = plan_naive(model, shared, TOP_K)
-    if naive["grasps"]:
-        top = shared.matches(model)[0]
-        grasps = model.grasps(top.object_id)
-        rows = np.array([g["source"]["grasp"] for g in naive["grasps"]])
-        out["naive"] = (top.T_table_object @ grasps.poses[rows], grasps.quality[rows])
-    else:
-        out["naive"] = (np.zeros((0, 4, 4)), np.zeros(0))
+    naive = plan_naive(model, shared, TOP_K)["grasps"]
+    cloud = pose_to_matrix(np.array([g["pose"]["position"] for g in naive]).reshape(-1, 3),
+                           np.array([g["pose"]["orientation"] for g in naive]).reshape(-1, 4))
+    out["naive"] = (invert(obs.T_cloud_table) @ cloud, np.array([g["confidence"] for g in naive]))
     return out
 
 

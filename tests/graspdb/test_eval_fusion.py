@@ -8,6 +8,7 @@ from graspdb.evals import fusion
 from models_store.store import Store
 from workers.fusion.model import load_fusion_model
 from workers.fusion.observation import observe
+from tests.store_views import object_of, stored_view
 
 
 def test_ece_is_zero_when_confidence_matches_truth_and_the_offset_otherwise():
@@ -31,10 +32,7 @@ def test_variants_are_the_full_planner_leave_one_out_and_singles():
 
 def test_every_variant_ranks_its_grasps_and_naive_uses_the_top_models_grasps(tiny_store):
     model = load_fusion_model(Store.open(tiny_store))
-    store = model.store
-    offsets = np.asarray(store.object_array("mug-0007", "view_offsets"))
-    points = np.asarray(store.object_array("mug-0007", "view_points")[offsets[0]:offsets[1]], dtype=np.float64)
-    obs = observe(points, np.asarray(store.object_array("mug-0007", "view_viewpoint")[0]))
+    obs = observe(*stored_view(model.store, object_of(model.store, "mug")))
     plans = fusion.plan_variants(model, obs, set(), seed=0)
     assert set(plans) == {"naive", *fusion.variants()}
     for name, (poses, confidence) in plans.items():

@@ -8,28 +8,30 @@ from api.clouds import encode_b64_points
 from models_store.store import Store
 from workers.fusion.model import load_fusion_model
 from workers.fusion.planner import plan_cloud
+from tests.store_views import object_of, stored_view
 
 pytestmark = pytest.mark.integration
 
-OBJECT = "mug-0007"
 
 
 @pytest.fixture(scope="module")
-def view(tiny_store):
-    store = Store.open(tiny_store)
-    offsets = np.asarray(store.object_array(OBJECT, "view_offsets"))
-    points = np.asarray(store.object_array(OBJECT, "view_points")[offsets[1]:offsets[2]], dtype=np.float64)
-    return points, np.asarray(store.object_array(OBJECT, "view_viewpoint")[1], dtype=np.float64)
+def mug(tiny_store):
+    return object_of(Store.open(tiny_store), "mug")
 
 
-def test_plan_over_http_is_the_plan_function(http, tiny_store, view):
+@pytest.fixture(scope="module")
+def view(tiny_store, mug):
+    return stored_view(Store.open(tiny_store), mug, 1)
+
+
+def test_plan_over_http_is_the_plan_function(http, tiny_store, view, mug):
     points, eye = view
     body = {"cloud": {"points_b64": encode_b64_points(points), "viewpoint": eye.tolist(), "frame_id": "table"},
-            "exclude_objects": [OBJECT], "top_k": 4}
+            "exclude_objects": [mug], "top_k": 4}
     response = http.post("/v1/grasps/plan", json=body, params={"wait": 120})
     assert response.status_code == 200, response.text
     sent = points.astype(np.float32).astype(np.float64)
-    direct = plan_cloud(load_fusion_model(Store.open(tiny_store)), sent, eye, exclude_objects=[OBJECT], top_k=4,
+    direct = plan_cloud(load_fusion_model(Store.open(tiny_store)), sent, eye, exclude_objects=[mug], top_k=4,
                         frame_id="table")
     got = response.json()
     assert [g["score"] for g in got["grasps"]] == pytest.approx([g["score"] for g in direct["grasps"]])

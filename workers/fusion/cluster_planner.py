@@ -94,12 +94,18 @@ def lift_above_table(poses: np.ndarray, gripper: Gripper, clearance: float) -> n
     return out
 
 
-def propose(cluster: np.ndarray, gripper: Gripper, clearance: float = 0.0) -> np.ndarray:
-    """Bounding-box-aligned candidate hand poses at closing, ``(m, 4, 4)``, table frame."""
+def propose(cluster: np.ndarray, gripper: Gripper, clearance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding-box-aligned candidate hand poses at closing (module text).
+
+    Returns
+    -------
+    poses : (m, 4, 4) float, table frame
+    depth : (m,) float, metres — planned TCP depth behind the box face the hand approaches
+    """
     box = bounding_box(cluster)
     down = np.array([0.0, 0.0, -1.0])
     top = box.extents[2]
-    poses = []
+    poses, depths = [], []
     for close, along in ((0, 1), (1, 0)):
         x = box.axes[:, close]
         R = np.column_stack([x, np.cross(down, x), down])
@@ -108,6 +114,7 @@ def propose(cluster: np.ndarray, gripper: Gripper, clearance: float = 0.0) -> np
             for depth in TOP_DEPTHS:
                 t = box.centre + offset * box.axes[:, along]
                 poses.append(compose(R, np.array([t[0], t[1], top - depth])))
+                depths.append(depth)
     for approach_axis, close_axis in ((0, 1), (1, 0)):
         for sign in (1.0, -1.0):
             z = sign * box.axes[:, approach_axis]
@@ -119,7 +126,8 @@ def propose(cluster: np.ndarray, gripper: Gripper, clearance: float = 0.0) -> np
                 for height in {top / 2, max(top - SIDE_BELOW_TOP, top / 2)}:
                     t = near + reach * z
                     poses.append(compose(R, np.array([t[0], t[1], height])))
-    return lift_above_table(np.stack(poses), gripper, clearance)
+                    depths.append(reach)
+    return lift_above_table(np.stack(poses), gripper, clearance), np.asarray(depths)
 
 
 def score_points(cluster: np.ndarray, seed: int = 0) -> np.ndarray:

@@ -22,10 +22,10 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.classify import pose_doc
-from workers.fusion.fusion import Fused, fuse
+from workers.fusion.fusion import Candidates, Fused, fuse
 from workers.fusion.model import FusionModel
 from workers.fusion.observation import observe
-from workers.fusion.representations import BUILDERS, DEFAULT, PlanInputs
+from workers.fusion.representations import BUILDERS, DEFAULT, PlanInputs, executed
 from workers.geometry import invert
 
 NAIVE_QUALITY = 0.9
@@ -97,11 +97,14 @@ def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
     rows = grasps.rows(best.pose_index)
     rows = rows[grasps.quality[rows] > NAIVE_QUALITY]
     rows = rows[np.argsort(-grasps.quality[rows], kind="stable")][:top_k]
+    stopped = executed(model, Candidates(best.T_table_object @ grasps.poses[rows], grasps.depth[rows],
+                                         [{"grasp": int(r)} for r in rows]))
     docs = []
-    for r in rows:
-        pose = inputs.obs.T_cloud_table @ best.T_table_object @ grasps.poses[r]
+    for T, depth, source in zip(stopped.poses, stopped.depth, stopped.sources):
+        r = source["grasp"]
+        pose = inputs.obs.T_cloud_table @ T
         q = float(grasps.quality[r])
-        docs.append({"pose": pose_doc(pose), "pregrasp": pose_doc(model.gripper.pregrasp(pose, grasps.depth[r])),
+        docs.append({"pose": pose_doc(pose), "pregrasp": pose_doc(model.gripper.pregrasp(pose, depth)),
                      "width": model.gripper.max_aperture, "score": q, "confidence": q,
                      "contributions": {"recognition": q},
                      "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},

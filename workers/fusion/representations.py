@@ -37,6 +37,7 @@ from workers.fusion.hypotheses import confidences
 from workers.fusion.observation import Observation
 from workers.fusion.recognition import Match, recognise
 from workers.fusion.robustness import robust
+from workers.execution import guarded_stop
 from workers.geometry import invert
 
 #: Good store grasps a recognition hypothesis proposes (best first, quality above PROPOSE_QUALITY).
@@ -45,6 +46,21 @@ PROPOSE_QUALITY = 0.5
 #: Grasps the template classifier proposes, and template origins it samples.
 PROPOSE_CLASSIFY = 16
 CLASSIFY_CANDIDATES = 24
+
+
+def executed(model, candidates: Candidates) -> Candidates:
+    """Where each proposal's guarded approach stops above the table (:mod:`workers.execution`).
+
+    The observation's table is z = 0 of its frame; proposals whose stop leaves the surface
+    outside the finger pads are dropped, the rest are served (and judged) at the stop, so a
+    returned pose is the pose its score is for, as the store's labels are.
+    """
+    if not len(candidates.poses):
+        return candidates
+    stop = guarded_stop(candidates.poses, candidates.depth, model.gripper, np.array([0.0, 0.0, 1.0]), 0.0,
+                        model.clearance)
+    keep = np.flatnonzero(stop.reachable)
+    return Candidates(stop.poses[keep], stop.depth[keep], [candidates.sources[i] for i in keep])
 
 
 @dataclass
@@ -89,9 +105,8 @@ class ClusterRepresentation:
     model: object
 
     def propose(self) -> Candidates:
-        poses = propose(self.obs.cluster, self.model.gripper, self.model.clearance)
-        return Candidates(poses, np.full(len(poses), max(self.model.standoffs)),
-                          [{} for _ in range(len(poses))])
+        poses, depth = propose(self.obs.cluster, self.model.gripper, self.model.clearance)
+        return executed(self.model, Candidates(poses, depth, [{} for _ in range(len(poses))]))
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
         points, box = score_points(self.obs.cluster), bounding_box(self.obs.cluster)
@@ -118,8 +133,8 @@ class RecognitionRepresentation:
         rows = grasps.rows(self.match.pose_index)
         rows = rows[grasps.quality[rows] > PROPOSE_QUALITY]
         rows = rows[np.argsort(-grasps.quality[rows], kind="stable")[:PROPOSE_PER_HYPOTHESIS]]
-        return Candidates(self.match.T_table_object @ grasps.poses[rows], grasps.depth[rows],
-                          [{"object_id": self.match.object_id, "grasp": int(i)} for i in rows])
+        return executed(self.model, Candidates(self.match.T_table_object @ grasps.poses[rows], grasps.depth[rows],
+                                               [{"object_id": self.match.object_id, "grasp": int(i)} for i in rows]))
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
         regressor = self.model.grasps(self.match.object_id).regressor(self.match.pose_index)
@@ -140,7 +155,7 @@ class ClassifyRepresentation:
 
     def propose(self) -> Candidates:
         best = np.lexsort((np.arange(len(self.probability)), -self.probability))[:PROPOSE_CLASSIFY]
-        return Candidates(self.poses[best], self.depth[best],
+        return Candidates(self.poses[best], self.depth[best],  # classify serves its poses at the guarded stop already
                           [{"standoff": int(self.standoff[i]), "roll": int(self.roll[i])} for i in best])
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:

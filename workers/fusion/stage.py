@@ -82,7 +82,7 @@ def calibration_samples(store: Store, rests: dict[str, np.ndarray], limit: int, 
         for match in recognise(obs.cluster, models, seed=seed)[:N_HYPOTHESES]:
             rec_score.append(match.score)
             rec_correct.append(match.object_id == object_id)
-        poses = propose(obs.cluster, gripper, params.table_clearance)
+        poses, _ = propose(obs.cluster, gripper, params.table_clearance)
         scores = raw_scores(poses, score_points(obs.cluster), bounding_box(obs.cluster), gripper, params.table_clearance)
         keep = scores > 0
         if keep.any():

@@ -30,7 +30,8 @@ def test_bounding_box_recovers_the_box_extents_and_axes():
 
 def test_candidates_keep_every_hand_corner_above_the_table():
     gripper = Gripper()
-    poses = propose(box_cluster(extents=(0.05, 0.12, 0.03)), gripper, clearance=0.002)
+    poses, depth = propose(box_cluster(extents=(0.05, 0.12, 0.03)), gripper, clearance=0.002)
+    assert len(depth) == len(poses) and (depth > 0).all()
     corners = np.concatenate([b[np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T,
                                 np.arange(3)] for b in gripper.boxes()])
     z = np.einsum("kj,mj->mk", corners, poses[:, 2, :3]) + poses[:, 2, 3:4]

@@ -9,8 +9,8 @@ from models_store.store import Store
 from workers.fusion.model import load_fusion_model
 from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
 from workers.fusion.representations import BUILDERS
+from tests.store_views import object_of, stored_view
 
-OBJECT = "mug-0007"
 
 
 @pytest.fixture(scope="module")
@@ -19,11 +19,13 @@ def model(tiny_store):
 
 
 @pytest.fixture(scope="module")
-def view(model):
-    store = model.store
-    offsets = np.asarray(store.object_array(OBJECT, "view_offsets"))
-    points = np.asarray(store.object_array(OBJECT, "view_points")[offsets[0]:offsets[1]], dtype=np.float64)
-    return points, np.asarray(store.object_array(OBJECT, "view_viewpoint")[0])
+def mug(model):
+    return object_of(model.store, "mug")
+
+
+@pytest.fixture(scope="module")
+def view(model, mug):
+    return stored_view(model.store, mug)
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +44,8 @@ def test_grasps_are_best_first_and_their_contributions_sum_to_the_confidence(ans
         assert sum(g["hypotheses"].values()) == pytest.approx(g["contributions"]["recognition"])
 
 
-def test_the_true_object_is_the_top_hypothesis_and_eq_5_6_weights_sum_to_one(answer):
-    assert answer["hypotheses"][0]["object_id"] == OBJECT
+def test_the_true_object_is_the_top_hypothesis_and_eq_5_6_weights_sum_to_one(answer, mug):
+    assert answer["hypotheses"][0]["object_id"] == mug
     p = [h["probability"] for h in answer["hypotheses"]]
     assert p == sorted(p, reverse=True)
     assert sum(answer["confidences"].values()) == pytest.approx(1.0)
@@ -56,10 +58,10 @@ def test_naive_planner_returns_the_top_models_grasps_above_0_9(model, view):
     assert {g["source"]["object_id"] for g in naive["grasps"]} == {naive["hypotheses"][0]["object_id"]}
 
 
-def test_excluding_the_true_model_removes_it_from_recognition_and_regression(model, view):
-    novel = plan_cloud(model, *view, representations=["cluster", "recognition"], exclude_objects=[OBJECT])
-    assert OBJECT not in [h["object_id"] for h in novel["hypotheses"]]
-    assert all(OBJECT not in g["hypotheses"] and g["source"].get("object_id") != OBJECT for g in novel["grasps"])
+def test_excluding_the_true_model_removes_it_from_recognition_and_regression(model, view, mug):
+    novel = plan_cloud(model, *view, representations=["cluster", "recognition"], exclude_objects=[mug])
+    assert mug not in [h["object_id"] for h in novel["hypotheses"]]
+    assert all(mug not in g["hypotheses"] and g["source"].get("object_id") != mug for g in novel["grasps"])
 
 
 def test_every_builder_is_a_known_representation_name():

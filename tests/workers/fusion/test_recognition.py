@@ -9,6 +9,7 @@ from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stab
 from models_store.store import Store
 from workers.fusion.observation import observe
 from workers.fusion.model import load_resting
+from tests.store_views import object_of
 from workers.fusion.recognition import load_models, mean_distance, prune, recognise
 
 
@@ -33,8 +34,9 @@ def symmetric_pose_error(mesh, T_true: np.ndarray, T_est: np.ndarray) -> float:
     return float(scene.compute_distance(o3d.core.Tensor(truth.astype(np.float32))).numpy().mean())
 
 
-@pytest.mark.parametrize("object_id, seed", [("mug-0007", 3), ("box-0006", 5), ("hammer-0011", 1)])
-def test_a_rendered_view_is_recognised_as_its_store_object_in_its_pose(store, models, object_id, seed):
+@pytest.mark.parametrize("category, seed", [("mug", 3), ("box", 5), ("hammer", 1)])
+def test_a_rendered_view_is_recognised_as_its_store_object_in_its_pose(store, models, category, seed):
+    object_id = object_of(store, category)
     mesh = store.load_mesh(object_id)
     rng = np.random.default_rng(seed)
     T_true, _ = stable_poses(mesh, 1, rng)[0]
@@ -52,13 +54,16 @@ def test_a_rendered_view_is_recognised_as_its_store_object_in_its_pose(store, mo
 
 
 def test_the_prune_bounds_registration_by_max_models_and_drops_misfits(store, models):
-    box = next(m for m in models if m.object_id == "box-0006")
+    box_id = object_of(store, "box")
+    box = next(m for m in models if m.object_id == box_id)
     T = box.poses[0].T_rest
     points = np.asarray(box.samples.points) @ T[:3, :3].T + T[:3, 3]
     points = points[points[:, 2] > 0.005]  # what a sensor could see: not the bottom
     kept = prune(points, models, max_models=3)
-    assert len(kept) <= 3 and ("box-0006", 0) in [(m.object_id, p.index) for m, p in kept]
-    assert "bottle-0001" not in [m.object_id for m, _ in kept]  # 0.29 m tall: fails the height test
+    assert len(kept) <= 3 and box_id in [m.object_id for m, _ in kept]
+    height = box.poses[0].height
+    misfits = [m.object_id for m in models if min(abs(p.height - height) for p in m.poses) > 0.05]
+    assert misfits and not set(misfits) & {m.object_id for m, _ in kept}  # no resting pose of theirs is that tall
 
 
 def test_mean_distance_is_zero_on_the_surface_and_the_offset_off_it(models):

@@ -15,7 +15,6 @@ those; ``--history FILE`` adds earlier attempts (a JSON list of ``{"position", "
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from graspdb.commands.classify import parse_vector, print_json, read_cloud
@@ -43,14 +42,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def read_history(path: Path | None) -> list | None:
-    from graspdb.cli import CLIError
+    """Attempts from a JSON file (a list, or ``{"history": [...]}`` as ``graspdb affordance`` takes), or None."""
+    from graspdb.commands.affordance import _read_json
 
     if path is None:
         return None
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise CLIError(f"{path}: cannot read JSON ({exc})") from exc
+    data = _read_json(path)
     return data.get("history", data) if isinstance(data, dict) else data
 
 

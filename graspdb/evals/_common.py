@@ -38,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser, *, seeds: Sequence[int] | Non
                             help=f"forest seeds, results averaged ({' '.join(map(str, seeds))})")
 
 
+def add_scene_arguments(parser: argparse.ArgumentParser, poses: int, views: int) -> None:
+    """``--poses`` and ``--views`` of the evaluations on :func:`rendered_scenes`."""
+    parser.add_argument("--poses", type=int, default=poses, help=f"resting poses per object ({poses})")
+    parser.add_argument("--views", type=int, default=views, help=f"viewpoints per pose ({views})")
+
+
 def open_store(path: Path | None) -> Store:
     """The verified store at ``path`` (default: the settings' store)."""
     return Store.open(Path(path) if path is not None else get_settings().store_path())

@@ -24,7 +24,7 @@ store's labels), the ground truth seed-003 gets from GraspIt!. Reported:
   confidence cutoff, and the top grasp's success per scene (label = robust success ≥ 0.5;
   seed-003 on the PR2: collaborative 22/25 vs naive 18/25 novel, 22/25 vs 21/25 database);
 * a reliability diagram of the collaborative confidence with its expected calibration error
-  (10 equal-width bins, weighted by count);
+  (:func:`workers.calibration.expected_calibration_error`, 10 equal-width bins);
 * the ablation — the collaborative planner without each representation in turn, and each of
   cluster / recognition alone: top-grasp success, precision at the cutoff and ECE.
 
@@ -43,7 +43,9 @@ import numpy as np
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
+from graspdb.evals.calibration import reliability_plot
 from models_store.errors import InputError
+from workers.calibration import expected_calibration_error, reliability
 from workers.fusion.fusion import fuse
 from workers.fusion.model import FusionModel, load_fusion_model
 from workers.fusion.observation import observe
@@ -66,8 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("fusion", help="collaborative vs naive planner on test objects (seed-003 §V)",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
-    parser.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"resting poses per object ({DEFAULT_POSES})")
-    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help=f"viewpoints per pose ({DEFAULT_VIEWS})")
+    common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
     parser.set_defaults(func=run)
 
 
@@ -155,17 +156,6 @@ def precision_above(confidence: np.ndarray, truth: np.ndarray, cutoff: float, t:
     return float((truth[keep] > t).mean()) if keep.any() else float("nan")
 
 
-def reliability(confidence: np.ndarray, truth: np.ndarray, bins: int = N_RELIABILITY_BINS) -> dict:
-    """Per-bin mean confidence and mean ground truth, and the expected calibration error."""
-    edges = np.linspace(0.0, 1.0, bins + 1)
-    which = np.clip(np.searchsorted(edges, confidence, side="right") - 1, 0, bins - 1)
-    count = np.bincount(which, minlength=bins)
-    mean_c = np.bincount(which, confidence, bins) / np.maximum(count, 1)
-    mean_t = np.bincount(which, truth, bins) / np.maximum(count, 1)
-    ece = float((count * np.abs(mean_c - mean_t)).sum() / max(count.sum(), 1))
-    return {"count": count.tolist(), "confidence": mean_c.tolist(), "truth": mean_t.tolist(), "ece": ece}
-
-
 def summarise(result: dict) -> dict:
     """Per condition and planner: grasps, Table I precision, top-grasp success, ECE."""
     out = {}
@@ -181,7 +171,7 @@ def summarise(result: dict) -> dict:
                 "precision_all": float((t > SUCCESS).mean()) if len(t) else float("nan"),
                 "mean_confidence": float(c.mean()) if len(c) else float("nan"),
                 "mean_truth": float(t.mean()) if len(t) else float("nan"),
-                "ece": reliability(c, t)["ece"] if len(c) else float("nan"),
+                "ece": expected_calibration_error(c, t, N_RELIABILITY_BINS) if len(c) else float("nan"),
             }
     return out
 
@@ -264,24 +254,9 @@ def plot_fig8(result: dict):
 
 
 def plot_reliability(result: dict):
-    plt = common.pyplot()
-    fig, ax = plt.subplots(figsize=(5, 4.5))
-    for condition, colour in zip(CONDITIONS, ("tab:blue", "tab:orange")):
-        c, t = pooled(result["returned"], condition, "collaborative")
-        if not len(c):
-            continue
-        r = reliability(c, t)
-        used = np.asarray(r["count"]) > 0
-        ax.plot(np.asarray(r["confidence"])[used], np.asarray(r["truth"])[used], "o-", color=colour,
-                label=f"{condition} (ECE {r['ece']:.3f})")
-    ax.plot([0, 1], [0, 1], "k:", lw=1)
-    ax.set_xlabel("collaborative confidence (bin mean)")
-    ax.set_ylabel("ground-truth success (bin mean)")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return fig
+    """The collaborative confidence's reliability diagram, one line per condition (with its ECE)."""
+    return reliability_plot({condition: pooled(result["returned"], condition, "collaborative")
+                             for condition in CONDITIONS}, "collaborative confidence vs labeller success")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -296,7 +271,9 @@ def run(args: argparse.Namespace) -> int:
                                   "fusion_reliability": plot_reliability(result)})
     doc = {"seed": args.seed, "poses": poses, "views": views, "top_k": TOP_K, "cutoff": CUTOFF, "success": SUCCESS,
            "scenes": result["scenes"], "skipped": result["skipped"], "summary": summary,
-           "reliability": {c: reliability(*pooled(result["returned"], c, "collaborative")) for c in CONDITIONS},
+           "reliability": {c: {k: v.tolist() for k, v in reliability(*pooled(result["returned"], c, "collaborative"),
+                                                                     N_RELIABILITY_BINS).items()}
+                           for c in CONDITIONS},
            "returned": [{"object_id": r.object_id, "condition": r.condition, "planner": r.planner,
                          "confidence": r.confidence.tolist(), "truth": r.truth.tolist()} for r in result["returned"]]}
     json_path = Path(args.out) / "fusion.json"

@@ -53,8 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("topgrasp", help="top classified grasp vs random grasps on test objects",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
-    parser.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"resting poses per object ({DEFAULT_POSES})")
-    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help=f"viewpoints per pose ({DEFAULT_VIEWS})")
+    common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
     parser.add_argument("--candidates", type=int, default=MAX_CANDIDATES,
                         help=f"template origins sampled per scene ({MAX_CANDIDATES})")
     parser.set_defaults(func=run)

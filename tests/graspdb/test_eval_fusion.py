@@ -11,12 +11,6 @@ from workers.fusion.observation import observe
 from tests.store_views import object_of, stored_view
 
 
-def test_ece_is_zero_when_confidence_matches_truth_and_the_offset_otherwise():
-    c = np.array([0.15, 0.15, 0.55, 0.85])
-    assert fusion.reliability(c, c)["ece"] == pytest.approx(0.0)
-    assert fusion.reliability(c, c - 0.1)["ece"] == pytest.approx(0.1)
-
-
 def test_precision_at_the_cutoff_counts_only_confident_grasps():
     c = np.array([0.9, 0.7, 0.61, 0.2])
     t = np.array([0.95, 0.5, 0.85, 1.0])
@@ -28,6 +22,16 @@ def test_variants_are_the_full_planner_leave_one_out_and_singles():
     v = fusion.variants()
     assert v["collaborative"] == fusion.FULL and len(v) == 1 + len(fusion.FULL) + 2
     assert all(name not in v[f"without {name}"] for name in fusion.FULL)
+
+
+def test_summary_counts_top_grasp_successes_and_the_ece_of_returned_grasps():
+    returned = [fusion.Returned("a", "database", "collaborative", np.array([0.69, 0.2]), np.array([0.9, 0.0])),
+                fusion.Returned("b", "database", "collaborative", np.array([0.65]), np.array([0.3]))]
+    s = fusion.summarise({"returned": returned})["database/collaborative"]
+    assert s["top_success"] == 1 and s["grasps"] == 3 and s["above_cutoff"] == 2
+    assert s["precision_at_cutoff"] == pytest.approx(0.5)
+    # bins: 0.2 -> truth 0.0 (|0.2|); [0.6, 0.7) -> mean conf 0.67 vs truth 0.6 (|0.07| twice)
+    assert s["ece"] == pytest.approx((0.2 + 2 * 0.07) / 3)
 
 
 def test_every_variant_ranks_its_grasps_and_naive_uses_the_top_models_grasps(tiny_store):

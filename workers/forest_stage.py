@@ -34,6 +34,8 @@ from workers.forest import FOREST_PARAMS, exemplar_features, exemplar_table, fit
 from workers.leaf_index import build_leaf_index, save_leaf_index
 
 STAGE = "forests"
+#: Trees fitted in parallel while a store is built (-1: every core).
+BUILD_JOBS = -1
 
 
 def forest_file(root: Path, standoff: int) -> Path:
@@ -71,7 +73,7 @@ def held_out_calibration(X: np.ndarray, y: np.ndarray, fit_rows: np.ndarray, cal
         Disjoint exemplar rows (by object: the train and validation splits).
     random_state : int
     """
-    forest = fit_forest(X[fit_rows], y[fit_rows], random_state=random_state)
+    forest = fit_forest(X[fit_rows], y[fit_rows], random_state=random_state, n_jobs=BUILD_JOBS)
     return fit_calibration(positive_probability(forest, X[calibration_rows]), y[calibration_rows])
 
 
@@ -107,7 +109,8 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     split = table.split
     for s in tqdm(range(len(table.standoffs)), desc="store: forests", unit="forest", disable=not progress):
         y = np.asarray(table.label[:, s])
-        forest = fit_forest(X, y, random_state=forest_seed(config.seed, s))
+        # the build has the machine to itself: trees in parallel (same trees), then served single-threaded
+        forest = fit_forest(X, y, random_state=forest_seed(config.seed, s), n_jobs=BUILD_JOBS).set_params(n_jobs=1)
         save_forest(forest, forest_file(root, s))
         save_leaf_index(build_leaf_index(forest, X), leaf_dir(root, s))
         executable = np.isfinite(np.asarray(table.depth[:, s]))

@@ -9,7 +9,7 @@ planner (the top recognition result's store grasps with quality > 0.9). ``exclud
 removes store models from recognition and regression (seed-003's novel-object condition).
 
 Validation here, before anything is queued: representation names (the enum is the planner's
-registry, so a representation added there is accepted here), store object ids, and a naive
+names, ``workers.fusion.names``, which imports none of the planner's numerics), store object ids, and a naive
 request excluding every model (422 naming the field). A history entry's impossible force or
 torque and a cluster with too few points are refused by the worker, also with a 422 naming
 the field. Poses are in the cloud's frame; ``frame_id`` is echoed.
@@ -26,10 +26,9 @@ from api.classify import SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
 from models_store.errors import InputError, StoreError
-from workers.fusion.planner import MAX_TOP_K
-from workers.fusion.representations import BUILDERS
+from workers.fusion.names import MAX_TOP_K, REPRESENTATIONS
 
-RepresentationName = Literal[tuple(BUILDERS)]  # type: ignore[valid-type]
+RepresentationName = Literal[REPRESENTATIONS]  # type: ignore[valid-type]
 MAX_EXCLUDED = 10_000
 
 

@@ -24,12 +24,12 @@ from models_store.errors import InputError
 from workers.classify import pose_doc
 from workers.fusion.fusion import Candidates, Fused, fuse
 from workers.fusion.model import FusionModel
+from workers.fusion.names import MAX_TOP_K
 from workers.fusion.observation import observe
 from workers.fusion.representations import BUILDERS, DEFAULT, PlanInputs, executed
 from workers.geometry import invert
 
 NAIVE_QUALITY = 0.9
-MAX_TOP_K = 1000
 
 
 def check_names(names, object_ids: list[str], exclude) -> tuple[list[str], set[str]]:

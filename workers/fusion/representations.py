@@ -3,7 +3,7 @@
 :data:`BUILDERS` maps a representation name of the request (``"representations": [...]``) to
 a builder ``builder(model, inputs) -> list[Representation]``; :mod:`workers.fusion.fusion`
 only ever sees the resulting list, so a new representation (e.g. ``prototypes``) is one
-builder added here.
+builder added here and its name in :data:`workers.fusion.names.REPRESENTATIONS`.
 
 * ``cluster`` — :mod:`workers.fusion.cluster_planner`: proposes bounding-box grasps; scores
   any grasp by its calibrated raw heuristic, made robust by eq. 4; confidence eq. 5.
@@ -34,6 +34,7 @@ import numpy as np
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
 from workers.fusion.fusion import Candidates, Representation
 from workers.fusion.hypotheses import confidences
+from workers.fusion.names import REPRESENTATIONS
 from workers.fusion.observation import Observation
 from workers.fusion.recognition import Match, recognise
 from workers.fusion.robustness import robust
@@ -228,4 +229,4 @@ BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
     "history": build_history,
 }
 #: Used when a request names none.
-DEFAULT = ("cluster", "recognition", "classify", "history")
+DEFAULT = REPRESENTATIONS

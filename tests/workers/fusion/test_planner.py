@@ -8,6 +8,7 @@ from models_store.errors import InputError
 from models_store.store import Store
 from workers.fusion.model import load_fusion_model
 from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
+from workers.fusion.names import REPRESENTATIONS
 from workers.fusion.representations import BUILDERS
 from tests.store_views import object_of, stored_view
 
@@ -64,8 +65,8 @@ def test_excluding_the_true_model_removes_it_from_recognition_and_regression(mod
     assert all(mug not in g["hypotheses"] and g["source"].get("object_id") != mug for g in novel["grasps"])
 
 
-def test_every_builder_is_a_known_representation_name():
-    assert set(BUILDERS) == {"cluster", "recognition", "classify", "history"}
+def test_every_builder_is_a_representation_the_api_accepts_and_back():
+    assert set(BUILDERS) == set(REPRESENTATIONS) == {"cluster", "recognition", "classify", "history"}
 
 
 @pytest.mark.parametrize("kwargs, field", [

@@ -98,7 +98,9 @@ class BuildConfig:
         """Hash of what one object's output depends on (resume key)."""
         per_object = self.to_dict() | {"object": obj.object_id, "params": obj.params, "mesh": mesh_sha,
                                        "revision": BUILD_REVISION}
-        per_object["profile"] = {k: v for k, v in per_object["profile"].items() if k != "n_objects"}
+        # Catalog size and the dictionary's example count change no object's output.
+        per_object["profile"] = {k: v for k, v in per_object["profile"].items()
+                                 if k not in ("n_objects", "prototype_examples")}
         return hashlib.sha256(json.dumps(per_object, sort_keys=True, default=str).encode()).hexdigest()
 
 

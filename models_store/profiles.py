@@ -28,6 +28,9 @@ class Profile:
         ``n_rolls`` templates and ``n_rolls × len(standoffs)`` grasps.
     n_perturbations : int
         Perturbed poses per grasp for the robustness label.
+    prototype_examples : int
+        Grasp examples per preshape the prototype dictionary learns from (seed-002 §IV-A used
+        32 in all); each gives up to 3 part candidates.
     seed : int
         Master seed; every object's generator derives from it.
     """
@@ -38,6 +41,7 @@ class Profile:
     views_per_pose: int
     points_per_view: int
     n_perturbations: int = 8
+    prototype_examples: int = 16
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -45,9 +49,10 @@ class Profile:
 
 
 PROFILES: dict[str, Profile] = {
-    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40),
-    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=48),
-    "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12),
+    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40, prototype_examples=8),
+    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=48, prototype_examples=16),
+    "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12,
+                    prototype_examples=32),
 }
 
 

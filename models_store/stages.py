@@ -7,8 +7,10 @@ from __future__ import annotations
 
 from workers.affordance.artifacts import affordance_stage
 from workers.forest_stage import forests_stage
+from workers.prototypes.artifacts import prototypes_stage
 
 STAGES: list = [
     ("affordance", affordance_stage),
     ("forests", forests_stage),
+    ("prototypes", prototypes_stage),
 ]

@@ -1,0 +1,161 @@
+"""The prototype fit (seed-002 eq. 6–7) on a synthetic box with a known pose, and its refusals."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from models_store.errors import InputError
+from tests.scenes import observe
+from workers.geometry import compose, invert, pose_to_matrix, transform_points
+from workers.gripper import Gripper
+from workers.prototypes.fit import FitParams, Objective, objective, prepare_snapshot, reachability
+from workers.prototypes.model import PrototypeDictionary
+from workers.prototypes.parts import PartParams, cut_parts, default_rois, in_box, sample_surface
+from workers.prototypes.service import PrototypeModel, fit_cloud
+from workers.prototypes.similarity import SimilarityParams, density
+
+EXTENTS = (0.04, 0.06, 0.08)
+EYE = np.array([0.45, 0.25, 0.45])
+#: The box's pose on the table: turned 30° about z, off the origin.
+T_TABLE_BOX = compose(Rotation.from_euler("z", 30, degrees=True).as_matrix(), [0.02, -0.01, EXTENTS[2] / 2])
+#: The taught grasp, box frame: from the top, closing across the 4 cm side, TCP 8 mm below the top.
+T_BOX_HAND = compose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, EXTENTS[2] / 2 - 0.008])
+
+
+def box_prototype(extents=EXTENTS, seed: int = 0) -> tuple[PrototypeModel, np.ndarray]:
+    """A one-prototype model cut from a box by the long ROI, and the true T_box_part."""
+    gripper = Gripper()
+    rng = np.random.default_rng(seed)
+    points, normals = sample_surface(trimesh.creation.box(extents=extents), PartParams().spacing, rng)
+    part = cut_parts(0, points, normals, T_BOX_HAND, default_rois(gripper)[2:], PartParams(), rng)[0]
+    centroid = part.points.mean(axis=0)
+    T_part_hand = compose(np.eye(3), -centroid)
+    sim = SimilarityParams()
+    d = PrototypeDictionary(
+        ids=["box/0"], preshape_names=["standoff-0.008"], preshape=np.array([0]), roi=np.array([2]),
+        standoff=np.array([0.008]), points=part.points - centroid, normals=part.normals,
+        offsets=np.array([0, len(part.points)]), T_part_hand=T_part_hand[None], hand_boxes=gripper.boxes()[None],
+        roi_box=default_rois(gripper)[2:], self_overlap=np.array([density(part.points, sim, rng).self_overlap]),
+        cluster_size=np.array([1]), members=[[0]], info={"examples": {"row": [0]}})
+    return PrototypeModel(d, gripper, sim, PartParams().min_points), T_BOX_HAND @ invert(T_part_hand)
+
+
+def box_scene(extents=EXTENTS, T_table_box=T_TABLE_BOX) -> np.ndarray:
+    box = trimesh.creation.box(extents=extents)
+    box.apply_transform(T_table_box)
+    table = trimesh.Trimesh(vertices=[[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]],
+                            faces=[[0, 1, 2], [0, 2, 3]])
+    return observe([box, table], EYE, T_table_box[:3, 3], pixels=200)
+
+
+@pytest.fixture(scope="module")
+def model_and_truth():
+    return box_prototype()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return box_scene()
+
+
+def test_the_fit_recovers_the_known_pose_of_the_box_and_its_grasp(model_and_truth, scene):
+    model, T_box_part = model_and_truth
+    answer = fit_cloud(model, scene, EYE, top_k=1, frame_id="table")
+    assert answer["frame_id"] == "table" and len(answer["fits"]) == 1
+    fit = answer["fits"][0]
+    assert 0.5 < fit["score"] <= 1.0
+    T_fit = pose_to_matrix(fit["fitted_pose"]["position"], fit["fitted_pose"]["orientation"])
+    points, _ = model.dictionary.part(0)
+    placed = transform_points(T_fit, points)
+    truth = transform_points(T_TABLE_BOX @ T_box_part, points)
+    # the box is symmetric under a half turn about its axis: compare the placed surfaces, not the frames
+    from scipy.spatial import cKDTree
+    assert np.median(cKDTree(truth).query(placed)[0]) < 0.004
+    hand = pose_to_matrix(fit["grasp"]["pose"]["position"], fit["grasp"]["pose"]["orientation"])
+    true_hand = T_TABLE_BOX @ T_BOX_HAND
+    assert np.linalg.norm(hand[:3, 3] - true_hand[:3, 3]) < 0.008
+    assert np.degrees(np.arccos(np.clip(hand[:3, 2] @ true_hand[:3, 2], -1, 1))) < 12.0
+    assert fit["grasp"]["width"] == model.gripper.max_aperture and fit["grasp"]["standoff"] == 0
+    pre = np.array(fit["grasp"]["pregrasp"]["position"])
+    assert np.allclose(pre, hand[:3, 3] - model.gripper.approach_distance(0.008) * hand[:3, 2])
+
+
+def test_one_seed_gives_one_answer(model_and_truth, scene):
+    model, _ = model_and_truth
+    assert fit_cloud(model, scene, EYE, seed=3) == fit_cloud(model, scene, EYE, seed=3)
+
+
+def test_the_fitted_hand_holds_no_observed_point_and_stays_above_the_table(model_and_truth, scene):
+    model, _ = model_and_truth
+    fit = fit_cloud(model, scene, EYE, top_k=1)["fits"][0]
+    hand = pose_to_matrix(fit["grasp"]["pose"]["position"], fit["grasp"]["pose"]["orientation"])
+    local = transform_points(invert(hand), scene[scene[:, 2] > 0.008])
+    for box in model.gripper.boxes():
+        assert not in_box(local, box).any()
+    corners = transform_points(hand, model.gripper.boxes().reshape(-1, 3))
+    assert corners[:, 2].min() > 0.0
+
+
+def test_approaching_only_from_below_leaves_no_fit_and_says_why(model_and_truth, scene):
+    model, _ = model_and_truth
+    # straight up from below with the TCP under 7 cm: the swept palm always reaches into the table
+    answer = fit_cloud(model, scene, EYE, approach_cone={"axis": [0, 0, 1], "max_angle_deg": 5},
+                       workspace={"min": [-1, -1, 0], "max": [1, 1, 0.07]})
+    assert answer["fits"] == [] and "no collision-free pose" in answer["reason"]
+
+
+def test_the_workspace_restricts_the_grasp(model_and_truth, scene):
+    model, _ = model_and_truth
+    box = {"min": [-0.2, -0.2, 0.0], "max": [0.2, 0.2, 0.05]}  # TCP at most 5 cm high: no top grasp
+    for fit in fit_cloud(model, scene, EYE, workspace=box, top_k=5)["fits"]:
+        assert fit["grasp"]["pose"]["position"][2] <= 0.05
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"workspace": {"min": [1.0, 1.0, 1.0], "max": [2.0, 2.0, 2.0]}}, "workspace"),
+    ({"workspace": {"min": [0.1, 0.0, 0.0], "max": [0.0, 1.0, 1.0]}}, "workspace"),
+    ({"approach_cone": {"axis": [0, 0, 0], "max_angle_deg": 45}}, "approach_cone.axis"),
+    ({"top_k": 0}, "top_k"),
+])
+def test_bad_reachability_is_refused_naming_the_field(model_and_truth, scene, kwargs, field):
+    model, _ = model_and_truth
+    with pytest.raises(InputError) as info:
+        fit_cloud(model, scene, EYE, **kwargs)
+    assert info.value.field == field
+
+
+def test_a_cloud_below_its_table_plane_is_refused(model_and_truth, scene):
+    model, _ = model_and_truth
+    flipped = scene.copy()
+    flipped[:, 2] = np.where(flipped[:, 2] > 0.004, -flipped[:, 2], flipped[:, 2])
+    with pytest.raises(InputError) as info:
+        fit_cloud(model, flipped, EYE)
+    assert info.value.field == "cloud" and "below the table plane" in info.value.message
+
+
+def test_an_object_with_fewer_points_than_a_part_needs_is_refused(model_and_truth, scene):
+    model, _ = model_and_truth
+    greedy = PrototypeModel(model.dictionary, model.gripper, model.similarity, min_points=10**6)
+    with pytest.raises(InputError) as info:
+        fit_cloud(greedy, scene, EYE)
+    assert info.value.field == "cloud" and "object points" in info.value.message
+
+
+def test_visibility_term_penalises_prototype_surface_the_sensor_should_have_seen(model_and_truth):
+    """Fig. 5g: a prototype hanging above a short box — the sensor would have seen its overhang, and did not."""
+    model, T_box_part = model_and_truth
+    short = (0.04, 0.06, 0.05)
+    T_short = compose(T_TABLE_BOX[:3, :3], [0.02, -0.01, 0.025])
+    points = box_scene(short, T_short)
+    params = FitParams(visibility=True)
+    snap = prepare_snapshot(points, EYE, min_points=30, params=params, sim=model.similarity, seed=0)
+    obj: Objective = objective(model.dictionary, 0, snap, reachability(snap.table, None, None), model.gripper,
+                               model.similarity, params, np.random.default_rng(0))
+    # the tall prototype's top on the short box's top, and lifted 3 cm into the free space above it
+    T_top = T_short @ compose(np.eye(3), [0, 0, short[2] / 2 - EXTENTS[2] / 2]) @ T_box_part
+    lifted = T_top.copy()
+    lifted[:3, 3] += [0.0, 0.0, 0.03]
+    v_top, v_lifted = obj.visible_explained(np.stack([T_top, lifted]))
+    assert v_top > 0.8 and v_lifted < v_top - 0.2

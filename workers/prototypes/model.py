@@ -1,0 +1,119 @@
+"""The prototype dictionary as served: each prototype's part, grasp, preshape and finger boxes.
+
+A prototype (seed-002 §III-D) is the centre part of one cluster with the grasp it came from.
+Its *part frame* has the hand frame's axes and its origin at the part's centroid; the grasp is
+the hand pose relative to the part, ``T_part_hand`` (a translation by minus the centroid), so a
+fitted part pose ``T_cloud_part`` gives the grasp ``T_cloud_part · T_part_hand``.
+
+On disk (:meth:`PrototypeDictionary.save`), no pickle: ``dictionary.npz`` (arrays) and
+``dictionary.json`` (ids, preshape names, members, parameters).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from models_store.errors import StoreError
+
+ARRAYS = ("preshape", "roi", "standoff", "points", "normals", "offsets", "T_part_hand", "hand_boxes", "roi_box",
+          "self_overlap", "cluster_size")
+
+
+@dataclass(frozen=True)
+class PrototypeDictionary:
+    """k prototypes.
+
+    Attributes
+    ----------
+    ids : list of str
+        ``"<preshape name>/<cluster>"``.
+    preshape_names : list of str
+    preshape, roi : (k,) int
+        Preshape index, ROI index (:data:`workers.prototypes.parts.ROI_NAMES`).
+    standoff : (k,) float, metres
+        TCP depth behind the surface of the preshape (the pre-grasp backs off by it).
+    points, normals : (N, 3) float, metres, part frames
+        All prototypes' points; prototype i's are ``offsets[i]:offsets[i+1]``.
+    offsets : (k + 1,) int
+    T_part_hand : (k, 4, 4) float
+        The grasp relative to the part.
+    hand_boxes : (k, 3, 2, 3) float, metres, hand frame
+        Fingers and palm of the open hand (B of eq. 6), :meth:`workers.gripper.Gripper.boxes`.
+    roi_box : (k, 2, 3) float, metres, hand frame
+        The ROI that cut the part.
+    self_overlap : (k,) float
+        E_{φ_P}[f_P] of each part (:mod:`workers.prototypes.similarity`), fit normaliser.
+    cluster_size : (k,) int
+    members : list of list of int
+        Grasp-example indices of each cluster's parts.
+    info : dict
+        Examples (store rows, object ids), parameters, criterion curves: the JSON side.
+    """
+
+    ids: list[str]
+    preshape_names: list[str]
+    preshape: np.ndarray
+    roi: np.ndarray
+    standoff: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    T_part_hand: np.ndarray
+    hand_boxes: np.ndarray
+    roi_box: np.ndarray
+    self_overlap: np.ndarray
+    cluster_size: np.ndarray
+    members: list[list[int]]
+    info: dict
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def part(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Points and normals ``(n_i, 3)`` of prototype ``i``, part frame."""
+        a, b = self.offsets[i], self.offsets[i + 1]
+        return self.points[a:b], self.normals[a:b]
+
+    def save(self, directory: Path) -> list[Path]:
+        """Write ``dictionary.npz`` and ``dictionary.json`` into ``directory``; returns both paths."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        npz, doc = directory / "dictionary.npz", directory / "dictionary.json"
+        np.savez(npz, **{k: np.asarray(getattr(self, k)) for k in ARRAYS})
+        doc.write_text(json.dumps({"ids": self.ids, "preshape_names": self.preshape_names,
+                                   "members": self.members, "info": self.info}, indent=1, sort_keys=True))
+        return [npz, doc]
+
+    @classmethod
+    def load(cls, directory: Path) -> "PrototypeDictionary":
+        """The dictionary written by :meth:`save` (StoreError when missing)."""
+        directory = Path(directory)
+        try:
+            with np.load(directory / "dictionary.npz", allow_pickle=False) as data:
+                arrays = {k: data[k] for k in ARRAYS}
+            doc = json.loads((directory / "dictionary.json").read_text())
+        except FileNotFoundError as exc:
+            raise StoreError(f"{exc.filename}: missing (rebuild the store with `graspdb store build`)") from None
+        return cls(ids=doc["ids"], preshape_names=doc["preshape_names"], members=doc["members"], info=doc["info"],
+                   **arrays)
+
+    def describe(self, i: int) -> dict:
+        """The ``GET /v1/prototypes`` entry of prototype ``i`` (grasp as a pose in the part frame)."""
+        from workers.geometry import matrix_to_pose
+
+        position, orientation = matrix_to_pose(self.T_part_hand[i])
+        points, _ = self.part(i)
+        return {
+            "id": self.ids[i],
+            "preshape": self.preshape_names[int(self.preshape[i])],
+            "roi": int(self.roi[i]),
+            "cluster_size": int(self.cluster_size[i]),
+            "members": [int(m) for m in self.members[i]],
+            "member_examples": [self.info["examples"]["row"][m] for m in self.members[i]],
+            "grasp": {"position": position.tolist(), "orientation": orientation.tolist()},
+            "standoff": float(self.standoff[i]),
+            "points": points.tolist(),
+        }

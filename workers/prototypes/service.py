@@ -1,0 +1,130 @@
+"""The prototype fit as the service answers it: every prototype fitted to one snapshot, best first.
+
+:func:`fit_cloud` is the one function behind ``graspdb prototypes fit``, the ``prototypes``
+worker task and ``POST /v1/prototypes/fit``. Each fit's ``grasp`` has the classify answer's
+shape (``pose``, ``pregrasp``, ``width``, ``score``, ``standoff``, ``roll``) so a client executes
+either the same way: ``pose`` is the prototype's hand frame at closing placed by the fitted part
+pose, ``pregrasp`` backs it off along −z (:meth:`workers.gripper.Gripper.pregrasp`), ``width``
+is the full aperture (the learnt grasps close from the open hand), ``standoff`` the preshape
+index and ``roll`` null (the pose carries its own roll).
+
+Simplification, named: ``score`` is the fit score s*·R(·V) in [0, 1] (how much of the observed
+surface the collision-free, reachable prototype explains), not a calibrated success
+probability as classify's is; the evaluation (``graspdb eval prototypes``) measures how often
+the best fit's grasp succeeds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models_store.errors import InputError
+from workers.classify import pose_doc
+from workers.gripper import Gripper
+from workers.prototypes.fit import (FitParams, FitResult, Snapshot, anneal, objective, prepare_snapshot,
+                                    reachability)
+from workers.prototypes.model import PrototypeDictionary
+from workers.prototypes.similarity import SimilarityParams
+
+
+@dataclass(frozen=True)
+class PrototypeModel:
+    """What the fit serves from: the dictionary and the parameters it was built with.
+
+    Attributes
+    ----------
+    dictionary : PrototypeDictionary
+    gripper : Gripper
+    similarity : SimilarityParams
+    min_points : int
+        Fewest observed object points a fit accepts (the parts' ``min_points``).
+    """
+
+    dictionary: PrototypeDictionary
+    gripper: Gripper
+    similarity: SimilarityParams
+    min_points: int
+
+
+def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int) -> list[FitResult]:
+    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``)."""
+    out = []
+    for i in range(len(model.dictionary)):
+        rng = np.random.default_rng([seed, 13, i])
+        obj = objective(model.dictionary, i, snapshot, reach, model.gripper, model.similarity, params, rng)
+        out.append(anneal(obj, params, rng))
+    return out
+
+
+def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
+    """The wire form of prototype ``i``'s fit."""
+    d = model.dictionary
+    hand = fit.T_cloud_part @ d.T_part_hand[i]
+    return {
+        "prototype_id": d.ids[i],
+        "preshape": d.preshape_names[int(d.preshape[i])],
+        "score": min(1.0, fit.score),
+        "fitted_pose": pose_doc(fit.T_cloud_part),
+        "grasp": {
+            "pose": pose_doc(hand),
+            "pregrasp": pose_doc(model.gripper.pregrasp(hand, float(d.standoff[i]))),
+            "width": model.gripper.max_aperture,
+            "score": min(1.0, fit.score),
+            "standoff": int(d.preshape[i]),
+            "roll": None,
+        },
+    }
+
+
+def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = 5,
+              workspace: dict | None = None, approach_cone: dict | None = None, seed: int = 0,
+              visibility: bool = False, frame_id: str = "", params: FitParams | None = None) -> dict:
+    """Fit every prototype to a snapshot; the ``top_k`` best fits with their grasps (seed-002 eq. 7).
+
+    Parameters
+    ----------
+    model : PrototypeModel
+    points : (n, 3) float, metres
+        The observed cloud (objects and table), any frame.
+    viewpoint : (3,) float, metres, same frame
+    top_k : int
+    workspace : {"min": [x, y, z], "max": [x, y, z]}, optional
+        Where the TCP may be (default: anywhere; the table test keeps the hand above the table).
+    approach_cone : {"axis": [x, y, z], "max_angle_deg": a}, optional
+        Allowed approach directions (default: not from below the table, 90° about −normal).
+    seed : int
+    visibility : bool
+        Use the visibility term (:mod:`workers.prototypes.fit`).
+    frame_id : str
+        Echoed.
+
+    Returns
+    -------
+    dict
+        ``{"fits": [{"prototype_id", "preshape", "score", "fitted_pose", "grasp"}, …], "frame_id"}``,
+        best first, fits of score 0 (no collision-free reachable pose) left out; when none is
+        left, ``"reason"`` says why.
+
+    Raises
+    ------
+    InputError
+        ``top_k``, ``cloud``, ``cloud.viewpoint``, ``workspace``, ``approach_cone.*``.
+    """
+    if int(top_k) < 1:
+        raise InputError("top_k", f"must be at least 1, got {top_k}")
+    params = params or FitParams(visibility=bool(visibility))
+    snapshot = prepare_snapshot(points, viewpoint, min_points=model.min_points, params=params,
+                                sim=model.similarity, seed=seed)
+    reach = reachability(snapshot.table, workspace, approach_cone)
+    if workspace is not None and not ((snapshot.object_points >= reach.lo)
+                                      & (snapshot.object_points <= reach.hi)).all(axis=1).any():
+        raise InputError("workspace", f"none of the {len(snapshot.object_points)} object points lies inside "
+                                      "the box: no grasp can be reached")
+    fits = fit_all(model, snapshot, reach, params, seed)
+    order = sorted((i for i in range(len(fits)) if fits[i].score > 0), key=lambda i: (-fits[i].score, i))
+    answer = {"fits": [fit_doc(model, i, fits[i]) for i in order[: int(top_k)]], "frame_id": frame_id}
+    if not answer["fits"]:
+        answer["reason"] = (f"no collision-free pose inside the workspace and approach cone was found for any of the "
+                            f"{len(fits)} prototypes")
+    return answer

@@ -21,7 +21,7 @@ from workers.celery_app import make_celery, redis_client
 from workers.jobstore import JobStore
 
 # One module per algorithm kind; each defines KIND and router (see api.kinds).
-KIND_MODULES = ("api.affordance", "api.classify", "api.retrieve")
+KIND_MODULES = ("api.affordance", "api.classify", "api.prototypes", "api.retrieve")
 
 # Algorithm endpoints block a thread while they wait for their answer (up to wait_max).
 THREAD_TOKENS = 200

@@ -15,7 +15,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from models_store.errors import GraspdbError
 
-COMMAND_MODULES = ("store", "classify", "retrieve", "affordance", "serve", "evaluate")
+COMMAND_MODULES = ("store", "classify", "retrieve", "prototypes", "affordance", "serve", "evaluate")
 
 
 class CLIError(Exception):

@@ -149,6 +149,18 @@ def classify(resources: Resources, request: dict) -> dict:
                           frame_id=request["frame_id"])
 
 
+@kind("prototypes")
+def prototypes(resources: Resources, request: dict) -> dict:
+    """``POST /v1/prototypes/fit``: seed-002 prototype fit to a snapshot."""
+    from workers.prototypes.artifacts import load_prototype_model
+    from workers.prototypes.service import fit_cloud
+
+    model = resources.model("prototypes", load_prototype_model)
+    return fit_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
+                     workspace=request["workspace"], approach_cone=request["approach_cone"], seed=request["seed"],
+                     visibility=request["visibility"], frame_id=request["frame_id"])
+
+
 @kind("retrieve")
 def retrieve(resources: Resources, request: dict) -> dict:
     """``POST /v1/shapes/retrieve``: seed-000 shape retrieval for grasps of a scene."""

@@ -102,9 +102,9 @@ def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, 
     Returns
     -------
     dict
-        ``{"fits": [{"prototype_id", "preshape", "score", "fitted_pose", "grasp"}, …], "frame_id"}``,
-        best first, fits of score 0 (no collision-free reachable pose) left out; when none is
-        left, ``"reason"`` says why.
+        ``{"fits": [{"prototype_id", "preshape", "score", "fitted_pose", "grasp"}, …], "frame_id",
+        "reason"}``, best first, fits of score 0 (no collision-free reachable pose) left out;
+        ``reason`` is null, or says why no fit is left.
 
     Raises
     ------
@@ -123,7 +123,7 @@ def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, 
                                       "the box: no grasp can be reached")
     fits = fit_all(model, snapshot, reach, params, seed)
     order = sorted((i for i in range(len(fits)) if fits[i].score > 0), key=lambda i: (-fits[i].score, i))
-    answer = {"fits": [fit_doc(model, i, fits[i]) for i in order[: int(top_k)]], "frame_id": frame_id}
+    answer = {"fits": [fit_doc(model, i, fits[i]) for i in order[: int(top_k)]], "frame_id": frame_id, "reason": None}
     if not answer["fits"]:
         answer["reason"] = (f"no collision-free pose inside the workspace and approach cone was found for any of the "
                             f"{len(fits)} prototypes")

@@ -47,10 +47,11 @@ class PrototypeModel:
     min_points: int
 
 
-def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int) -> list[FitResult]:
-    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``)."""
+def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int,
+            indices=None) -> list[FitResult]:
+    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``); all, or those of ``indices``."""
     out = []
-    for i in range(len(model.dictionary)):
+    for i in range(len(model.dictionary)) if indices is None else indices:
         rng = np.random.default_rng([seed, 13, i])
         obj = objective(model.dictionary, i, snapshot, reach, model.gripper, model.similarity, params, rng)
         out.append(anneal(obj, params, rng))

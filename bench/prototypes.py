@@ -1,0 +1,182 @@
+"""Prototype dictionary and fit speed (issue 9, "Must show"; seed-002 §IV).
+
+Two measurements, each against a naive Python loop of the same maths in the same run:
+
+- **similarity matrix of 96 part candidates** (seed-002: 96 candidates, 25 min single-threaded
+  C++): 32 grasp examples of the store (16 per preshape, stratified, :mod:`workers.prototypes.examples`)
+  cut into part candidates, D (eq. 4) within each preshape as the store stage computes it
+  (:func:`workers.prototypes.similarity.dissimilarity_matrix`: one k-d-tree query per row, rows
+  on 2 threads). The naive loop computes d(P, Q) per pair, per perturbation, per Monte-Carlo
+  sample: brute-force distances to every point of P, the same k nearest within the cutoff. It
+  runs on ``--naive-pairs`` pairs and is extrapolated to the matrix; its values are checked
+  against the vectorised ones.
+- **fit of 5 prototypes to one snapshot** (seed-002: 90 s): the store's first five prototypes
+  annealed on one rendered mug view (:func:`workers.prototypes.service.fit_all`; the snapshot's
+  segmentation is timed apart). The naive objective evaluates one pose at a time, one sample at
+  a time, by brute force; it runs on ``--naive-poses`` poses and is extrapolated to the
+  evaluations the five fits make.
+
+Usage: ``python bench/prototypes.py [--store DIR] [--naive-pairs N] [--naive-poses N]``
+(default store: ``$GRASPDB_STORE`` or the tiny one). Writes ``docs/results/bench_prototypes.md`` / ``.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+from graspdb.settings import get_settings
+from models_store.store import Store
+from workers.prototypes.artifacts import load_prototype_model, part_candidates
+from workers.prototypes.examples import select_examples
+from workers.prototypes.fit import FitParams, Objective, global_proposals, objective, prepare_snapshot, reachability
+from workers.prototypes.parts import PartParams, default_rois
+from workers.prototypes.service import fit_all
+from workers.prototypes.similarity import Density, SimilarityParams, density, dissimilarity_matrix, perturbations
+from workers.gripper import Gripper
+
+from _report import write_report  # bench/ is on sys.path when a script runs
+from _scene import mug_view
+
+
+def naive_kernel(points: np.ndarray, x: np.ndarray, p: SimilarityParams) -> float:
+    """f_P(x) for one point: distances to every point, the k nearest within the cutoff."""
+    d = np.sort(np.sqrt(((points - x) ** 2).sum(axis=1)))[: p.neighbours]
+    d = d[d <= p.cutoff * p.kernel_sigma]
+    return float(np.exp(-0.5 * (d / p.kernel_sigma) ** 2).sum())
+
+
+def naive_d(P: Density, Q: Density, T: np.ndarray, p: SimilarityParams) -> float:
+    """d(P, Q) (eq. 4) by loops over perturbations and samples."""
+    best = 0.0
+    scale = np.sqrt(len(Q.points) / len(P.points) / (P.self_overlap * Q.self_overlap))
+    for Ti in T:
+        total = 0.0
+        for x in Q.samples:
+            total += naive_kernel(P.points, Ti[:3, :3] @ x + Ti[:3, 3], p)
+        best = max(best, min(1.0, scale * total / len(Q.samples)))
+    return (1.0 - best) ** p.exponent
+
+
+def naive_score(obj: Objective, T: np.ndarray) -> float:
+    """The fit objective of one pose, one sample and one observed point at a time (no reachability shortcut)."""
+    hand = T @ obj.T_part_hand
+    table = obj.snapshot.table
+    for corner in obj.corners_hand:
+        if (hand[:3, :3] @ corner + hand[:3, 3]) @ table.normal + table.offset < 0:
+            return 0.0
+    for q in obj.snapshot.collision_points:
+        local = hand[:3, :3].T @ (q - hand[:3, 3])
+        if any(((local >= box[0]) & (local <= box[1])).all() for box in obj.boxes_hand):
+            return 0.0
+    if not obj.reach.allows(hand[None])[0]:
+        return 0.0
+    total = sum(naive_kernel(obj.points, T[:3, :3].T @ (x - T[:3, 3]), obj.sim) for x in obj.snapshot.samples)
+    return total / len(obj.snapshot.samples) / obj.self_overlap
+
+
+def bench_similarity(store: Store, args) -> dict:
+    sim = SimilarityParams()
+    examples = select_examples(store, 16, seed=0)
+    rng = np.random.default_rng(0)
+    parts = part_candidates(store, examples, default_rois(Gripper.from_dict(store.manifest["gripper"])),
+                            PartParams(), rng)
+    dens = [density(p.points, sim, rng) for p in parts]
+    preshape = np.array([examples.preshape[p.example] for p in parts])
+    blocks = [np.flatnonzero(preshape == s) for s in np.unique(preshape)]
+    t0 = time.perf_counter()
+    D = [dissimilarity_matrix([dens[j] for j in b], sim, seed=int(s), n_jobs=2) for s, b in enumerate(blocks)]
+    t_vec = time.perf_counter() - t0
+    pairs = sum(len(b) * (len(b) - 1) for b in blocks)
+    T0 = perturbations(sim, np.random.default_rng(0))  # block 0's perturbations (seed 0)
+    pick = np.random.default_rng(1).choice(len(blocks[0]), size=(args.naive_pairs, 2))
+    t0 = time.perf_counter()
+    naive = [naive_d(dens[blocks[0][i]], dens[blocks[0][j]], T0, sim) for i, j in pick]
+    t_naive_pair = (time.perf_counter() - t0) / args.naive_pairs
+    vec = [D[0][i, j] if i != j else 0.0 for i, j in pick]
+    return {
+        "candidates": len(parts), "candidates_per_preshape": [len(b) for b in blocks], "ordered_pairs": pairs,
+        "perturbations": sim.n_perturbations, "samples": sim.n_samples, "neighbours": sim.neighbours,
+        "vectorised_s": t_vec, "naive_s_per_pair": t_naive_pair, "naive_s_extrapolated": t_naive_pair * pairs,
+        "speedup": t_naive_pair * pairs / t_vec, "naive_pairs": args.naive_pairs,
+        "max_abs_difference": float(np.max(np.abs(np.array(naive) - np.array(vec)))),
+    }
+
+
+def bench_fit(store: Store, args) -> dict:
+    model = load_prototype_model(store)
+    five = min(5, len(model.dictionary))
+    _, view, _ = mug_view(0)
+    params = FitParams()
+    t0 = time.perf_counter()
+    snap = prepare_snapshot(view.points, view.viewpoint, min_points=model.min_points, params=params,
+                            sim=model.similarity, seed=0)
+    t_prep = time.perf_counter() - t0
+    reach = reachability(snap.table, None, None)
+    t0 = time.perf_counter()
+    fits = fit_all(model, snap, reach, params, seed=0, indices=range(five))
+    t_fit = time.perf_counter() - t0
+    evaluations = sum(f.evaluations for f in fits)
+    obj = objective(model.dictionary, 0, snap, reach, model.gripper, model.similarity, params, np.random.default_rng(0))
+    poses = global_proposals(obj, args.naive_poses, np.random.default_rng(2))
+    t0 = time.perf_counter()
+    naive = np.array([naive_score(obj, T) for T in poses])
+    t_naive_pose = (time.perf_counter() - t0) / args.naive_poses
+    t0 = time.perf_counter()
+    vec = obj(poses)
+    t_vec_pose = (time.perf_counter() - t0) / args.naive_poses
+    return {
+        "prototypes": five, "snapshot_points": int(len(view.points)), "object_points": int(len(snap.object_points)),
+        "snapshot_prep_s": t_prep, "five_fits_s": t_fit, "evaluations": evaluations,
+        "scores": [f.score for f in fits], "naive_s_per_pose": t_naive_pose, "vectorised_s_per_pose_batch": t_vec_pose,
+        "naive_s_extrapolated": t_naive_pose * evaluations, "speedup": t_naive_pose * evaluations / t_fit,
+        "naive_poses": args.naive_poses, "max_abs_difference": float(np.max(np.abs(naive - vec))),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--store", default=None, help="store directory (default: settings, else tiny)")
+    parser.add_argument("--naive-pairs", type=int, default=6)
+    parser.add_argument("--naive-poses", type=int, default=24)
+    args = parser.parse_args()
+    path = args.store or (os.environ.get("GRASPDB_STORE") or get_settings().store_path("tiny"))
+    store = Store.open(path)
+    sim = bench_similarity(store, args)
+    fit = bench_fit(store, args)
+    result = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}",
+              "store": str(path), "profile": store.manifest["profile"], "similarity": sim, "fit": fit}
+    lines = [
+        "# Prototype dictionary and fit speed (seed-002)",
+        "",
+        f"`python bench/prototypes.py` on {result['machine']} (a machine shared with other jobs: the load "
+        f"average is printed because it moves these times), store profile `{result['profile']}`.",
+        "",
+        "| measurement | naive Python loop | vectorised | speed-up | goal | seed-002 |",
+        "|---|---|---|---|---|---|",
+        f"| similarity matrix, {sim['candidates']} candidates ({' + '.join(map(str, sim['candidates_per_preshape']))} "
+        f"per preshape, {sim['ordered_pairs']} ordered pairs) | {sim['naive_s_extrapolated']:.0f} s "
+        f"(extrapolated from {sim['naive_pairs']} pairs) | {sim['vectorised_s']:.2f} s | {sim['speedup']:.0f}× | "
+        f"< 10 s: {'met' if sim['vectorised_s'] < 10 else 'not met'} | 25 min (C++, 1 thread) |",
+        f"| fit of {fit['prototypes']} prototypes to one snapshot ({fit['evaluations']} pose evaluations) | "
+        f"{fit['naive_s_extrapolated']:.0f} s (extrapolated from {fit['naive_poses']} poses) | {fit['five_fits_s']:.2f} s "
+        f"| {fit['speedup']:.0f}× | < 1 s: {'met' if fit['five_fits_s'] < 1 else 'not met'} | 90 s |",
+        "",
+        f"Similarity: ℓ = {sim['perturbations']} perturbations (identity included) × M = {sim['samples']} "
+        f"Monte-Carlo samples per pair, k = {sim['neighbours']} kernel terms; D computed within each preshape, as "
+        "the store stage and the paper do; rows on 2 threads. The naive loop and the vectorised D agree to "
+        f"{sim['max_abs_difference']:.1e} on the pairs both computed.",
+        "",
+        f"Fit: one rendered mug view ({fit['snapshot_points']} points, {fit['object_points']} on the object); "
+        f"segmenting and sampling the snapshot takes {fit['snapshot_prep_s']:.2f} s once per request and is not in "
+        f"the fit time. Best scores: {', '.join(f'{s:.2f}' for s in fit['scores'])}. The naive objective and the "
+        f"vectorised one agree to {fit['max_abs_difference']:.1e} on the poses both evaluated.",
+    ]
+    write_report("prototypes", lines, result)
+
+
+if __name__ == "__main__":
+    main()

@@ -109,6 +109,63 @@ class SceneResult:
         return float(self.label.mean())
 
 
+@dataclass(frozen=True)
+class RenderedScene:
+    """One rendered view of a test object resting on the table.
+
+    Attributes
+    ----------
+    object_id, object_set : str
+    view : models_store.sensor.View
+        The noisy cloud (table frame) and its viewpoint.
+    labeller : GraspLabeller
+        The object's labeller in this resting pose (full mesh, store parameters).
+    """
+
+    object_id: str
+    object_set: str
+    view: object
+    labeller: GraspLabeller
+
+
+def rendered_scenes(store, table, gripper: Gripper, spec: TemplateSpec, object_index: int, rng: np.random.Generator,
+                    *, poses: int, views: int):
+    """Yield every :class:`RenderedScene` of one object: its most probable resting poses × new viewpoints.
+
+    The scenes every evaluation of unseen objects judges on (here and ``graspdb eval
+    prototypes``); ``rng`` (seeded per object by the caller) draws poses, viewpoints and sensor
+    noise, and the caller may draw from it between scenes.
+    """
+    object_id = str(table.object_ids[object_index])
+    mesh = store.load_mesh(object_id)
+    noise = NoiseModel(**store.manifest["sensor"])
+    params = LabelParams(**store.manifest["labeller"])
+    for T_table_object, _ in stable_poses(mesh, poses, rng):
+        placed = mesh.copy()
+        placed.apply_transform(T_table_object)
+        labeller = GraspLabeller(placed, gripper, params, nthreads=1)
+        target = placed.bounds.mean(axis=0)
+        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + spec.diameter / 2 + 0.02))
+        for viewpoint in sample_viewpoints(views, rng, target=target):
+            view = render_view(placed, viewpoint, target, rng, noise=noise, crop_radius=crop)
+            yield RenderedScene(object_id, str(table.object_set[object_index]), view, labeller)
+
+
+def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:
+    """The generator of one test object's scenes (the same views for every method judged on them)."""
+    return np.random.default_rng([seed, 7, object_index])
+
+
+def classify_scene(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator,
+                   candidates: int) -> SceneResult:
+    """Classify one rendered scene and judge every ranked candidate (InputError when nothing segments)."""
+    view = scene.view
+    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=int(rng.integers(2**31)))
+    order = scored.ranked()
+    robust, label, _ = scene.labeller.label(scored.poses[order], rng)
+    return SceneResult(scene.object_id, scene.object_set, scored.probability[order], label, robust)
+
+
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
                   candidates: int) -> tuple[list[SceneResult], int]:
     """Render, classify and judge every scene of one object.
@@ -119,31 +176,14 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     skipped : int
         Scenes the pipeline refused (InputError: e.g. nothing segmented above the table).
     """
-    store, table = model.store, model.exemplars
-    object_id = str(table.object_ids[object_index])
-    mesh = store.load_mesh(object_id)
-    rng = np.random.default_rng([seed, 7, object_index])
-    noise = NoiseModel(**store.manifest["sensor"])
-    params = LabelParams(**store.manifest["labeller"])
+    rng = scene_object_rng(seed, object_index)
     out, skipped = [], 0
-    for T_table_object, _ in stable_poses(mesh, poses, rng):
-        placed = mesh.copy()
-        placed.apply_transform(T_table_object)
-        labeller = GraspLabeller(placed, model.gripper, params, nthreads=1)
-        target = placed.bounds.mean(axis=0)
-        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + model.spec.diameter / 2 + 0.02))
-        for viewpoint in sample_viewpoints(views, rng, target=target):
-            view = render_view(placed, viewpoint, target, rng, noise=noise, crop_radius=crop)
-            try:
-                scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
-                                     seed=int(rng.integers(2**31)))
-            except InputError:
-                skipped += 1
-                continue
-            order = scored.ranked()
-            robust, label, _ = labeller.label(scored.poses[order], rng)
-            out.append(SceneResult(object_id, str(table.object_set[object_index]),
-                                   scored.probability[order], label, robust))
+    for scene in rendered_scenes(model.store, model.exemplars, model.gripper, model.spec, object_index, rng,
+                                 poses=poses, views=views):
+        try:
+            out.append(classify_scene(model, scene, rng, candidates))
+        except InputError:
+            skipped += 1
     return out, skipped
 
 

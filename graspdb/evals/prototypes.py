@@ -1,0 +1,270 @@
+"""``graspdb eval prototypes``: the seed-002 dictionary (Fig. 4) and the success of its grasps (Table I).
+
+The dictionary is the store's (``prototypes`` stage, learnt from train objects only):
+
+* the number of prototypes per preshape and the criterion that chose it — the eigengap of the
+  normalised Laplacian against k (``prototypes_criterion.png``);
+* a 2-D embedding like Fig. 4: every part candidate at its first two coordinates of the PSD
+  approximation (eq. 5), coloured by cluster, the prototypes (cluster centres) in black
+  (``prototypes_embedding.png``);
+* each prototype's part with the open gripper in its grasp pose (``prototypes_gallery.png``).
+
+Grasping novel objects: every *test* object in its most probable resting poses, rendered from new
+viewpoints exactly as ``graspdb eval topgrasp`` renders them (:func:`graspdb.evals.topgrasp.rendered_scenes`,
+same seed → the same views). On each view, judged on the full mesh by the store's labeller
+(robust label, the store's parameters):
+
+* *prototype*: the grasp of the best-fitting prototype (:func:`workers.prototypes.service.fit_cloud`,
+  top 1), without and with the visibility term; a view where no prototype fits counts as a failure;
+* *template*: the template classifier's top grasp (forests trained on the train split, as in
+  ``topgrasp``);
+* *random*: a random surface grasp — a random observed point, roll and stand-off — as the exact
+  expectation over the classifier's candidates (mean label).
+
+The paper's anchor is 84 % (46 of 55 grasps, Table I) on a real robot with a Schunk hand.
+Writes ``docs/results/prototypes.md``, ``prototypes.json`` and the PNGs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from graspdb.evals import _common as common
+from graspdb.evals import topgrasp
+from models_store.catalog import SETS
+from models_store.errors import InputError
+from workers.geometry import pose_to_matrix
+from workers.prototypes.artifacts import load_candidates, load_prototype_model
+from workers.prototypes.parts import ROI_NAMES
+from workers.prototypes.service import PrototypeModel, fit_cloud
+
+ANCHOR = (46, 55)
+METHODS = ("prototype", "prototype + visibility", "template", "random")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("prototypes", help="prototype dictionary (Fig. 4) and its grasps on test objects",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    common.add_arguments(parser)
+    parser.add_argument("--poses", type=int, default=topgrasp.DEFAULT_POSES, help="resting poses per object")
+    parser.add_argument("--views", type=int, default=topgrasp.DEFAULT_VIEWS, help="viewpoints per pose")
+    parser.add_argument("--candidates", type=int, default=topgrasp.MAX_CANDIDATES,
+                        help="template origins of the classifier per scene")
+    parser.set_defaults(func=run)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One rendered view of a test object and each method's top-1 outcome on it (labeller, full mesh)."""
+
+    object_id: str
+    object_set: str
+    outcome: dict[str, float]
+    prototype_ids: dict[str, str | None]
+
+
+def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.random.Generator, *,
+              visibility: bool, seed: int) -> tuple[float, str | None]:
+    """Label of the best-fitting prototype's grasp on one scene (0 when nothing fits), and its id."""
+    answer = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed, visibility=visibility)
+    if not answer["fits"]:
+        return 0.0, None
+    pose = answer["fits"][0]["grasp"]["pose"]
+    _, label, _ = scene.labeller.label(pose_to_matrix(pose["position"], pose["orientation"])[None], rng)
+    return float(label[0]), answer["fits"][0]["prototype_id"]
+
+
+def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int, views: int, candidates: int,
+             progress: bool = True) -> dict:
+    """Every test object's scenes judged for every method: ``{"trials": [Trial], "skipped": int}``."""
+    classifier = topgrasp.train_classifier(data, seed)
+    test = np.flatnonzero(data.table.object_split == "test")
+    trials, skipped = [], 0
+    for i in tqdm(test, desc="eval prototypes: test objects", unit="obj", disable=not progress):
+        rng = topgrasp.scene_object_rng(seed, int(i))
+        for scene in topgrasp.rendered_scenes(data.store, data.table, classifier.gripper, classifier.spec, int(i), rng,
+                                              poses=poses, views=views):
+            try:
+                classified = topgrasp.classify_scene(classifier, scene, rng, candidates)
+            except InputError:
+                skipped += 1
+                continue
+            outcome, ids = {"template": float(classified.label[0]), "random": classified.random}, {}
+            for name, visibility in (("prototype", False), ("prototype + visibility", True)):
+                outcome[name], ids[name] = judge_fit(model, scene, rng, visibility=visibility, seed=seed)
+            trials.append(Trial(scene.object_id, scene.object_set, outcome, ids))
+    return {"trials": trials, "skipped": skipped, "objects": len(test)}
+
+
+def summarise(trials: list[Trial]) -> dict:
+    """Per method: mean top-1 success, its standard error, and the successes count."""
+    out = {"scenes": len(trials), "objects": len({t.object_id for t in trials})}
+    for m in METHODS:
+        values = np.array([t.outcome[m] for t in trials])
+        out[m] = float(values.mean()) if len(values) else float("nan")
+        out[f"{m} se"] = float(values.std() / np.sqrt(len(values))) if len(values) else float("nan")
+        out[f"{m} successes"] = float(values.sum())
+    return out
+
+
+def by_set(trials: list[Trial]) -> dict[str, dict]:
+    out = {name: summarise([t for t in trials if t.object_set == name]) for name in SETS}
+    out = {k: v for k, v in out.items() if v["scenes"]}
+    out["every test object"] = summarise(trials)
+    return out
+
+
+def dictionary_rows(model: PrototypeModel) -> list[list]:
+    d = model.dictionary
+    rows = []
+    for s, name in enumerate(d.preshape_names):
+        mine = np.flatnonzero(d.preshape == s)
+        curve = d.info["curves"].get(name, {})
+        rows.append([name, int(np.sum(np.asarray(d.info["examples"]["preshape"]) == s)),
+                     int(d.cluster_size[mine].sum()), len(mine),
+                     ", ".join(f"{d.ids[i]} ({ROI_NAMES[int(d.roi[i])]}, {int(d.cluster_size[i])} parts)" for i in mine),
+                     ", ".join(f"k={k}: {g:.3f}" for k, g in zip(curve.get("k", []), curve.get("eigengap", [])))])
+    return rows
+
+
+def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, poses: int, views: int) -> str:
+    summary = by_set(result["trials"])
+    rows = [[name, s["objects"], s["scenes"], *[f"{common.fmt(s[m])} ± {common.fmt(s[m + ' se'])}" for m in METHODS]]
+            for name, s in summary.items()]
+    every = summary["every test object"]
+    profile = data.store.manifest["profile"]
+    return "\n".join([
+        "# Prototype dictionary and prototype grasps on unseen objects (seed-002 Fig. 4, Table I)",
+        "",
+        common.store_line(data.store),
+        "",
+        *([f"**This run is on the `{profile}` store profile** — a handful of test objects and a small "
+           "dictionary; its numbers are a smoke test of the pipeline, not a measurement.", ""]
+          if profile == "tiny" else []),
+        "## The dictionary",
+        "",
+        f"Learnt by the store's `prototypes` stage from train objects only; number of clusters per preshape by "
+        f"{model.dictionary.info['criterion']} (argmax over k). Figures: `prototypes_criterion.png`, "
+        "`prototypes_embedding.png` (Fig. 4: first two coordinates of the PSD embedding, cluster colours, "
+        "prototypes black), `prototypes_gallery.png` (each prototype with the open gripper).",
+        "",
+        common.markdown_table(["preshape", "examples", "candidates", "prototypes", "prototypes (ROI, cluster size)",
+                               "eigengap by k"], dictionary_rows(model)),
+        "",
+        "## Top-1 grasp success on rendered views of test objects",
+        "",
+        f"{result['objects']} test objects × {poses} resting poses × {views} new viewpoints (the views of "
+        f"`graspdb eval topgrasp`, seed {seed}); every method's first grasp judged on the full mesh by the store's "
+        f"labeller (robust label). {result['skipped']} scenes skipped (nothing segmented). A scene where no "
+        "prototype fits counts as a failure. Command: `graspdb eval prototypes`.",
+        "",
+        common.markdown_table(["set", "objects", "scenes", *[f"{m} top-1" for m in METHODS]], rows),
+        "",
+        f"Over every test object the best-fitting prototype's grasp succeeds in {common.fmt(every['prototype'])} "
+        f"of the scenes ({every['prototype successes']:.0f}/{every['scenes']}), "
+        f"{common.fmt(every['prototype + visibility'])} with the visibility term, against "
+        f"{common.fmt(every['template'])} for the template classifier's top grasp and {common.fmt(every['random'])} "
+        f"for a random surface grasp. seed-002's anchor: {ANCHOR[0] / ANCHOR[1]:.0%} ({ANCHOR[0]}/{ANCHOR[1]}) on "
+        "a real robot, with a three-finger hand, one novel object class and a looser success criterion (the object "
+        "blocked between the fingers, slips counted as successes); here a parallel-jaw hand, synthetic views with "
+        "sensor noise, and the labeller's robust test (contacts, friction cones, gravity wrench, perturbations).",
+        "",
+    ])
+
+
+def plot_criterion(model: PrototypeModel):
+    plt = common.pyplot()
+    d = model.dictionary
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for s, name in enumerate(d.preshape_names):
+        curve = d.info["curves"].get(name)
+        if not curve or not curve["k"]:
+            continue
+        ax.plot(curve["k"], curve["eigengap"], marker="o", color=f"C{s}", label=f"{name}: chose k={curve['chosen']}")
+        ax.axvline(curve["chosen"], color=f"C{s}", ls=":")
+    ax.set_xlabel("number of clusters k")
+    ax.set_ylabel("eigengap λ_{k+1} − λ_k")
+    ax.set_title("Cluster count criterion (normalised Laplacian)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def plot_embedding(model: PrototypeModel, candidates: dict):
+    plt = common.pyplot()
+    names = model.dictionary.preshape_names
+    fig, axes = plt.subplots(1, len(names), figsize=(5 * len(names), 4), squeeze=False)
+    for s, (ax, name) in enumerate(zip(axes[0], names)):
+        if f"embedding_{s}" not in candidates:
+            continue
+        X, labels, centres = candidates[f"embedding_{s}"], candidates[f"labels_{s}"], candidates[f"centres_{s}"]
+        ax.scatter(X[:, 0], X[:, 1], c=[f"C{int(c) % 10}" for c in labels], s=25)
+        ax.scatter(X[centres, 0], X[centres, 1], c="k", s=60, marker="o", label="prototypes")
+        ax.set_title(f"{name}: {len(X)} candidates, {len(centres)} clusters")
+        ax.set_xlabel("1st coordinate")
+        ax.set_ylabel("2nd coordinate")
+        ax.legend(fontsize=7)
+    fig.suptitle("Part candidates in the dissimilarity embedding (cf. seed-002 Fig. 4)")
+    return fig
+
+
+def box_edges(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """The 12 edges of an axis-aligned box, each ``(2, 3)``."""
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return [corners[[a, b]] for a in range(8) for b in range(a + 1, 8) if np.sum(corners[a] != corners[b]) == 1]
+
+
+def plot_gallery(model: PrototypeModel):
+    plt = common.pyplot()
+    d = model.dictionary
+    n = len(d)
+    cols = min(n, 4)
+    rows = int(np.ceil(n / cols))
+    fig = plt.figure(figsize=(3.6 * cols, 3.4 * rows))
+    for i in range(n):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        points, _ = d.part(i)
+        hand = points @ np.eye(3) - d.T_part_hand[i][:3, 3]  # part frame → hand frame (axes shared)
+        ax.scatter(hand[:, 0], hand[:, 1], hand[:, 2], s=2, c="C0")
+        for lo, hi in d.hand_boxes[i]:
+            for e in box_edges(lo, hi):
+                ax.plot(e[:, 0], e[:, 1], e[:, 2], color="k", lw=0.8)
+        ax.set_title(f"{d.ids[i]}\n{ROI_NAMES[int(d.roi[i])]} ROI, {int(d.cluster_size[i])} parts", fontsize=8)
+        ax.view_init(elev=20, azim=-60)
+        ax.set_box_aspect((1, 1, 1))
+        lim = 0.08
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_zlim(-0.06, 0.1)
+        ax.tick_params(labelsize=5)
+    fig.suptitle("Prototypes (hand frame: +z approach, +x closing) with the open gripper")
+    return fig
+
+
+def run(args: argparse.Namespace) -> int:
+    poses, views = (1, 1) if args.quick else (args.poses, args.views)
+    candidates = min(args.candidates, 30) if args.quick else args.candidates
+    store = common.open_store(args.store)
+    data = common.load_data(store)
+    model = load_prototype_model(store)
+    result = evaluate(data, model, seed=args.seed, poses=poses, views=views, candidates=candidates)
+    figures = {"prototypes_criterion": plot_criterion(model), "prototypes_embedding": plot_embedding(model, load_candidates(store)),
+               "prototypes_gallery": plot_gallery(model)}
+    paths = common.write_outputs(args.out, "prototypes", render(result, data, model, args.seed, poses, views), figures)
+    doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates, "skipped": result["skipped"],
+           "anchor": {"successes": ANCHOR[0], "trials": ANCHOR[1]},
+           "dictionary": {"ids": model.dictionary.ids, "cluster_size": model.dictionary.cluster_size.tolist(),
+                          "curves": model.dictionary.info["curves"]},
+           "summary": by_set(result["trials"]),
+           "trials": [{"object_id": t.object_id, "set": t.object_set, **t.outcome, "prototype_ids": t.prototype_ids}
+                      for t in result["trials"]]}
+    json_path = Path(args.out) / "prototypes.json"
+    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
+    for path in [*paths, json_path]:
+        print(path)
+    return 0

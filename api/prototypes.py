@@ -60,12 +60,22 @@ class PrototypeFitRequest(Schema):
                                                         "have seen to be observed (seed-002 §IV, Fig. 5g)")
 
 
+class PrototypeGraspOut(GraspOut):
+    """The classify answer's grasp, from a prototype: executed the same way (``pose`` where the guarded
+    approach stops, ``pregrasp``, ``width``); ``score`` is the fit score; no forest scored it."""
+
+    score: FiniteFloat = Field(description="the fit score s*·R (eq. 7) in [0, 1] (not calibrated)")
+    forest_probability: FiniteFloat | None = Field(default=None, description="null: no forest scored it")
+    standoff: int = Field(description="index of the store stand-off that is the prototype's preshape")
+    roll: int | None = Field(default=None, description="null: the pose carries its own roll")
+
+
 class PrototypeFit(Schema):
     prototype_id: str
     preshape: str = Field(description="the prototype's preshape (here: a stand-off)")
     score: FiniteFloat = Field(description="fit score s*·R (eq. 7) in [0, 1]")
     fitted_pose: Pose = Field(description="pose of the prototype's part frame in the cloud's frame")
-    grasp: GraspOut
+    grasp: PrototypeGraspOut
 
 
 class PrototypeFitResponse(Schema):

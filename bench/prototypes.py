@@ -63,7 +63,10 @@ def naive_d(P: Density, Q: Density, T: np.ndarray, p: SimilarityParams) -> float
 
 def naive_score(obj: Objective, T: np.ndarray) -> float:
     """The fit objective of one pose, one sample and one observed point at a time (no reachability shortcut)."""
-    hand = T @ obj.T_part_hand
+    stop = obj.stops(T[None])
+    if not stop.reachable[0]:
+        return 0.0
+    hand = stop.poses[0]
     table = obj.snapshot.table
     for corner in obj.corners_hand:
         if (hand[:3, :3] @ corner + hand[:3, 3]) @ table.normal + table.offset < 0:
@@ -120,7 +123,7 @@ def bench_fit(store: Store, args) -> dict:
     fits = fit_all(model, snap, reach, params, seed=0, indices=range(five))
     t_fit = time.perf_counter() - t0
     evaluations = sum(f.evaluations for f in fits)
-    obj = objective(model.dictionary, 0, snap, reach, model.gripper, model.similarity, params, np.random.default_rng(0))
+    obj = objective(model, 0, snap, reach, params, np.random.default_rng(0))
     poses = global_proposals(obj, args.naive_poses, np.random.default_rng(2))
     t0 = time.perf_counter()
     naive = np.array([naive_score(obj, T) for T in poses])

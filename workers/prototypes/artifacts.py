@@ -25,9 +25,8 @@ from models_store.store import Store
 from workers.gripper import Gripper
 from workers.prototypes.dictionary import Clustering, cluster_parts
 from workers.prototypes.examples import GraspExamples, select_examples
-from workers.prototypes.model import PrototypeDictionary
+from workers.prototypes.model import PrototypeDictionary, PrototypeModel
 from workers.prototypes.parts import ROI_NAMES, Part, PartParams, cut_parts, default_rois, sample_surface
-from workers.prototypes.service import PrototypeModel
 from workers.prototypes.similarity import SimilarityParams, density, dissimilarity_matrix
 
 STAGE = "prototypes"
@@ -170,7 +169,8 @@ def load_prototype_model(store: Store) -> PrototypeModel:
     return PrototypeModel(dictionary=PrototypeDictionary.load(store.path / STAGE),
                           gripper=Gripper.from_dict(store.manifest["gripper"]),
                           similarity=SimilarityParams(**entry["similarity"]),
-                          min_points=int(entry["parts"]["min_points"]))
+                          min_points=int(entry["parts"]["min_points"]),
+                          table_clearance=float(store.manifest["labeller"]["table_clearance"]))
 
 
 def load_candidates(store: Store) -> dict[str, np.ndarray]:

@@ -11,9 +11,13 @@ the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)
   lies on the prototype's densest regions, and clipping would flatten the optimum into a
   plateau — and the answer reports ``min(1, ·)``. (Not the dictionary's cosine: a snapshot sees one side of an object, and
   the cosine would charge a prototype for its unseen back.)
-* **R** (eq. 6) is 0 when a box of B — the open hand's fingers and palm, swept back along the
-  approach to the pre-grasp as the labeller checks it — contains an observed object point, or
-  reaches below the table plane, or when the grasp is outside the client's reachability model,
+* **R** (eq. 6) is 0 when the hand cannot be placed: the grasp is executed as a guarded
+  approach that stops where the open hand comes within the store's ``table_clearance`` of the
+  RANSAC table plane (:func:`workers.execution.guarded_stop`, the labeller's and classify's stop),
+  and R = 0 where that stop leaves the aimed-at surface outside the pads; at the stop, when a box
+  of B — the open hand's fingers and palm, swept back along the approach to the pre-grasp as the
+  labeller checks it — contains an observed object point or reaches below the table plane, or
+  when the grasp is outside the client's reachability model,
   which replaces the paper's "∃ IK": the TCP inside the ``workspace`` box and the approach axis
   within ``max_angle`` of the ``approach_cone`` axis. Defaults: everything above the table, and
   an approach that is not from below (cone axis = −table normal, 90°).
@@ -44,8 +48,9 @@ from scipy.spatial.transform import Rotation
 from models_store.errors import InputError
 from workers.cloud import estimate_normals
 from workers.geometry import compose, normalize, random_rotations_small
+from workers.execution import Stop, box_corners, guarded_stop
 from workers.gripper import Gripper
-from workers.prototypes.model import PrototypeDictionary
+from workers.prototypes.model import PrototypeModel
 from workers.prototypes.parts import in_box
 from workers.prototypes.similarity import SimilarityParams, draw_samples, kernel_sum
 from workers.scene import Plane, SceneParams, check_cloud, fit_table_plane, segment_scene
@@ -246,6 +251,9 @@ class Objective:
     tree: cKDTree
     self_overlap: float
     T_part_hand: np.ndarray
+    standoff: float
+    gripper: Gripper
+    clearance: float
     boxes_hand: np.ndarray
     corners_hand: np.ndarray
     snapshot: Snapshot
@@ -255,10 +263,16 @@ class Objective:
     visible_subset: np.ndarray
     reach_box: np.ndarray
 
+    def stops(self, T: np.ndarray) -> Stop:
+        """Where the guarded approach of the grasp of part poses ``T (c, 4, 4)`` stops above the table."""
+        table = self.snapshot.table
+        return guarded_stop(T @ self.T_part_hand, self.standoff, self.gripper, table.normal, table.offset,
+                            self.clearance)
+
     def __call__(self, T: np.ndarray) -> np.ndarray:
         """Scores ``(c,)`` ≥ 0 (unclipped, module docstring) of part poses ``T (c, 4, 4)`` (cloud frame)."""
-        hands = T @ self.T_part_hand
-        ok = self.reach.allows(hands) & ~self.collides(hands)
+        stop = self.stops(T)
+        ok = stop.reachable & self.reach.allows(stop.poses) & ~self.collides(stop.poses)
         score = np.zeros(len(T))
         if ok.any():
             score[ok] = self.similarity(T[ok])
@@ -267,7 +281,7 @@ class Objective:
         return score
 
     def collides(self, hands: np.ndarray) -> np.ndarray:
-        """``(c,)`` bool: a hand box below the table plane or holding an observed object point."""
+        """``(c,)`` bool: a swept hand box reaching below the table plane or holding an observed object point."""
         table = self.snapshot.table
         corners = np.einsum("cij,kj->cki", hands[:, :3, :3], self.corners_hand) + hands[:, None, :3, 3]
         below = (corners @ table.normal + table.offset).min(axis=1) < 0.0
@@ -301,18 +315,18 @@ class Objective:
         return np.where(count > 0, explained.sum(axis=1) / np.maximum(count, 1), 1.0)
 
 
-def objective(model: PrototypeDictionary, i: int, snapshot: Snapshot, reach: Reachability, gripper: Gripper,
-              sim: SimilarityParams, params: FitParams, rng: np.random.Generator) -> Objective:
-    """The eq. 7 objective of prototype ``i``."""
-    points, normals = model.part(i)
-    boxes = swept_boxes(model.hand_boxes[i], float(gripper.approach_distance(model.standoff[i])))
-    pick = np.array(np.meshgrid([0, 1], [0, 1], [0, 1], indexing="ij")).reshape(3, -1).T
-    corners = np.concatenate([box[pick, np.arange(3)] for box in boxes])
+def objective(model: PrototypeModel, i: int, snapshot: Snapshot, reach: Reachability, params: FitParams,
+              rng: np.random.Generator) -> Objective:
+    """The eq. 7 objective of prototype ``i`` of ``model``."""
+    d, sim = model.dictionary, model.similarity
+    points, normals = d.part(i)
+    boxes = swept_boxes(d.hand_boxes[i], float(model.gripper.approach_distance(d.standoff[i])))
     subset = np.sort(rng.choice(len(points), size=min(params.visibility_points, len(points)), replace=False))
     support = sim.cutoff * sim.kernel_sigma
     reach_box = np.stack([points.min(axis=0) - support, points.max(axis=0) + support])
-    return Objective(points, normals, cKDTree(points), float(model.self_overlap[i]), model.T_part_hand[i], boxes,
-                     corners, snapshot, reach, sim, params, subset, reach_box)
+    return Objective(points, normals, cKDTree(points), float(d.self_overlap[i]), d.T_part_hand[i], float(d.standoff[i]),
+                     model.gripper, model.table_clearance, boxes, box_corners(boxes), snapshot, reach, sim, params,
+                     subset, reach_box)
 
 
 def align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -351,12 +365,18 @@ class FitResult:
     Attributes
     ----------
     T_cloud_part : (4, 4) float
+    T_cloud_hand : (4, 4) float
+        Its grasp where the guarded approach stops (:meth:`Objective.stops`).
+    depth : float, metres
+        TCP depth behind the surface at that stop.
     score : float
         s*·R (·V) at that pose, unclipped (≥ 0); 0 when no collision-free reachable pose was found.
     evaluations : int
     """
 
     T_cloud_part: np.ndarray
+    T_cloud_hand: np.ndarray
+    depth: float
     score: float
     evaluations: int
 
@@ -403,4 +423,6 @@ def anneal(obj: Objective, params: FitParams, rng: np.random.Generator) -> FitRe
         j = int(np.argmax(g))
         if g[j] > f_best:
             T_best, f_best = proposal[j], g[j]
-    return FitResult(T_best, float(f_best), C * (params.init_factor + params.n_steps + params.polish_steps))
+    stop = obj.stops(T_best[None])
+    return FitResult(T_best, stop.poses[0], float(stop.depth[0]), float(f_best),
+                     C * (params.init_factor + params.n_steps + params.polish_steps))

@@ -6,7 +6,8 @@ the hand pose relative to the part, ``T_part_hand`` (a translation by minus the 
 fitted part pose ``T_cloud_part`` gives the grasp ``T_cloud_part · T_part_hand``.
 
 On disk (:meth:`PrototypeDictionary.save`), no pickle: ``dictionary.npz`` (arrays) and
-``dictionary.json`` (ids, preshape names, members, parameters).
+``dictionary.json`` (ids, preshape names, members, parameters). :class:`PrototypeModel` is
+what the fit serves from: the dictionary with the store's hand and parameters.
 """
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from models_store.errors import StoreError
+from workers.gripper import Gripper
+from workers.prototypes.similarity import SimilarityParams
 
 ARRAYS = ("preshape", "roi", "standoff", "points", "normals", "offsets", "T_part_hand", "hand_boxes", "roi_box",
           "self_overlap", "cluster_size")
@@ -117,3 +120,25 @@ class PrototypeDictionary:
             "standoff": float(self.standoff[i]),
             "points": points.tolist(),
         }
+
+
+@dataclass(frozen=True)
+class PrototypeModel:
+    """What the fit serves from: the dictionary and the parameters it was built with.
+
+    Attributes
+    ----------
+    dictionary : PrototypeDictionary
+    gripper : Gripper
+    similarity : SimilarityParams
+    min_points : int
+        Fewest observed object points a fit accepts (the parts' ``min_points``).
+    table_clearance : float, metres
+        Where the guarded approach stops above the table (the store's labeller parameter).
+    """
+
+    dictionary: PrototypeDictionary
+    gripper: Gripper
+    similarity: SimilarityParams
+    min_points: int
+    table_clearance: float

@@ -2,11 +2,15 @@
 
 :func:`fit_cloud` is the one function behind ``graspdb prototypes fit``, the ``prototypes``
 worker task and ``POST /v1/prototypes/fit``. Each fit's ``grasp`` has the classify answer's
-shape (``pose``, ``pregrasp``, ``width``, ``score``, ``standoff``, ``roll``) so a client executes
-either the same way: ``pose`` is the prototype's hand frame at closing placed by the fitted part
-pose, ``pregrasp`` backs it off along −z (:meth:`workers.gripper.Gripper.pregrasp`), ``width``
-is the full aperture (the learnt grasps close from the open hand), ``standoff`` the preshape
-index and ``roll`` null (the pose carries its own roll).
+shape (``pose``, ``pregrasp``, ``width``, ``score``, ``forest_probability``, ``depth``,
+``standoff``, ``roll``) so a client executes either the same way: ``pose`` is the prototype's
+hand frame at closing placed by the fitted part pose, where the guarded approach stops above the
+RANSAC table plane (:func:`workers.execution.guarded_stop`, as classify and the labeller stop it),
+``depth`` the TCP depth behind the surface there (the learnt stand-off, less where the table
+stopped the hand), ``pregrasp`` backs the pose off along −z (:meth:`workers.gripper.Gripper.pregrasp`),
+``width`` is the full aperture (the learnt grasps close from the open hand), ``forest_probability``
+null (no forest scored it), ``standoff`` the preshape index and ``roll`` null (the pose carries
+its own roll).
 
 Simplification, named: ``score`` is the fit score s*·R(·V) in [0, 1] (how much of the observed
 surface the collision-free, reachable prototype explains), not a calibrated success
@@ -15,36 +19,13 @@ the best fit's grasp succeeds.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from models_store.errors import InputError
 from workers.classify import pose_doc
-from workers.gripper import Gripper
 from workers.prototypes.fit import (FitParams, FitResult, Snapshot, anneal, objective, prepare_snapshot,
                                     reachability)
-from workers.prototypes.model import PrototypeDictionary
-from workers.prototypes.similarity import SimilarityParams
-
-
-@dataclass(frozen=True)
-class PrototypeModel:
-    """What the fit serves from: the dictionary and the parameters it was built with.
-
-    Attributes
-    ----------
-    dictionary : PrototypeDictionary
-    gripper : Gripper
-    similarity : SimilarityParams
-    min_points : int
-        Fewest observed object points a fit accepts (the parts' ``min_points``).
-    """
-
-    dictionary: PrototypeDictionary
-    gripper: Gripper
-    similarity: SimilarityParams
-    min_points: int
+from workers.prototypes.model import PrototypeModel
 
 
 def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int,
@@ -53,25 +34,26 @@ def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams,
     out = []
     for i in range(len(model.dictionary)) if indices is None else indices:
         rng = np.random.default_rng([seed, 13, i])
-        obj = objective(model.dictionary, i, snapshot, reach, model.gripper, model.similarity, params, rng)
+        obj = objective(model, i, snapshot, reach, params, rng)
         out.append(anneal(obj, params, rng))
     return out
 
 
 def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
-    """The wire form of prototype ``i``'s fit."""
+    """The wire form of prototype ``i``'s fit (its grasp where the guarded approach stops)."""
     d = model.dictionary
-    hand = fit.T_cloud_part @ d.T_part_hand[i]
     return {
         "prototype_id": d.ids[i],
         "preshape": d.preshape_names[int(d.preshape[i])],
         "score": min(1.0, fit.score),
         "fitted_pose": pose_doc(fit.T_cloud_part),
         "grasp": {
-            "pose": pose_doc(hand),
-            "pregrasp": pose_doc(model.gripper.pregrasp(hand, float(d.standoff[i]))),
+            "pose": pose_doc(fit.T_cloud_hand),
+            "pregrasp": pose_doc(model.gripper.pregrasp(fit.T_cloud_hand, fit.depth)),
             "width": model.gripper.max_aperture,
             "score": min(1.0, fit.score),
+            "forest_probability": None,
+            "depth": fit.depth,
             "standoff": int(d.preshape[i]),
             "roll": None,
         },

@@ -11,9 +11,9 @@ from tests.scenes import observe
 from workers.geometry import compose, invert, pose_to_matrix, transform_points
 from workers.gripper import Gripper
 from workers.prototypes.fit import FitParams, Objective, objective, prepare_snapshot, reachability
-from workers.prototypes.model import PrototypeDictionary
+from workers.prototypes.model import PrototypeDictionary, PrototypeModel
 from workers.prototypes.parts import PartParams, cut_parts, default_rois, in_box, sample_surface
-from workers.prototypes.service import PrototypeModel, fit_cloud
+from workers.prototypes.service import fit_cloud
 from workers.prototypes.similarity import SimilarityParams, density
 
 EXTENTS = (0.04, 0.06, 0.08)
@@ -39,7 +39,7 @@ def box_prototype(extents=EXTENTS, seed: int = 0) -> tuple[PrototypeModel, np.nd
         offsets=np.array([0, len(part.points)]), T_part_hand=T_part_hand[None], hand_boxes=gripper.boxes()[None],
         roi_box=default_rois(gripper)[2:], self_overlap=np.array([density(part.points, sim, rng).self_overlap]),
         cluster_size=np.array([1]), members=[[0]], info={"examples": {"row": [0]}})
-    return PrototypeModel(d, gripper, sim, PartParams().min_points), T_BOX_HAND @ invert(T_part_hand)
+    return PrototypeModel(d, gripper, sim, PartParams().min_points, 0.003), T_BOX_HAND @ invert(T_part_hand)
 
 
 def box_scene(extents=EXTENTS, T_table_box=T_TABLE_BOX) -> np.ndarray:
@@ -79,6 +79,8 @@ def test_the_fit_recovers_the_known_pose_of_the_box_and_its_grasp(model_and_trut
     assert np.degrees(np.arccos(np.clip(hand[:3, 2] @ true_hand[:3, 2], -1, 1))) < 12.0
     assert fit["grasp"]["width"] == model.gripper.max_aperture and fit["grasp"]["standoff"] == 0
     pre = np.array(fit["grasp"]["pregrasp"]["position"])
+    assert fit["grasp"]["depth"] == pytest.approx(0.008)  # a top grasp: the table never stops it
+    assert fit["grasp"]["forest_probability"] is None and fit["grasp"]["roll"] is None
     assert np.allclose(pre, hand[:3, 3] - model.gripper.approach_distance(0.008) * hand[:3, 2])
 
 
@@ -137,7 +139,7 @@ def test_a_cloud_below_its_table_plane_is_refused(model_and_truth, scene):
 
 def test_an_object_with_fewer_points_than_a_part_needs_is_refused(model_and_truth, scene):
     model, _ = model_and_truth
-    greedy = PrototypeModel(model.dictionary, model.gripper, model.similarity, min_points=10**6)
+    greedy = PrototypeModel(model.dictionary, model.gripper, model.similarity, 10**6, model.table_clearance)
     with pytest.raises(InputError) as info:
         fit_cloud(greedy, scene, EYE)
     assert info.value.field == "cloud" and "object points" in info.value.message
@@ -151,11 +153,24 @@ def test_visibility_term_penalises_prototype_surface_the_sensor_should_have_seen
     points = box_scene(short, T_short)
     params = FitParams(visibility=True)
     snap = prepare_snapshot(points, EYE, min_points=30, params=params, sim=model.similarity, seed=0)
-    obj: Objective = objective(model.dictionary, 0, snap, reachability(snap.table, None, None), model.gripper,
-                               model.similarity, params, np.random.default_rng(0))
+    obj: Objective = objective(model, 0, snap, reachability(snap.table, None, None), params,
+                               np.random.default_rng(0))
     # the tall prototype's top on the short box's top, and lifted 3 cm into the free space above it
     T_top = T_short @ compose(np.eye(3), [0, 0, short[2] / 2 - EXTENTS[2] / 2]) @ T_box_part
     lifted = T_top.copy()
     lifted[:3, 3] += [0.0, 0.0, 0.03]
     v_top, v_lifted = obj.visible_explained(np.stack([T_top, lifted]))
     assert v_top > 0.8 and v_lifted < v_top - 0.2
+
+
+def test_the_returned_grasp_is_where_the_guarded_approach_stops_above_the_table(model_and_truth, scene):
+    model, T_box_part = model_and_truth
+    snap = prepare_snapshot(scene, EYE, min_points=30, params=FitParams(), sim=model.similarity, seed=0)
+    obj = objective(model, 0, snap, reachability(snap.table, None, None), FitParams(), np.random.default_rng(0))
+    sunk = T_TABLE_BOX @ T_box_part
+    sunk[:3, 3] += [0.0, 0.0, -0.06]  # the taught top grasp 6 cm lower: the fingers would reach into the table
+    stop = obj.stops(sunk[None])
+    corners = transform_points(stop.poses[0], model.gripper.boxes().reshape(-1, 3))
+    height = corners @ snap.table.normal + snap.table.offset
+    assert height.min() == pytest.approx(model.table_clearance, abs=1e-6)
+    assert stop.depth[0] < 0.008 and np.allclose(stop.poses[0][:3, :3], (sunk @ obj.T_part_hand)[:3, :3])

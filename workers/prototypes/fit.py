@@ -272,7 +272,8 @@ class Objective:
     def __call__(self, T: np.ndarray) -> np.ndarray:
         """Scores ``(c,)`` ≥ 0 (unclipped, module docstring) of part poses ``T (c, 4, 4)`` (cloud frame)."""
         stop = self.stops(T)
-        ok = stop.reachable & self.reach.allows(stop.poses) & ~self.collides(stop.poses)
+        ok = stop.reachable & self.reach.allows(stop.poses)
+        ok[ok] = ~self.collides(stop.poses[ok])
         score = np.zeros(len(T))
         if ok.any():
             score[ok] = self.similarity(T[ok])
@@ -281,14 +282,24 @@ class Objective:
         return score
 
     def collides(self, hands: np.ndarray) -> np.ndarray:
-        """``(c,)`` bool: a swept hand box reaching below the table plane or holding an observed object point."""
+        """``(c,)`` bool: a swept hand box reaching below the table plane or holding an observed object point.
+
+        The boxes are thin across the hand's y axis, so the points' y in each hand frame (one
+        matrix product) rules most of them out before the full box test.
+        """
         table = self.snapshot.table
         corners = np.einsum("cij,kj->cki", hands[:, :3, :3], self.corners_hand) + hands[:, None, :3, 3]
         below = (corners @ table.normal + table.offset).min(axis=1) < 0.0
-        local = np.matmul(self.snapshot.collision_points[None] - hands[:, None, :3, 3], hands[:, :3, :3])
-        hit = np.zeros(len(hands), dtype=bool)
+        points = self.snapshot.collision_points
+        y = points @ hands[:, :3, 1].T - np.einsum("ci,ci->c", hands[:, :3, 3], hands[:, :3, 1])  # (q, c)
+        near = (y >= self.boxes_hand[:, 0, 1].min()) & (y <= self.boxes_hand[:, 1, 1].max())
+        q, c = np.nonzero(near)
+        local = np.einsum("kj,kji->ki", points[q] - hands[c, :3, 3], hands[c, :3, :3])
+        inside = np.zeros(len(q), dtype=bool)
         for box in self.boxes_hand:
-            hit |= in_box(local, box).any(axis=1)
+            inside |= in_box(local, box)
+        hit = np.zeros(len(hands), dtype=bool)
+        hit[c[inside]] = True
         return below | hit
 
     def similarity(self, T: np.ndarray) -> np.ndarray:

@@ -90,21 +90,21 @@ def bench_similarity(store: Store, args) -> dict:
     dens = [density(p.points, sim, rng) for p in parts]
     preshape = np.array([examples.preshape[p.example] for p in parts])
     blocks = [np.flatnonzero(preshape == s) for s in np.unique(preshape)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     D = [dissimilarity_matrix([dens[j] for j in b], sim, seed=int(s), n_jobs=2) for s, b in enumerate(blocks)]
-    t_vec = time.perf_counter() - t0
+    t_vec, c_vec = time.perf_counter() - t0, time.process_time() - c0
     pairs = sum(len(b) * (len(b) - 1) for b in blocks)
     T0 = perturbations(sim, np.random.default_rng(0))  # block 0's perturbations (seed 0)
     pick = np.random.default_rng(1).choice(len(blocks[0]), size=(args.naive_pairs, 2))
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     naive = [naive_d(dens[blocks[0][i]], dens[blocks[0][j]], T0, sim) for i, j in pick]
-    t_naive_pair = (time.perf_counter() - t0) / args.naive_pairs
+    t_naive_pair = (time.process_time() - c0) / args.naive_pairs
     vec = [D[0][i, j] if i != j else 0.0 for i, j in pick]
     return {
         "candidates": len(parts), "candidates_per_preshape": [len(b) for b in blocks], "ordered_pairs": pairs,
         "perturbations": sim.n_perturbations, "samples": sim.n_samples, "neighbours": sim.neighbours,
-        "vectorised_s": t_vec, "naive_s_per_pair": t_naive_pair, "naive_s_extrapolated": t_naive_pair * pairs,
-        "speedup": t_naive_pair * pairs / t_vec, "naive_pairs": args.naive_pairs,
+        "vectorised_s": t_vec, "vectorised_cpu_s": c_vec, "naive_cpu_s_per_pair": t_naive_pair,
+        "naive_cpu_s_extrapolated": t_naive_pair * pairs, "speedup_cpu": t_naive_pair * pairs / c_vec, "naive_pairs": args.naive_pairs,
         "max_abs_difference": float(np.max(np.abs(np.array(naive) - np.array(vec)))),
     }
 
@@ -119,23 +119,21 @@ def bench_fit(store: Store, args) -> dict:
                             sim=model.similarity, seed=0)
     t_prep = time.perf_counter() - t0
     reach = reachability(snap.table, None, None)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     fits = fit_all(model, snap, reach, params, seed=0, indices=range(five))
-    t_fit = time.perf_counter() - t0
+    t_fit, c_fit = time.perf_counter() - t0, time.process_time() - c0
     evaluations = sum(f.evaluations for f in fits)
     obj = objective(model, 0, snap, reach, params, np.random.default_rng(0))
     poses = global_proposals(obj, args.naive_poses, np.random.default_rng(2))
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     naive = np.array([naive_score(obj, T) for T in poses])
-    t_naive_pose = (time.perf_counter() - t0) / args.naive_poses
-    t0 = time.perf_counter()
+    t_naive_pose = (time.process_time() - c0) / args.naive_poses
     vec = obj(poses)
-    t_vec_pose = (time.perf_counter() - t0) / args.naive_poses
     return {
         "prototypes": five, "snapshot_points": int(len(view.points)), "object_points": int(len(snap.object_points)),
-        "snapshot_prep_s": t_prep, "five_fits_s": t_fit, "evaluations": evaluations,
-        "scores": [f.score for f in fits], "naive_s_per_pose": t_naive_pose, "vectorised_s_per_pose_batch": t_vec_pose,
-        "naive_s_extrapolated": t_naive_pose * evaluations, "speedup": t_naive_pose * evaluations / t_fit,
+        "snapshot_prep_s": t_prep, "five_fits_s": t_fit, "five_fits_cpu_s": c_fit, "evaluations": evaluations,
+        "scores": [f.score for f in fits], "naive_cpu_s_per_pose": t_naive_pose,
+        "naive_cpu_s_extrapolated": t_naive_pose * evaluations, "speedup_cpu": t_naive_pose * evaluations / c_fit,
         "naive_poses": args.naive_poses, "max_abs_difference": float(np.max(np.abs(naive - vec))),
     }
 
@@ -158,15 +156,19 @@ def main() -> None:
         f"`python bench/prototypes.py` on {result['machine']} (a machine shared with other jobs: the load "
         f"average is printed because it moves these times), store profile `{result['profile']}`.",
         "",
-        "| measurement | naive Python loop | vectorised | speed-up | goal | seed-002 |",
-        "|---|---|---|---|---|---|",
+        "Times: *wall* is what a caller waits; *CPU* is the process's CPU seconds (all threads), the fair "
+        "measure on a shared machine; naive loops are timed in CPU seconds. Speed-ups are CPU against CPU.",
+        "",
+        "| measurement | naive Python loop (CPU) | vectorised wall | vectorised CPU | speed-up | goal (wall, 2 free cores) | seed-002 |",
+        "|---|---|---|---|---|---|---|",
         f"| similarity matrix, {sim['candidates']} candidates ({' + '.join(map(str, sim['candidates_per_preshape']))} "
-        f"per preshape, {sim['ordered_pairs']} ordered pairs) | {sim['naive_s_extrapolated']:.0f} s "
-        f"(extrapolated from {sim['naive_pairs']} pairs) | {sim['vectorised_s']:.2f} s | {sim['speedup']:.0f}× | "
-        f"< 10 s: {'met' if sim['vectorised_s'] < 10 else 'not met'} | 25 min (C++, 1 thread) |",
+        f"per preshape, {sim['ordered_pairs']} ordered pairs) | {sim['naive_cpu_s_extrapolated']:.0f} s "
+        f"(extrapolated from {sim['naive_pairs']} pairs) | {sim['vectorised_s']:.2f} s | {sim['vectorised_cpu_s']:.2f} s | "
+        f"{sim['speedup_cpu']:.0f}× | < 10 s: {'met' if sim['vectorised_s'] < 10 else 'not met'} on this run | 25 min (C++, 1 thread) |",
         f"| fit of {fit['prototypes']} prototypes to one snapshot ({fit['evaluations']} pose evaluations) | "
-        f"{fit['naive_s_extrapolated']:.0f} s (extrapolated from {fit['naive_poses']} poses) | {fit['five_fits_s']:.2f} s "
-        f"| {fit['speedup']:.0f}× | < 1 s: {'met' if fit['five_fits_s'] < 1 else 'not met'} | 90 s |",
+        f"{fit['naive_cpu_s_extrapolated']:.0f} s (extrapolated from {fit['naive_poses']} poses) | {fit['five_fits_s']:.2f} s "
+        f"| {fit['five_fits_cpu_s']:.2f} s | {fit['speedup_cpu']:.0f}× | < 1 s: {'met' if fit['five_fits_s'] < 1 else 'not met'} "
+        "on this run | 90 s |",
         "",
         f"Similarity: ℓ = {sim['perturbations']} perturbations (identity included) × M = {sim['samples']} "
         f"Monte-Carlo samples per pair, k = {sim['neighbours']} kernel terms; D computed within each preshape, as "

@@ -16,7 +16,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from models_store.errors import GraspdbError
 
-COMMAND_MODULES = ("store", "classify", "retrieve", "affordance", "plan", "serve", "evaluate")
+COMMAND_MODULES = ("store", "classify", "retrieve", "prototypes", "affordance", "plan", "serve", "evaluate")
 
 
 #: A value that starts with a minus but is a number or a comma-separated vector, e.g. ``-0.6,0.2,0.5``.

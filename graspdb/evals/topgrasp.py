@@ -36,14 +36,16 @@ import numpy as np
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
+from graspdb.evals.calibration import reliability_plot
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from graspdb.evals.calibration import reliability_plot
+from models_store.labeller import GraspLabeller
 from workers.calibration import expected_calibration_error
 from workers.classify import TemplateClassifier, assemble_classifier, score_scene
 from workers.forest import fit_forest
 from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 from workers.leaf_index import build_leaf_index
+from workers.templates import TemplateSpec
 
 TOP_K = (1, 5, 10)
 MAX_CANDIDATES = 100
@@ -115,6 +117,55 @@ class SceneResult:
         return float(self.label.mean())
 
 
+@dataclass(frozen=True)
+class RenderedScene:
+    """One rendered view of a test object resting on the table.
+
+    Attributes
+    ----------
+    object_id, object_set : str
+    view : models_store.sensor.View
+        The noisy cloud (table frame) and its viewpoint.
+    labeller : GraspLabeller
+        The object's labeller in this resting pose (full mesh, store parameters).
+    """
+
+    object_id: str
+    object_set: str
+    view: object
+    labeller: GraspLabeller
+
+
+def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np.random.Generator,
+                    *, poses: int, views: int):
+    """Yield every :class:`RenderedScene` of one object: its most probable resting poses × new viewpoints.
+
+    The scenes every evaluation of unseen objects judges on (here, ``graspdb eval prototypes``
+    and, through :func:`graspdb.evals._common.rendered_scenes`, ``graspdb eval fusion``); ``rng``
+    (seeded per object by the caller) draws poses, viewpoints and sensor noise, and the caller
+    may draw from it between scenes.
+    """
+    object_id = str(table.object_ids[object_index])
+    for scene in common.rendered_scenes(store, object_id, rng, poses, views, spec.diameter / 2 + 0.02):
+        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller)
+
+
+def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:
+    """The generator of one test object's scenes (the same views for every method judged on them)."""
+    return np.random.default_rng([seed, 7, object_index])
+
+
+def classify_scene(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator,
+                   candidates: int) -> SceneResult:
+    """Classify one rendered scene and judge every ranked candidate (InputError when nothing segments)."""
+    view = scene.view
+    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=int(rng.integers(2**31)))
+    order = scored.ranked()
+    robust, label, _ = scene.labeller.label(scored.poses[order], rng)
+    return SceneResult(scene.object_id, scene.object_set, scored.probability[order], scored.forest_probability[order],
+                       label, robust)
+
+
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
                   candidates: int) -> tuple[list[SceneResult], int]:
     """Render, classify and judge every scene of one object.
@@ -125,22 +176,13 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     skipped : int
         Scenes the pipeline refused (InputError: e.g. nothing segmented above the table).
     """
-    store, table = model.store, model.exemplars
-    object_id = str(table.object_ids[object_index])
-    rng = np.random.default_rng([seed, 7, object_index])
+    rng = scene_object_rng(seed, object_index)
     out, skipped = [], 0
-    for scene in common.rendered_scenes(store, object_id, rng, poses, views, model.spec.diameter / 2 + 0.02):
-        view = scene.view
+    for scene in rendered_scenes(model.store, model.exemplars, model.spec, object_index, rng, poses=poses, views=views):
         try:
-            scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
-                                 seed=int(rng.integers(2**31)))
+            out.append(classify_scene(model, scene, rng, candidates))
         except InputError:
             skipped += 1
-            continue
-        order = scored.ranked()
-        robust, label, _ = scene.labeller.label(scored.poses[order], rng)
-        out.append(SceneResult(object_id, str(table.object_set[object_index]),
-                               scored.probability[order], scored.forest_probability[order], label, robust))
     return out, skipped
 
 

@@ -6,7 +6,11 @@ the store build), against the store's served forests:
 - ``served``: :func:`workers.classify.classify_cloud` with ``--candidates`` template origins ×
   8 rolls × 2 stand-offs — segmentation, normals at the origins, one batched extraction of
   the base templates, rolls by rotated probes, one batched forest call per stand-off; its
-  stages are timed separately with the same functions;
+  stages are timed separately with the same functions. Timed with the occlusion channel by
+  exact ray casts (the previous default, the reference) and by the z-buffer march (the
+  default), at ``--candidates`` and at the default request's 200; the two extractors'
+  agreement on the scene is reported per channel (cells within half a cell) and for the
+  final probabilities;
 - ``naive``: the per-template path — for every candidate and roll, extract the rolled
   template on its own (:func:`workers.templates.extract_templates` with one frame), compute
   its features, and call each stand-off's forest on that one row. It is measured on
@@ -22,6 +26,7 @@ Usage: ``python bench/classify.py [--store DIR] [--candidates 1000] [--naive 25]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 from pathlib import Path
@@ -39,7 +44,7 @@ from workers.geometry import roll_matrices
 from workers.probes import probe_features
 from workers.retrieval import retrieve_grasp
 from workers.scene import check_cloud, segment_scene
-from workers.templates import extract_templates
+from workers.templates import CHANNELS, extract_templates
 from workers.visibility import Visibility
 
 from _report import write_report  # bench/ is on sys.path when a script runs
@@ -71,9 +76,9 @@ def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: 
     index = sample_origins(seg, n, np.random.default_rng([seed, 1]))
     t["normals at the origins"], normals = timed(lambda: normals_at(points, index, viewpoint, tree))
     cand = sampled_candidates(index, points[index], normals, seg.table.normal, model.standoffs, model.n_rolls)
-    t["visibility (range surface)"], vis = timed(lambda: Visibility(points, viewpoint))
+    t["visibility (z-buffer)"], vis = timed(lambda: Visibility(points, viewpoint))
     t["base templates (batched)"], templates = timed(lambda: scene_templates(points, cand.origins, cand.frames, vis,
-                                                                             model.spec, tree))
+                                                                             model.spec))
     t["features, 8 rolls by rotated probes"], X = timed(
         lambda: probe_features(templates, model.pairs, model.n_rolls).reshape(-1, len(model.pairs) * 3))
     t["forests, 2 batched calls"], _ = timed(lambda: [positive_probability(f, X) for f in model.forests])
@@ -82,12 +87,12 @@ def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: 
 
 def naive_scores(model, points: np.ndarray, viewpoint: np.ndarray, origins: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """Per-template path: every roll re-extracted alone and every grasp scored alone, ``(g, r, s)``."""
-    vis, tree = Visibility(points, viewpoint), cKDTree(points)
+    vis = Visibility(points, viewpoint)
     rolled = np.einsum("gij,rjk->grik", frames, roll_matrices(model.n_rolls))
     out = np.empty((len(origins), model.n_rolls, len(model.forests)))
     for g in tqdm(range(len(origins)), desc="naive", unit="candidate", leave=False):
         for r in range(model.n_rolls):
-            template = extract_templates(points, origins[g:g + 1], rolled[g, r][None], vis, model.spec, tree)
+            template = extract_templates(points, origins[g:g + 1], rolled[g, r][None], vis, model.spec)
             phi = probe_features(template, model.pairs, 1)[:, 0]
             for s, forest in enumerate(model.forests):
                 out[g, r, s] = positive_probability(forest, phi)[0]
@@ -100,18 +105,36 @@ def main() -> None:
     ap.add_argument("--candidates", type=int, default=1000, help="template origins of the served path")
     ap.add_argument("--naive", type=int, default=25, help="candidates run through the naive path")
     ap.add_argument("--retrievals", type=int, default=20, help="top grasps whose retrieval is timed")
+    ap.add_argument("--request", type=int, default=200, help="candidates of the default request, also timed")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    model = load_classifier(Store.open(args.store))
+    store_model = load_classifier(Store.open(args.store))
+    models = {m: dataclasses.replace(store_model, spec=dataclasses.replace(store_model.spec, occlusion=m))
+              for m in ("exact", "march")}
+    model = models["march"]
     points, viewpoint = check_cloud(*scene(args.seed))
     n_objects = len(segment_scene(points, viewpoint, args.seed).object_points)
     n = min(args.candidates, n_objects)
-    t_served, answer = timed(lambda: classify_cloud(model, points, viewpoint, top_k=10, max_candidates=n,
-                                                    seed=args.seed), repeat=2)
+    sizes_timed = sorted({n, min(args.request, n)}, reverse=True)
+    classify_cloud(model, points, viewpoint, max_candidates=2, seed=args.seed)  # compile (numba caches on disk)
+    served_times, answers = {}, {}
+    for m, mod in models.items():
+        for size in sizes_timed:
+            served_times[m, size], answers[m, size] = timed(
+                lambda: classify_cloud(mod, points, viewpoint, top_k=10, max_candidates=size, seed=args.seed), repeat=3)
+    t_served, answer = served_times["march", n], answers["march", n]
     stages, cand = stage_times(model, points, viewpoint, n, args.seed)
 
-    scored = score_scene(model, points, viewpoint, max_candidates=n, seed=args.seed)
+    vis = Visibility(points, viewpoint)
+    templates = {m: scene_templates(points, cand.origins, cand.frames, vis, mod.spec) for m, mod in models.items()}
+    channel_agreement = {name: float(np.mean(np.abs(templates["march"][:, k] - templates["exact"][:, k])
+                                             <= model.spec.cell_size / 2 + 1e-6)) for k, name in enumerate(CHANNELS)}
+    scores = {m: score_scene(mod, points, viewpoint, max_candidates=n, seed=args.seed) for m, mod in models.items()}
+    p_gap = np.abs(scores["march"].probability - scores["exact"].probability)
+    top_overlap = len(set(scores["march"].ranked()[:10]) & set(scores["exact"].ranked()[:10]))
+
+    scored = scores["march"]
     g, r, s = n, model.n_rolls, len(model.standoffs)
     served = scored.probability.reshape(g, r, s)
     k = min(args.naive, n)
@@ -133,6 +156,10 @@ def main() -> None:
         "points": int(len(points)), "object_points": int(n_objects),
         "candidates": n, "grasps": n * r * s,
         "served_s": t_served, "served_ms_per_grasp": 1e3 * t_served / (n * r * s),
+        "served_s_by_method_and_candidates": {f"{m}/{size}": v for (m, size), v in served_times.items()},
+        "march_vs_exact_cells_within_half_cell": channel_agreement,
+        "march_vs_exact_probability_gap": {"mean": float(p_gap.mean()), "max": float(p_gap.max())},
+        "march_vs_exact_top10_overlap": top_overlap,
         "stages_s": stages,
         "naive_candidates_measured": k, "naive_measured_s": t_naive_k, "naive_scaled_s": t_naive,
         "speedup": t_naive / t_served,
@@ -144,19 +171,32 @@ def main() -> None:
     lines = [
         "# Scene classification and retrieval speed",
         "",
-        f"`python bench/classify.py` on {result['machine']}, a `{result['store_profile']}` store "
+        f"`python bench/classify.py` on {result['machine']} (2 cores shared with other engineers: loaded; ratios measured in one run), a `{result['store_profile']}` store "
         f"({result['store_training_rows']} training exemplars a forest). Scene: one noisy rendered view of a procedural "
-        f"mug on a table, {result['points']} points ({n_objects} on the object). Served times are the best of 2 runs; "
+        f"mug on a table, {result['points']} points ({n_objects} on the object). Served times are the best of 3 runs; "
         f"the best grasp's score is {result['top_score']:.2f}.",
         "",
         f"| path | {n} candidates × {r} rolls × {s} stand-offs = {n * r * s} grasps | per grasp | vs naive |",
         "|---|---|---|---|",
         f"| naive per-template (measured on {k} candidates, scaled ×{n / k:.0f}) | {t_naive:.1f} s | "
         f"{1e3 * t_naive / (n * r * s):.2f} ms | 1× |",
-        f"| served (`classify_cloud`) | {t_served:.2f} s | {result['served_ms_per_grasp']:.3f} ms | "
-        f"{result['speedup']:.0f}× |",
+        *[f"| served (`classify_cloud`), occlusion by {'exact ray casts (previous default)' if m == 'exact' else 'z-buffer march (default)'} "
+          f"| {served_times[m, n]:.2f} s | {1e3 * served_times[m, n] / (n * r * s):.3f} ms | {t_naive / served_times[m, n]:.0f}× |"
+          for m in models],
         "",
-        "| served stage | seconds |",
+        "| served, end to end | " + " | ".join(f"{size} candidates" for size in sizes_timed) + " |",
+        "|---|" + "---|" * len(sizes_timed),
+        *[f"| occlusion by {'exact ray casts' if m == 'exact' else 'z-buffer march'} | "
+          + " | ".join(f"{served_times[m, size]:.3f} s" for size in sizes_timed) + " |" for m in models],
+        f"| march vs exact | " + " | ".join(f"{served_times['exact', size] / served_times['march', size]:.1f}× faster"
+                                           for size in sizes_timed) + " |",
+        "",
+        f"Same answers: on this scene ({n} candidates) the march's templates agree with the exact extractor's on "
+        + ", ".join(f"{100 * v:.2f} % ({name})" for name, v in channel_agreement.items())
+        + f" of cells to within half a cell; the final probabilities differ by {p_gap.mean():.4f} on average "
+        f"(max {p_gap.max():.3f}) over all {n * r * s} grasps, and {top_overlap} of the 10 best grasps are the same.",
+        "",
+        "| served stage (march) | seconds |",
         "|---|---|",
         *[f"| {name} | {sec:.3f} |" for name, sec in stages.items()],
         "",

@@ -6,9 +6,13 @@ Compares, in one run on one rendered view of a catalog object:
   points falling in that cell and a march along the cell's normal line in half-cell steps,
   testing each sample against the z-buffer (the method of seed-000 §IV-A done directly;
   seed-000 quotes ~80 ms a template unoptimised);
-- ``vectorised, one at a time``: :func:`workers.templates.extract_templates` called per template;
-- ``vectorised, batched``: one call for all templates of the view (what the build and the
-  service do);
+- ``compiled, one at a time``: :func:`workers.templates.extract_templates` called per template;
+- ``compiled, batched, exact``: one call for all templates of the view with the occlusion
+  channel by exact ray casts against the range surface (``TemplateSpec(occlusion="exact")``,
+  the reference and the previous default);
+- ``compiled, batched, march``: the same with the occlusion lines marched through the z-buffer
+  (the default: what the build and the service do), and how closely each channel agrees with
+  the exact extractor (fraction of cells within half a cell);
 
 and reports the analytic labeller's grasps per second (nominal and with robustness
 perturbations). Prints a table, writes ``docs/results/bench_templates.md`` and ``.json``.
@@ -18,6 +22,7 @@ Usage: ``python bench/templates.py [--naive N] [--templates N]``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 
@@ -28,7 +33,7 @@ from models_store.labeller import GraspLabeller, LabelParams
 from workers.cloud import estimate_normals
 from workers.geometry import frames_from_normals, grasp_poses
 from workers.gripper import Gripper
-from workers.templates import TemplateSpec, extract_templates, occlusion_channel, surface_channel
+from workers.templates import CHANNELS, TemplateSpec, extract_templates, occlusion_channel, point_grid, surface_channel
 from workers.visibility import Visibility
 
 from _report import write_report  # bench/ is on sys.path when a script runs
@@ -84,20 +89,29 @@ def main() -> None:
     idx = rng.choice(np.flatnonzero(view.object_mask), size=args.templates, replace=True)
     origins, frames = points[idx], frames_from_normals(normals[idx])
     spec = TemplateSpec()
+    exact = dataclasses.replace(spec, occlusion="exact")
     t_vis = timed(lambda: Visibility(points, view.viewpoint), repeat=3)
     vis = Visibility(points, view.viewpoint)
     tree = cKDTree(points)
+    grid = point_grid(points, spec)
+    extract_templates(points, origins[:2], frames[:2], vis, spec, grid)  # compile (numba caches on disk)
 
     t_naive = timed(lambda: [naive_template(points, tree, origins[i], frames[i], vis, spec) for i in range(args.naive)])
     n_single = min(args.templates, 100)
-    t_single = timed(lambda: [extract_templates(points, origins[i:i + 1], frames[i:i + 1], vis, spec, tree) for i in range(n_single)], 2)
-    t_batch = timed(lambda: extract_templates(points, origins, frames, vis, spec, tree), 3)
-    t_surface = timed(lambda: surface_channel(points, origins, frames, spec, tree), 3)
+    t_single = timed(lambda: [extract_templates(points, origins[i:i + 1], frames[i:i + 1], vis, spec, grid) for i in range(n_single)], 2)
+    t_exact = timed(lambda: extract_templates(points, origins, frames, vis, exact, grid), 3)
+    t_batch = timed(lambda: extract_templates(points, origins, frames, vis, spec, grid), 3)
+    t_surface = timed(lambda: surface_channel(points, origins, frames, spec, grid), 3)
+    t_occlusion_exact = timed(lambda: occlusion_channel(origins, frames, vis, exact), 3)
     t_occlusion = timed(lambda: occlusion_channel(origins, frames, vis, spec), 3)
-    # the naive and vectorised paths compute the same channels: report how closely they agree
+    # the naive and compiled paths compute the same channels: report how closely they agree
     a = np.stack([naive_template(points, tree, origins[i], frames[i], vis, spec) for i in range(2)])
-    b = extract_templates(points, origins[:2], frames[:2], vis, spec, tree)
+    b = extract_templates(points, origins[:2], frames[:2], vis, exact, grid)
     agree = float(np.mean(np.abs(a - b) <= spec.cell_size / 2 + 1e-6))
+    reference = extract_templates(points, origins, frames, vis, exact, grid)
+    marched = extract_templates(points, origins, frames, vis, spec, grid)
+    channel_agreement = {name: float(np.mean(np.abs(marched[:, k] - reference[:, k]) <= spec.cell_size / 2 + 1e-6))
+                         for k, name in enumerate(CHANNELS)}
 
     gripper = Gripper()
     labeller = GraspLabeller(mesh, gripper, LabelParams())
@@ -108,8 +122,9 @@ def main() -> None:
 
     per = {
         "naive_ms_per_template": 1e3 * t_naive / args.naive,
-        "vectorised_single_ms_per_template": 1e3 * t_single / n_single,
-        "vectorised_batched_ms_per_template": 1e3 * t_batch / args.templates,
+        "single_ms_per_template": 1e3 * t_single / n_single,
+        "batched_exact_ms_per_template": 1e3 * t_exact / args.templates,
+        "batched_march_ms_per_template": 1e3 * t_batch / args.templates,
     }
     result = {
         "machine": f"{platform.machine()}, {platform.python_version()}",
@@ -117,10 +132,14 @@ def main() -> None:
         "visibility_build_ms": 1e3 * t_vis,
         **per,
         "batched_surface_ms_per_template": 1e3 * t_surface / args.templates,
-        "batched_occlusion_ms_per_template": 1e3 * t_occlusion / args.templates,
-        "speedup_batched_vs_naive": per["naive_ms_per_template"] / per["vectorised_batched_ms_per_template"],
-        "speedup_single_vs_naive": per["naive_ms_per_template"] / per["vectorised_single_ms_per_template"],
-        "naive_vs_vectorised_cells_within_half_cell": agree,
+        "batched_occlusion_exact_ms_per_template": 1e3 * t_occlusion_exact / args.templates,
+        "batched_occlusion_march_ms_per_template": 1e3 * t_occlusion / args.templates,
+        "speedup_batched_vs_naive": per["naive_ms_per_template"] / per["batched_march_ms_per_template"],
+        "speedup_exact_vs_naive": per["naive_ms_per_template"] / per["batched_exact_ms_per_template"],
+        "speedup_single_vs_naive": per["naive_ms_per_template"] / per["single_ms_per_template"],
+        "naive_vs_exact_cells_within_half_cell": agree,
+        "march_vs_exact_cells_within_half_cell": channel_agreement,
+        "march_step_m": spec.march_step,
         "labeller_faces": int(len(mesh.faces)),
         "labeller_grasps": int(len(poses)),
         "labeller_nominal_grasps_per_s": len(poses) / t_eval,
@@ -129,33 +148,45 @@ def main() -> None:
     }
     rows = [
         ("naive per-template loop", f"{per['naive_ms_per_template']:.1f} ms", "1×"),
-        ("vectorised, one template a call", f"{per['vectorised_single_ms_per_template']:.2f} ms",
+        ("compiled, one template a call (march)", f"{per['single_ms_per_template']:.2f} ms",
          f"{result['speedup_single_vs_naive']:.0f}×"),
-        (f"vectorised, batch of {args.templates}", f"{per['vectorised_batched_ms_per_template']:.3f} ms",
-         f"{result['speedup_batched_vs_naive']:.0f}×"),
+        (f"compiled, batch of {args.templates}, exact ray casts (reference; the previous default)",
+         f"{per['batched_exact_ms_per_template']:.3f} ms", f"{result['speedup_exact_vs_naive']:.0f}×"),
+        (f"compiled, batch of {args.templates}, z-buffer march (default)",
+         f"{per['batched_march_ms_per_template']:.3f} ms", f"{result['speedup_batched_vs_naive']:.0f}×"),
     ]
     lines = [
         "# Template extraction and labelling speed",
         "",
-        f"`python bench/templates.py` on {result['machine']}; one rendered view of a procedural mug "
+        f"`python bench/templates.py` on {result['machine']}, 2 cores shared with other engineers' jobs (loaded: "
+        "absolute times vary run to run, the ratios are measured in one run); one rendered view of a procedural mug "
         f"({result['points_in_view']} points, object + table), templates 48×48, D = 0.12 m. "
-        "Times are the best of repeated runs in one process; the visibility (range-surface) build, "
+        "Times are the best of repeated runs in one process; the visibility (z-buffer) build, "
         f"{result['visibility_build_ms']:.1f} ms, is paid once per view and excluded from the per-template times.",
         "",
         "| extractor | per template | vs naive |",
         "|---|---|---|",
         *[f"| {a} | {b} | {c} |" for a, b, c in rows],
         "",
-        f"seed-000 quotes ~80 ms per template unoptimised. The naive loop and the vectorised extractor agree on "
+        f"seed-000 quotes ~80 ms per template unoptimised. The naive loop and the exact extractor agree on "
         f"{100 * agree:.1f} % of cells to within half a cell (they differ where the marched samples straddle the "
-        "shadow boundary, which the vectorised ray cast locates exactly).",
+        "shadow boundary, which the ray cast locates exactly).",
         "",
-        f"Where the batched time goes: surface channel {result['batched_surface_ms_per_template']:.2f} ms, "
-        f"occlusion channel {result['batched_occlusion_ms_per_template']:.2f} ms a template. The occlusion "
-        "channel is one open3d ray cast per disk cell (1,810 a template) against the view's range surface; "
-        "the shadow-wall triangles at depth jumps (long slivers along the sensor rays) make those casts about "
-        "3× slower than against the surface alone, and they cannot be dropped without losing the shadow "
-        f"boundary. The issue's goal of ≥ 100× is {'met' if result['speedup_batched_vs_naive'] >= 100 else 'not met'} here.",
+        f"Where the batched time goes: surface channel {result['batched_surface_ms_per_template']:.2f} ms (a voxel "
+        "grid and one compiled loop over the points within reach of each origin, both cores); occlusion channel "
+        f"{result['batched_occlusion_exact_ms_per_template']:.2f} ms by exact ray casts (open3d, one ray per disk cell "
+        "against the range surface with its shadow-wall slivers), "
+        f"{result['batched_occlusion_march_ms_per_template']:.2f} ms by the z-buffer march "
+        f"(steps of {1e3 * spec.march_step:.1f} mm, then {spec.march_bisections} bisections; the range surface's "
+        "triangles evaluated as inverse-depth planes over the image).",
+        "",
+        f"| channel | march vs exact: cells within half a cell ({args.templates} templates) |",
+        "|---|---|",
+        *[f"| {name} | {100 * v:.2f} % |" for name, v in channel_agreement.items()],
+        "",
+        "The march misses a crossing pair closer together along a line than one step: lines that graze the noisy "
+        "table or a silhouette enter and leave hidden space within a millimetre or two. The issue's goal of ≥ 160× "
+        f"the naive loop is {'met' if result['speedup_batched_vs_naive'] >= 160 else 'not met'} here.",
         "",
         "| labeller | grasps/s |",
         "|---|---|",

@@ -40,8 +40,6 @@ from workers.scene import check_cloud, segment_scene
 from workers.templates import TemplateSpec, extract_templates
 from workers.visibility import Visibility
 
-#: Template origins extracted per batch: bounds the surface channel's neighbour lists.
-TEMPLATE_CHUNK = 128
 #: The normal-fit radius of :func:`workers.cloud.estimate_normals`, which the store build uses.
 NORMAL_RADIUS = inspect.signature(estimate_normals).parameters["radius"].default
 #: Relative deviation from 1 of a client quaternion's norm that is renormalised, not refused.
@@ -179,17 +177,13 @@ def pose_matrices(grasps: list[dict]) -> np.ndarray:
 
 
 def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray, visibility: Visibility,
-                    spec: TemplateSpec, tree: cKDTree | None = None) -> np.ndarray:
-    """Base templates ``(g, 3, cells, cells)`` of many origins, extracted in batches of ``TEMPLATE_CHUNK``.
+                    spec: TemplateSpec) -> np.ndarray:
+    """Base templates ``(g, 3, cells, cells)`` of many origins, one batched extraction.
 
     Rounded through float16, the precision the store keeps its training templates in, so a
     scene's features are computed from exactly what the forests were trained on.
     """
-    tree = cKDTree(points) if tree is None else tree
-    parts = [extract_templates(points, origins[i:i + TEMPLATE_CHUNK], frames[i:i + TEMPLATE_CHUNK], visibility, spec, tree)
-             for i in range(0, len(origins), TEMPLATE_CHUNK)]
-    out = np.concatenate(parts) if parts else np.empty((0, 3, spec.cells, spec.cells), dtype=np.float32)
-    return out.astype(np.float16).astype(np.float32)
+    return extract_templates(points, origins, frames, visibility, spec).astype(np.float16).astype(np.float32)
 
 
 def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray, tree: cKDTree) -> np.ndarray:
@@ -211,7 +205,7 @@ def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.n
     index = sample_origins(scene, max_candidates, np.random.default_rng([seed, 1]))
     cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint, tree), scene.table.normal,
                               model.standoffs, model.n_rolls)
-    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec, tree)
+    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
     features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
     probability = np.stack([positive_probability(f, features) for f in model.forests], axis=1)  # (g·r, s)

@@ -12,9 +12,11 @@ rounds to a cell inside the disk.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from workers.geometry import roll_matrices
+from workers.jit import parallel_kernel
 
 
 def sample_probe_pairs(n_pairs: int, cells: int, rng: np.random.Generator) -> np.ndarray:
@@ -58,7 +60,8 @@ def probe_features(templates: np.ndarray, pairs: np.ndarray, n_rolls: int = 8) -
     Parameters
     ----------
     templates : (g, 3, cells, cells) float
-        Base templates (roll 0) from :func:`workers.templates.extract_templates`.
+        Base templates (roll 0) from :func:`workers.templates.extract_templates` (differences
+        taken in float32).
     pairs : (n, 2, 2) float
         Probe pairs (manifest).
     n_rolls : int
@@ -69,9 +72,19 @@ def probe_features(templates: np.ndarray, pairs: np.ndarray, n_rolls: int = 8) -
         ``[φ_sur, φ_occ, φ_free]`` per roll.
     """
     g, k, c, _ = templates.shape
-    flat = templates.reshape(g, k, c * c)
+    flat = np.ascontiguousarray(templates, dtype=np.float32).reshape(g, k, c * c)
     idx = probe_cells(pairs, c, n_rolls)  # (r, n, 2)
-    a = flat[:, :, idx[..., 0]]  # (g, k, r, n)
-    b = flat[:, :, idx[..., 1]]
-    phi = (a - b).transpose(0, 2, 1, 3)  # (g, r, k, n)
-    return phi.reshape(g, n_rolls, k * len(pairs)).astype(np.float32)
+    out = np.empty((g, n_rolls, k * len(pairs)), dtype=np.float32)
+    _probe_differences(flat, idx, out)
+    return out
+
+
+@parallel_kernel
+def _probe_differences(flat: np.ndarray, idx: np.ndarray, out: np.ndarray) -> None:
+    """``out[g, r, j·n + i] = flat[g, j, idx[r, i, 0]] − flat[g, j, idx[r, i, 1]]`` (eq. 5–7), one gather, no temporaries."""
+    n = idx.shape[1]
+    for g in numba.prange(flat.shape[0]):
+        for r in range(idx.shape[0]):
+            for j in range(flat.shape[1]):
+                for i in range(n):
+                    out[g, r, j * n + i] = flat[g, j, idx[r, i, 0]] - flat[g, j, idx[r, i, 1]]

@@ -22,12 +22,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import open3d as o3d
 from scipy.spatial import ConvexHull, QhullError
 
 from models_store.errors import InputError
 from workers.geometry import normalize
+from workers.jit import parallel_kernel
 
 #: Observed points a template's disk needs for its channels to describe a surface; also the
 #: smallest cluster counted as an object (the store build skips views with fewer).
@@ -137,6 +139,23 @@ def check_cloud(points: np.ndarray, viewpoint: np.ndarray) -> tuple[np.ndarray, 
     return points, viewpoint
 
 
+@parallel_kernel
+def inlier_counts(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, threshold: float) -> np.ndarray:
+    """``(h,)`` int: points ``(n, 3)`` within ``threshold`` of each plane ``n·x + d = 0`` (``normals (h, 3)``, ``offsets (h,)``).
+
+    The RANSAC score, counted in one compiled pass (no ``(n, h)`` distance matrix).
+    """
+    out = np.zeros(normals.shape[0], dtype=np.int64)
+    for h in numba.prange(normals.shape[0]):
+        a, b, c, d = normals[h, 0], normals[h, 1], normals[h, 2], offsets[h]
+        count = 0
+        for i in range(points.shape[0]):
+            if abs(points[i, 0] * a + points[i, 1] * b + points[i, 2] * c + d) < threshold:
+                count += 1
+        out[h] = count
+    return out
+
+
 def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Generator,
                     params: SceneParams = SceneParams()) -> tuple[Plane, np.ndarray]:
     """The dominant plane by RANSAC, normal towards the viewpoint.
@@ -157,7 +176,7 @@ def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Ge
         raise InputError("cloud", "the points are (nearly) collinear: no table plane")
     normals = normals[ok] / length[ok, None]
     offsets = -np.einsum("ij,ij->i", normals, triples[ok, 0])
-    score = (np.abs(sample @ normals.T + offsets) < params.table_threshold).sum(axis=0)
+    score = inlier_counts(np.ascontiguousarray(sample), normals, offsets, params.table_threshold)
     best = int(np.argmax(score))
     near = np.abs(points @ normals[best] + offsets[best]) < params.table_threshold
     centre = points[near].mean(axis=0)

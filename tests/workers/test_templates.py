@@ -1,4 +1,6 @@
 """Templates of known scenes: where surface, occlusion and free cells must be."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,24 @@ def test_vectorised_batch_equals_one_by_one(box_view):
     batch = extract_templates(points, points[idx], frames, vis, SPEC)
     single = np.stack([extract_templates(points, points[i : i + 1], frames[k : k + 1], vis, SPEC)[0] for k, i in enumerate(idx)])
     np.testing.assert_array_equal(batch, single)
+
+
+def test_marched_occlusion_matches_the_exact_ray_casts(box_view):
+    """The default z-buffer march and the exact reference give the same templates on the box scene."""
+    points, vis = box_view
+    rng = np.random.default_rng(3)
+    idx = rng.choice(len(points), 30, replace=False)
+    normals = rng.normal(0.0, 0.4, (30, 3)) + [0.0, 0.0, 1.0]
+    frames = frames_from_normals(normals / np.linalg.norm(normals, axis=1, keepdims=True))
+    marched = extract_templates(points, points[idx], frames, vis, SPEC)
+    exact = extract_templates(points, points[idx], frames, vis, dataclasses.replace(SPEC, occlusion="exact"))
+    np.testing.assert_array_equal(marched[:, SURFACE], exact[:, SURFACE])
+    occ = marched[:, OCCLUSION]
+    assert (occ > -SPEC.height).mean() > 0.3  # the lines do meet hidden space
+    assert np.mean(np.abs(occ - exact[:, OCCLUSION]) <= SPEC.cell_size / 2) > 0.99
+    assert np.mean(marched[:, FREE] == exact[:, FREE]) > 0.99
+
+
+def test_an_unknown_occlusion_method_is_refused():
+    with pytest.raises(ValueError, match="occlusion"):
+        TemplateSpec(occlusion="guess")

@@ -68,6 +68,16 @@ def timed(fn, repeat: int = 1):
     return best, out
 
 
+def cpu_seconds(fn, repeat: int = 3) -> float:
+    """Least CPU time (all threads of this process) of ``repeat`` runs: the work, less the machine's load."""
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
 def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: int):
     """Seconds of each stage of the served path (the functions ``score_sampled`` chains), and its candidates."""
     t = {}
@@ -118,11 +128,12 @@ def main() -> None:
     n = min(args.candidates, n_objects)
     sizes_timed = sorted({n, min(args.request, n)}, reverse=True)
     classify_cloud(model, points, viewpoint, max_candidates=2, seed=args.seed)  # compile (numba caches on disk)
-    served_times, answers = {}, {}
+    served_times, served_cpu, answers = {}, {}, {}
     for m, mod in models.items():
         for size in sizes_timed:
-            served_times[m, size], answers[m, size] = timed(
-                lambda: classify_cloud(mod, points, viewpoint, top_k=10, max_candidates=size, seed=args.seed), repeat=3)
+            run = lambda: classify_cloud(mod, points, viewpoint, top_k=10, max_candidates=size, seed=args.seed)  # noqa: E731
+            served_times[m, size], answers[m, size] = timed(run, repeat=3)
+            served_cpu[m, size] = cpu_seconds(run)
     t_served, answer = served_times["march", n], answers["march", n]
     stages, cand = stage_times(model, points, viewpoint, n, args.seed)
 
@@ -157,6 +168,7 @@ def main() -> None:
         "candidates": n, "grasps": n * r * s,
         "served_s": t_served, "served_ms_per_grasp": 1e3 * t_served / (n * r * s),
         "served_s_by_method_and_candidates": {f"{m}/{size}": v for (m, size), v in served_times.items()},
+        "served_cpu_s_by_method_and_candidates": {f"{m}/{size}": v for (m, size), v in served_cpu.items()},
         "march_vs_exact_cells_within_half_cell": channel_agreement,
         "march_vs_exact_probability_gap": {"mean": float(p_gap.mean()), "max": float(p_gap.max())},
         "march_vs_exact_top10_overlap": top_overlap,
@@ -187,9 +199,14 @@ def main() -> None:
         "| served, end to end | " + " | ".join(f"{size} candidates" for size in sizes_timed) + " |",
         "|---|" + "---|" * len(sizes_timed),
         *[f"| occlusion by {'exact ray casts' if m == 'exact' else 'z-buffer march'} | "
-          + " | ".join(f"{served_times[m, size]:.3f} s" for size in sizes_timed) + " |" for m in models],
-        f"| march vs exact | " + " | ".join(f"{served_times['exact', size] / served_times['march', size]:.1f}× faster"
-                                           for size in sizes_timed) + " |",
+          + " | ".join(f"{served_times[m, size]:.3f} s ({served_cpu[m, size]:.2f} CPU s)" for size in sizes_timed) + " |"
+          for m in models],
+        "| march vs exact | " + " | ".join(f"{served_times['exact', size] / served_times['march', size]:.1f}× faster"
+                                          for size in sizes_timed) + " |",
+        "",
+        "Wall time (best of 3) with the CPU time of this process's threads in brackets: with the machine loaded "
+        "by other jobs the wall time is several times what an idle 2-core machine gives, the CPU time much less so "
+        "(both cores' CPU time adds up: an idle machine's wall time is between half of it and all of it).",
         "",
         f"Same answers: on this scene ({n} candidates) the march's templates agree with the exact extractor's on "
         + ", ".join(f"{100 * v:.2f} % ({name})" for name, v in channel_agreement.items())

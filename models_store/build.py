@@ -21,9 +21,11 @@ written last (atomically) — until then the loader refuses the directory.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -206,7 +208,8 @@ def object_is_done(root: Path, obj: CatalogObject, config: BuildConfig) -> bool:
 def write_object(root: Path, obj: CatalogObject, arrays: dict[str, np.ndarray], config: BuildConfig) -> None:
     """Write one object's output atomically (temporary directory, then rename)."""
     final = _object_dir(root, obj.object_id)
-    tmp = final.with_name(f".{obj.object_id}.tmp")
+    # one temporary directory per writer: a cluster build's workers share the store directory
+    tmp = final.with_name(f".{obj.object_id}.{os.getpid()}.tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
@@ -350,6 +353,7 @@ def build_store(
     meshes_dir: Path | None = None,
     workers: int = 1,
     progress: bool = True,
+    run_objects: Callable[[list], Iterable[str]] | None = None,
 ) -> Path:
     """Build (or resume) a store.
 
@@ -367,6 +371,10 @@ def build_store(
         Processes building objects in parallel.
     progress : bool
         Show progress bars on the terminal.
+    run_objects : callable, optional
+        Runs the objects still to build (``[(root, obj, index, config), …]``), yielding each
+        object id once its files are written; default ``workers`` local processes
+        (:func:`models_store.cluster_build.cluster_runner` fans them out over Celery workers).
 
     Returns
     -------
@@ -385,7 +393,7 @@ def build_store(
     todo = [(root, o, i, config) for i, o in enumerate(objects) if not object_is_done(root, o, config)]
     bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc=f"store {prof.name}: objects",
                unit="obj", disable=not progress)
-    for object_id in _run(todo, workers):
+    for object_id in (run_objects or functools.partial(_run, workers=workers))(todo):
         bar.set_postfix_str(object_id)
         bar.update()
     bar.close()

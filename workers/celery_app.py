@@ -36,6 +36,7 @@ log = logging.getLogger("graspdb.worker")
 
 DEFAULT_REDIS_URL = "redis://127.0.0.1:6379/0"
 QUEUE = "graspdb"
+BUILD_QUEUE = "graspdb-build"  # store-build tasks (models_store.cluster_build), minutes each
 TASK_NAME = "graspdb.run_item"
 WORKERS_KEY = "graspdb:workers"  # sorted set: worker node name -> last heartbeat (unix s)
 HEARTBEAT_EVERY = 5.0
@@ -51,7 +52,7 @@ def redis_url(settings: Settings) -> str:
 def make_celery(settings: Settings) -> Celery:
     """A Celery app configured from ``settings``."""
     url = redis_url(settings)
-    app = Celery("graspdb", broker=url, include=["workers.tasks"])
+    app = Celery("graspdb", broker=url, include=["workers.tasks", "models_store.cluster_build"])
     app.conf.update(
         task_serializer="json",
         accept_content=["json"],
@@ -146,10 +147,19 @@ _housekeeper: Housekeeper | None = None
 
 @signals.worker_init.connect
 def _load_resources(**_) -> None:
-    """Load and verify the store once, in the main process, before the pool forks."""
+    """Load and verify the store once, in the main process, before the pool forks.
+
+    Without a usable store yet the worker still starts: it can build one
+    (``graspdb store build --cluster``); a request it serves meanwhile is answered with the
+    store's error (503), and the store is loaded on the first request after it is built.
+    """
+    from models_store.errors import StoreError
     from workers.resources import load_resources
 
-    load_resources(get_settings())
+    try:
+        load_resources(get_settings())
+    except StoreError as exc:
+        log.warning("no usable store yet (%s): serving store builds; requests wait for the store", exc)
 
 
 @signals.worker_ready.connect

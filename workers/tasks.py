@@ -119,7 +119,12 @@ def run_item(self, job_id: str, index: int) -> None:
     else:
         if request is None:
             return
-        result = run_handler(record.kinds[index], get_resources(get_settings()), request)
+        try:
+            resources = get_resources(get_settings())
+        except StoreError as exc:  # the worker started before the store was built, and it still is not
+            result = {"error": {"type": "store_error", "message": str(exc)}}
+        else:
+            result = run_handler(record.kinds[index], resources, request)
     if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False)):
         log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
 

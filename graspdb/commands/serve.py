@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_worker(args: argparse.Namespace) -> int:
     from graspdb.settings import get_settings
-    from workers.celery_app import QUEUE, app
+    from workers.celery_app import BUILD_QUEUE, QUEUE, app
 
     settings = get_settings()
     concurrency = args.concurrency or settings.worker_concurrency
@@ -52,7 +52,7 @@ def run_worker(args: argparse.Namespace) -> int:
         f"--concurrency={concurrency}",
         f"--pool={args.pool}",
         f"--hostname={args.hostname or f'worker-{os.getpid()}@%h'}",
-        "--queues", QUEUE,
+        "--queues", f"{QUEUE},{BUILD_QUEUE}",
         # Mingle and gossip synchronise worker state we do not use; they cost seconds at start.
         "--without-mingle",
         "--without-gossip",

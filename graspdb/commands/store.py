@@ -19,8 +19,16 @@ def cmd_build(args: argparse.Namespace) -> int:
     from models_store.build import build_store
 
     out = _store_dir(args.out, args.profile)
-    build_store(out, args.profile, gripper=args.gripper, meshes_dir=args.meshes, workers=args.workers,
-                progress=not args.quiet)
+    run_objects = None
+    if args.cluster:
+        from models_store.cluster_build import cluster_runner
+
+        url = get_settings().redis_url
+        run_objects = cluster_runner(redis_url=url, local_workers=args.workers if args.workers is not None else
+                                     (0 if url else 1), meshes_dir=args.meshes)
+    build_store(out, args.profile, gripper=args.gripper, meshes_dir=args.meshes,
+                workers=args.workers if args.workers is not None else 1, progress=not args.quiet,
+                run_objects=run_objects)
     print(f"store built: {out}")
     return 0
 
@@ -99,7 +107,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", help="store directory (default: $GRASPDB_STORE or models_store/data/<profile>)")
     p.add_argument("--gripper", type=Path, help="gripper description (YAML or JSON)")
     p.add_argument("--meshes", type=Path, help="directory of extra mesh files (OBJ/STL/PLY/GLB) to add")
-    p.add_argument("--workers", type=int, default=1, help="processes building objects in parallel")
+    p.add_argument("--workers", type=int, help="processes building objects in parallel (default 1); with --cluster, "
+                                               "local `graspdb worker` processes to start (default 0 with "
+                                               "GRASPDB_REDIS_URL, else 1 on an embedded Redis)")
+    p.add_argument("--cluster", action="store_true",
+                   help="send each object's work as a task to the Celery workers on GRASPDB_REDIS_URL "
+                        "(or an embedded Redis with --workers local workers); the store directory must be "
+                        "mounted where the workers run")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_build)
 

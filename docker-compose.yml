@@ -1,6 +1,10 @@
 # Scale-out deployment: one Redis, one or more API replicas, N workers, one store volume.
 #   docker compose up -d --scale worker=4
-# The `store` service builds the store into the volume once (resumable) before api/worker start.
+# The `store` service builds the store into the volume once (resumable) before the api starts:
+# each object's work is a task for the workers (`graspdb store build --cluster`), so the build
+# scales with them; the workers start without a store and load it once it is built. To (re)build
+# the store alone with N workers: docker compose up -d --scale worker=N worker && docker compose run --rm store
+# (any machine with the store volume mounted and `graspdb worker` on this Redis joins the build).
 # Project name: the directory's, or `docker compose -p NAME` (no top-level `name:`, so the file
 # validates with Compose v2 and with the Compose-spec v1.29 `docker-compose` alike).
 x-graspdb: &graspdb
@@ -34,7 +38,11 @@ services:
   store:
     <<: *graspdb
     # Verify is seconds; a build only happens on an empty (or damaged) volume, and resumes.
-    command: ["sh", "-c", "graspdb store verify /data/store || graspdb store build --profile \"$${GRASPDB_PROFILE}\" --out /data/store --workers 2"]
+    # The objects are built by the worker service's containers; the model stages run here.
+    command: ["sh", "-c", "graspdb store verify /data/store || graspdb store build --profile \"$${GRASPDB_PROFILE}\" --out /data/store --cluster"]
+    depends_on:
+      redis:
+        condition: service_healthy
     restart: "no"
 
   api:
@@ -57,11 +65,10 @@ services:
   worker:
     <<: *graspdb
     command: ["graspdb", "worker", "--concurrency", "${GRASPDB_WORKER_CONCURRENCY:-1}"]
+    # Not waiting for the store: the workers build it (store build --cluster).
     depends_on:
       redis:
         condition: service_healthy
-      store:
-        condition: service_completed_successfully
     # Warm shutdown lets the running item finish; after this, SIGKILL (its item is re-delivered).
     stop_grace_period: 60s
     # Healthy while this container's worker heartbeat in Redis is fresh (written every 5 s).

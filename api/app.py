@@ -16,6 +16,7 @@ from fastapi.openapi.utils import get_openapi
 from api import auth, clouds, errors, health, jobs, limits, store
 from api.context import Context, StoreHolder
 from api.kinds import Kind
+from api.waiter import CompletionWaiter
 from graspdb.settings import Settings, get_settings
 from workers.celery_app import make_celery, redis_client
 from workers.jobstore import JobStore
@@ -42,12 +43,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         jobs=JobStore(redis, settings.job_expiry),
         celery=make_celery(settings),
         store=StoreHolder(settings),
+        waiter=CompletionWaiter(redis),
     )
 
     @asynccontextmanager
     async def lifespan(_: FastAPI):
         anyio.to_thread.current_default_thread_limiter().total_tokens = THREAD_TOKENS
         yield
+        ctx.waiter.close()
 
     app = FastAPI(
         title="graspdb",

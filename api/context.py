@@ -1,4 +1,5 @@
-"""Per-app shared state: settings, the Redis client, job records, the Celery producer, the store.
+"""Per-app shared state: settings, the Redis client, job records, the Celery producer, the store,
+the job-completion waiter.
 
 Created once by ``create_app`` and reached from a route with ``Depends(context)``. Nothing here
 connects at creation: Redis is dialled on first use and the store is opened (and verified) on
@@ -15,6 +16,7 @@ from celery import Celery
 from fastapi import Request
 from redis import Redis
 
+from api.waiter import CompletionWaiter
 from graspdb.settings import Settings
 from models_store.errors import StoreError
 from models_store.store import Store
@@ -56,6 +58,7 @@ class Context:
     jobs: JobStore
     celery: Celery
     store: StoreHolder
+    waiter: CompletionWaiter
 
 
 def context(request: Request) -> Context:

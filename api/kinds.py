@@ -28,7 +28,7 @@ from api.context import Context, context
 from api.errors import error_response, field_loc
 from models_store.errors import InputError
 from workers.celery_app import QUEUE, enqueue
-from workers.jobstore import JobRecord, events_channel
+from workers.jobstore import JobRecord
 
 JobState = Literal["queued", "running", "done", "cancelled"]
 
@@ -109,13 +109,13 @@ def submit(
             payloads.append(kind.to_payload(request, ctx))
         except InputError as exc:
             raise InputError(field_prefix(i) + exc.field, exc.message) from None
-    digest = body_digest(kinds_requests)
     kinds = [k.name for k, _ in kinds_requests]
-    if idempotency_key is None:
+    if idempotency_key is None:  # the body's digest only serves to compare a replayed key's body
         job_id = uuid.uuid4().hex
-        ctx.jobs.create(job_id, kinds, payloads, digest)
+        ctx.jobs.create(job_id, kinds, payloads)
         pending = range(len(payloads))
     else:
+        digest = body_digest(kinds_requests)
         job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest)
         if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True):
             pending = range(len(payloads))
@@ -131,15 +131,14 @@ def submit(
 def wait_for(ctx: Context, job_id: str, timeout: float) -> JobRecord | None:
     """The job with its results once done or cancelled, or None after ``timeout`` seconds.
 
-    Subscribes to the job's completion channel before looking, so a result written between
-    the look and the wait still wakes it; it re-looks at least once a second regardless.
+    Registers with the process's job-events subscription (:class:`api.waiter.CompletionWaiter`)
+    before looking, so a result written between the look and the wait still wakes it; it
+    re-looks at least once a second regardless.
     """
     if timeout <= 0:
         return None
     deadline = time.monotonic() + timeout
-    pubsub = ctx.redis.pubsub(ignore_subscribe_messages=True)
-    try:
-        pubsub.subscribe(events_channel(job_id))
+    with ctx.waiter.watching(job_id) as woken:
         while True:
             record = ctx.jobs.get(job_id, with_results=True)
             if record is None:
@@ -149,9 +148,8 @@ def wait_for(ctx: Context, job_id: str, timeout: float) -> JobRecord | None:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
-            pubsub.get_message(timeout=min(remaining, 1.0))
-    finally:
-        pubsub.close()
+            woken.wait(min(remaining, ctx.waiter.recheck_after()))
+            woken.clear()
 
 
 def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:

@@ -57,7 +57,7 @@ from workers.jobstore import JOBS_INDEX, JobStore, results_key  # noqa: E402
 RESULTS = REPO / "docs" / "results"
 # Re-delivery of a dead worker's message and the stalled-job sweep: seconds here, minutes in production.
 RECOVERY = {"visibility_timeout": 10, "requeue_after": 10}
-GOAL_ADDED_P50_MS = 15.0
+GOAL_ADDED_P50_MS = 10.0
 
 
 # -- the requests ------------------------------------------------------------------------------
@@ -354,6 +354,11 @@ def write_report(result: dict) -> None:
     missing = "" if "classify" in result["load"] else (
         "\n**The classify kind was not registered when this ran**: only affordance is measured.\n")
     wc, w = result["worker_crash"], result["redis_set_ms"]
+    rerun = "" if "overhead_run" not in result else (
+        f" These pairs (and the one-client rows of the load table) were re-measured on {result['overhead_run']['date']} "
+        f"by `python bench/service.py --overhead-only` (load average {result['overhead_run']['loadavg']} before it), "
+        "after the gateway's waits moved to one job-events subscription per API process and the worker's reads "
+        "before an item to one round trip.")
     text = f"""# Service: fault and load test
 
 `python bench/service.py` ({result['date']}, {result['machine']}; load average {result['loadavg']} before
@@ -382,7 +387,7 @@ Redis, the clients and other jobs.
 ## What the gateway and queue add
 
 One client, {result['args']['requests']} interleaved pairs: the direct in-process call of the same
-work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the request over HTTP.
+work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the request over HTTP.{rerun}
 
 | kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms (goal < {GOAL_ADDED_P50_MS:.0f}) |
 |---|---|---|---|---|---|---|
@@ -501,7 +506,13 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=4, help="concurrent clients of the concurrent run")
     parser.add_argument("--batch", type=int, default=60, help="items in the worker-crash batch (≥ 50)")
     parser.add_argument("--redis-down", type=float, default=3.0, help="seconds Redis stays down")
+    parser.add_argument("--overhead-only", action="store_true",
+                        help="re-measure only the interleaved pairs (what the gateway and queue add, and where "
+                             "the time goes) and update those numbers in bench_service.json and service.md")
     args = parser.parse_args()
+    if args.overhead_only:
+        overhead_only(args)
+        return
 
     store = tiny_store_path()
     direct = Direct(store)
@@ -553,6 +564,31 @@ def main() -> None:
                                                       args.redis_down, sig)
             stack.wait_for_workers()
         print("redis crashes:", json.dumps(result["redis_crash"]), flush=True)
+    write_report(result)
+    print((RESULTS / "service.md").read_text())
+
+
+def overhead_only(args: argparse.Namespace) -> None:
+    """The interleaved pairs alone (1 and 2 workers; ``everysec``), merged into the last full run's numbers."""
+    result = json.loads((RESULTS / "bench_service.json").read_text())
+    store = tiny_store_path()
+    direct = Direct(store)
+    kinds = [k for k in ("classify", "affordance") if k in direct.kinds]
+    bodies = {k: REQUESTS[k](LOAD_ARG[k]) for k in kinds}
+    tmp = Path(tempfile.mkdtemp(prefix="graspdb-bench-"))
+    result["overhead_run"] = {"date": time.strftime("%Y-%m-%d"), "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+                              "args": vars(args)}
+    result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
+    with Stack(tmp / "always", store, "always") as stack:
+        for n_workers in ("1", "2"):
+            stack.scale(int(n_workers))
+            for kind in kinds:
+                result["load"][kind][n_workers]["sequential"] = paired_latency(
+                    stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests, args.seconds)
+                print(kind, n_workers, json.dumps(result["load"][kind][n_workers]["sequential"]), flush=True)
+    with Stack(tmp / "everysec", store, "everysec") as stack:
+        result["everysec"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
+                                                args.requests, args.seconds) for k in kinds}
     write_report(result)
     print((RESULTS / "service.md").read_text())
 

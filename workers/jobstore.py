@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from redis import Redis
 from redis.exceptions import WatchError
 
-from workers.payloads import pack, unpack
+from workers.payloads import pack
 
 JOBS_INDEX = "graspdb:jobs"
 ACTIVE = "graspdb:jobs:active"
@@ -205,7 +205,34 @@ class JobStore:
         pipe.hlen(results_key(job_id))
         if with_results:
             pipe.hgetall(results_key(job_id))
+        return self._record(job_id, pipe.execute())
+
+    def start_item(self, job_id: str, index: int) -> tuple[JobRecord | None, bool, bytes | None]:
+        """What a worker reads before running item ``index``, in one round trip.
+
+        Stamps the job's ``started_at`` unless it has one (a no-op write, so nothing reaches
+        the AOF, for every item but the job's first).
+
+        Returns
+        -------
+        record : JobRecord or None
+            As :meth:`get` (None: unknown or expired; the stamp is not written then).
+        has_result : bool
+            The item's result is already recorded (a re-delivery).
+        request : bytes or None
+            The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
+        """
+        pipe = self.redis.pipeline(transaction=False)
+        self._if_exists(keys=[job_key(job_id)], args=["HSETNX", "started_at", time.time()], client=pipe)
+        pipe.hgetall(job_key(job_id))
+        pipe.hlen(results_key(job_id))
+        pipe.hexists(results_key(job_id), index)
+        pipe.hget(items_key(job_id), index)
         out = pipe.execute()
+        return self._record(job_id, out[1:3]), bool(out[3]), out[4]
+
+    def _record(self, job_id: str, out: list) -> JobRecord | None:
+        """A :class:`JobRecord` from the replies to HGETALL job, HLEN results [, HGETALL results]."""
         raw = out[0]
         if b"total" not in raw:  # unknown, expired (or a stray partial hash)
             return None
@@ -220,7 +247,7 @@ class JobStore:
             finished_at=_float(raw.get(b"finished_at")),
             last_progress_at=_float(raw.get(b"last_progress_at")),
         )
-        if with_results:
+        if len(out) > 2:
             stored = {int(k): json.loads(v) for k, v in out[2].items()}
             record.results = [stored.get(i) for i in range(record.total)]
         return record
@@ -233,18 +260,10 @@ class JobStore:
         records = [r for r in (self.get(i) for i in ids) if r is not None]
         return total, records
 
-    def load_item(self, job_id: str, index: int):
-        """The item's request with its arrays loaded, or None when the job expired."""
-        text = self.redis.hget(items_key(job_id), index)
-        return None if text is None else unpack(self.redis, text)
-
     def missing(self, job_id: str, total: int) -> list[int]:
         """Indices of items with no result yet."""
         have = {int(k) for k in self.redis.hkeys(results_key(job_id))}
         return [i for i in range(total) if i not in have]
-
-    def has_result(self, job_id: str, index: int) -> bool:
-        return bool(self.redis.hexists(results_key(job_id), index))
 
     # -- updates -------------------------------------------------------------------------
     def cancel(self, job_id: str) -> JobRecord | None:
@@ -256,9 +275,6 @@ class JobStore:
         pipe.publish(events_channel(job_id), "cancelled")  # wake requests waiting on it
         pipe.execute()
         return self.get(job_id)
-
-    def mark_started(self, job_id: str) -> None:
-        self._update(job_key(job_id), "HSETNX", "started_at", time.time())
 
     def put_result(self, job_id: str, index: int, result_json: str) -> bool:
         """Record item ``index``'s result once; returns False when it was already recorded

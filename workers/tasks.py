@@ -29,6 +29,7 @@ from graspdb.settings import get_settings
 from models_store.errors import InputError, StoreError
 from workers.celery_app import TASK_NAME, app, redis_client
 from workers.jobstore import JobStore
+from workers.payloads import unpack
 from workers.resources import Resources, get_resources
 
 log = logging.getLogger("graspdb.worker")
@@ -107,18 +108,14 @@ def job_store() -> JobStore:
 def run_item(self, job_id: str, index: int) -> None:
     """Run item ``index`` of job ``job_id`` unless it is done, cancelled or expired."""
     jobs = job_store()
-    record = jobs.get(job_id)
-    if record is None or record.cancelled or jobs.has_result(job_id, index):
+    record, has_result, packed = jobs.start_item(job_id, index)  # one round trip
+    if record is None or record.cancelled or has_result or packed is None:
         return
-    if record.started_at is None:  # the job's first item: one write per job, not per item
-        jobs.mark_started(job_id)
     try:
-        request = jobs.load_item(job_id, index)
+        request = unpack(jobs.redis, packed)
     except InputError as exc:  # an uploaded cloud it names expired
         result = input_error(exc)
     else:
-        if request is None:
-            return
         try:
             resources = get_resources(get_settings())
         except StoreError as exc:  # the worker started before the store was built, and it still is not

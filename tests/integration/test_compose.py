@@ -65,11 +65,23 @@ def test_every_long_running_service_has_a_healthcheck_and_waits_for_its_dependen
     for name in ("redis", "api", "worker"):
         assert SERVICES[name]["healthcheck"]["test"]
     assert "/readyz" in " ".join(SERVICES["api"]["healthcheck"]["test"])
-    for name in ("api", "worker"):
-        assert SERVICES[name]["depends_on"] == {
-            "redis": {"condition": "service_healthy"},
-            "store": {"condition": "service_completed_successfully"},
-        }
+    assert SERVICES["api"]["depends_on"] == {
+        "redis": {"condition": "service_healthy"},
+        "store": {"condition": "service_completed_successfully"},
+    }
+    # the workers build the store (store build --cluster), so they must not wait for it
+    for name in ("worker", "store"):
+        assert SERVICES[name]["depends_on"] == {"redis": {"condition": "service_healthy"}}
+
+
+def test_the_store_service_builds_on_the_scaled_workers():
+    """`docker compose run store` with `--scale worker=N`: the build's objects are the worker service's tasks."""
+    script = command_of("store")[-1]
+    build = shlex.split(script.split("||")[1].replace("$${GRASPDB_PROFILE}", "small"))
+    args = build_parser().parse_args(build[1:])
+    assert args.cluster and args.workers is None  # no local workers: the worker containers build
+    assert SERVICES["store"]["environment"]["GRASPDB_REDIS_URL"] == SERVICES["worker"]["environment"]["GRASPDB_REDIS_URL"]
+    assert "ports" not in SERVICES["store"] and "container_name" not in SERVICES["store"]
 
 
 def test_commands_are_real_graspdb_cli_invocations():

@@ -14,6 +14,7 @@ from graspdb.embedded_redis import EmbeddedRedis
 from workers.jobstore import (
     ACTIVE, IdempotencyConflict, JobStore, events_channel, job_key, results_key,
 )
+from workers.payloads import unpack
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,9 @@ def test_created_job_is_queued_with_its_items_readable(jobs):
     job_id = new_job(jobs, 2)
     record = jobs.get(job_id, with_results=True)
     assert (record.state, record.total, record.done, record.results) == ("queued", 2, 0, [None, None])
-    item = jobs.load_item(job_id, 1)
+    started, has_result, packed = jobs.start_item(job_id, 1)
+    assert started.state == "running" and started.started_at is not None and not has_result
+    item = unpack(jobs.redis, packed)
     assert item["i"] == 1
     np.testing.assert_array_equal(item["points"], np.ones((2, 3), np.float32))
     assert item["points"].dtype == np.float32
@@ -52,7 +55,10 @@ def test_created_job_is_queued_with_its_items_readable(jobs):
 
 def test_a_redelivered_result_is_recorded_once(jobs):
     job_id = new_job(jobs, 2)
+    first_start = jobs.start_item(job_id, 0)[0].started_at
     assert jobs.put_result(job_id, 0, json.dumps({"answer": "first"}))
+    record, has_result, _ = jobs.start_item(job_id, 0)  # the re-delivery sees the result, keeps the first stamp
+    assert has_result and record.started_at == first_start
     assert not jobs.put_result(job_id, 0, json.dumps({"answer": "second"}))
     record = jobs.get(job_id, with_results=True)
     assert record.done == 1 and record.state == "running"
@@ -81,7 +87,7 @@ def test_writes_after_expiry_do_not_resurrect_the_job(jobs, client):
     job_id = new_job(jobs, 1)
     client.delete(job_key(job_id))  # what expiry does
     assert not jobs.put_result(job_id, 0, "{}")
-    jobs.mark_started(job_id)
+    assert jobs.start_item(job_id, 0)[0] is None
     assert jobs.cancel(job_id) is None
     assert not client.exists(job_key(job_id)) and not client.exists(results_key(job_id))
     assert jobs.get(job_id) is None
@@ -115,7 +121,7 @@ def test_create_if_absent_writes_once(jobs):
     job_id = uuid.uuid4().hex
     assert jobs.create(job_id, ["a"], [{"v": 1}], if_absent=True)
     assert not jobs.create(job_id, ["a", "b"], [{"v": 2}, {"v": 3}], if_absent=True)
-    assert jobs.get(job_id).total == 1 and jobs.load_item(job_id, 0) == {"v": 1}
+    assert jobs.get(job_id).total == 1 and unpack(jobs.redis, jobs.start_item(job_id, 0)[2]) == {"v": 1}
 
 
 def test_concurrent_requests_with_one_key_make_one_job(jobs, client):

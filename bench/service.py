@@ -142,6 +142,7 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
     with httpx.Client(base_url=url, timeout=60) as http:
         for _ in range(3):  # warm-up: connection, the worker's model load
             http.post(path, json=body, params={"wait": 30})
+        traffic_before = redis_traffic(jobs.redis)
         while len(rows) < n and time.monotonic() < deadline:
             t = time.perf_counter()
             direct(kind, body)
@@ -157,6 +158,7 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
                          "queue": (record.started_at - record.created_at) * 1e3,
                          "worker": (record.finished_at - record.started_at) * 1e3,
                          "gateway_out": (received - record.finished_at) * 1e3})
+    traffic = {k: v - traffic_before[k] for k, v in redis_traffic(jobs.redis).items()}
     jobs.redis.close()
     column = {k: [r[k] for r in rows] for k in rows[0]}
     return {
@@ -166,7 +168,16 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
         "added_p50_ms": float(np.percentile(column["http"], 50) - np.percentile(column["direct"], 50)),
         "added_median_of_pairs_ms": float(np.median(np.subtract(column["http"], column["direct"]))),
         "phases_p50_ms": {k: float(np.median(column[k])) for k in ("gateway_in", "queue", "worker", "gateway_out")},
+        # this loop's own reads (ZREVRANGE + the job's HGETALL, HLEN) are not the request's
+        "redis_commands_per_request": (traffic["commands"] - 3 * len(rows)) / len(rows),
+        "redis_connections_per_request": traffic["connections"] / len(rows),
     }
+
+
+def redis_traffic(client: redis_lib.Redis) -> dict[str, int]:
+    """Commands Redis has executed (scripts' inner calls included) and connections it has accepted."""
+    commands = sum(v["calls"] for v in client.info("commandstats").values())
+    return {"commands": commands, "connections": int(client.info("stats")["total_connections_received"])}
 
 
 def http_load(url: str, path: str, body: dict, clients: int, n_requests: int, max_seconds: float) -> dict:
@@ -317,8 +328,10 @@ def overhead_row(label: str, workers: str, seq: dict) -> str:
     """One row of the added-latency table from a sequential run's numbers."""
     added = seq["added_median_of_pairs_ms"]
     verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
+    traffic = (f"{seq['redis_commands_per_request']:.1f} | {seq['redis_connections_per_request']:.2f}"
+               if "redis_commands_per_request" in seq else "– | –")
     return (f"| {label} | {workers} | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
-            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) |")
+            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) | {traffic} |")
 
 
 def phase_row(label: str, workers: str, seq: dict) -> str:
@@ -389,8 +402,8 @@ Redis, the clients and other jobs.
 One client, {result['args']['requests']} interleaved pairs: the direct in-process call of the same
 work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the request over HTTP.{rerun}
 
-| kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms (goal < {GOAL_ADDED_P50_MS:.0f}) |
-|---|---|---|---|---|---|---|
+| kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms (goal < {GOAL_ADDED_P50_MS:.0f}) | Redis commands / request | new Redis connections / request |
+|---|---|---|---|---|---|---|---|---|
 {chr(10).join(overhead_rows)}
 
 Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took

@@ -110,6 +110,15 @@ return 1
 """
 
 
+# KEYS: job hash, results hash, items hash; ARGV: index, now. Stamps started_at if the job exists
+# and has none (HSETNX: no change, nothing reaches the AOF), then reads what a worker needs.
+_START_ITEM = """
+local job = redis.call('HGETALL', KEYS[1])
+if #job > 0 then redis.call('HSETNX', KEYS[1], 'started_at', ARGV[2]); job = redis.call('HGETALL', KEYS[1]) end
+return {job, redis.call('HLEN', KEYS[2]), redis.call('HEXISTS', KEYS[2], ARGV[1]), redis.call('HGET', KEYS[3], ARGV[1])}
+"""
+
+
 def _float(value: bytes | None) -> float | None:
     return float(value) if value not in (None, b"") else None
 
@@ -130,6 +139,7 @@ class JobStore:
         self.expiry = int(expiry)
         self._if_exists = redis.register_script(_IF_EXISTS)
         self._put_result = redis.register_script(_PUT_RESULT)
+        self._start_item = redis.register_script(_START_ITEM)
 
     # -- creation ------------------------------------------------------------------------
     def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
@@ -222,14 +232,10 @@ class JobStore:
         request : bytes or None
             The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
         """
-        pipe = self.redis.pipeline(transaction=False)
-        self._if_exists(keys=[job_key(job_id)], args=["HSETNX", "started_at", time.time()], client=pipe)
-        pipe.hgetall(job_key(job_id))
-        pipe.hlen(results_key(job_id))
-        pipe.hexists(results_key(job_id), index)
-        pipe.hget(items_key(job_id), index)
-        out = pipe.execute()
-        return self._record(job_id, out[1:3]), bool(out[3]), out[4]
+        job, n_results, has_result, request = self._start_item(
+            keys=[job_key(job_id), results_key(job_id), items_key(job_id)], args=[index, time.time()])
+        raw = dict(zip(job[0::2], job[1::2]))
+        return self._record(job_id, [raw, n_results]), bool(has_result), request
 
     def _record(self, job_id: str, out: list) -> JobRecord | None:
         """A :class:`JobRecord` from the replies to HGETALL job, HLEN results [, HGETALL results]."""

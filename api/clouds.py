@@ -4,9 +4,10 @@ A request names its cloud in exactly one of three ways (DESIGN.md "Conventions")
 
 - ``points``: ``[[x, y, z], …]`` in JSON (small clouds);
 - ``points_b64``: base64 of little-endian float32, N×3 row-major (12 bytes a point);
-- ``cloud_id``: the id ``POST /v1/clouds`` returned for an uploaded PLY or PCD file
-  (multipart field ``file``); the upload is kept ``upload_expiry`` seconds and can be named by
-  any number of requests without sending it again.
+- ``cloud_id``: the id ``POST /v1/clouds`` returned for an uploaded PLY, PCD or ``.npy``
+  file (multipart field ``file``); the upload is kept ``upload_expiry`` seconds and can be
+  named by any number of requests without sending it again; ``GET /v1/clouds/{id}`` gives its
+  points back (the viewer draws what the server parsed, with no second parser).
 
 Decoding is the only numerics in ``api/``: the arrays are checked (shape, finite, count) here so
 a bad cloud is a 422 naming its field before anything is queued. PCD's convention of NaN for
@@ -17,17 +18,20 @@ from __future__ import annotations
 
 import base64
 import binascii
+import io
 import re
 
 import numpy as np
-from fastapi import APIRouter, Depends, UploadFile
+from fastapi import APIRouter, Depends, Path, UploadFile
 from pydantic import ConfigDict, Field, model_validator
 
 from api.base import MAX_MAGNITUDE, FrameId, MessageBody, Schema, ValidationErrorBody, Vec3
+from api.cloud_files import read_pcd, read_ply
 from api.context import Context, context
-from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points  # noqa: F401 (encode: re-exported)
+from api.errors import error_response
+from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points
 from models_store.errors import InputError
-from workers.payloads import ArrayRef, array_key, put_array
+from workers.payloads import ArrayRef, array_key, get_array, put_array
 
 CLOUD_ID = r"^[0-9a-f]{32}$"
 SOURCES = ("points", "points_b64", "cloud_id")
@@ -118,133 +122,39 @@ def decode_points_list(points: list | None, field: str, ctx: Context) -> np.ndar
 
 # -- PLY / PCD files -------------------------------------------------------------------------
 
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
+
+NPY_MAGIC = b"\x93NUMPY"
 
 
-def read_ply(data: bytes, field: str = "file") -> np.ndarray:
-    """Vertex positions of a PLY file (ascii, binary little- or big-endian) as (n, 3) float64.
-
-    Only the ``vertex`` element is read; it must come first (as every writer we know puts it)
-    so the bytes of later elements (faces) never need parsing.
-    """
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise InputError(field, "not a PLY file (no 'ply' magic or no end_header)")
-    header = data[:end].decode("ascii", errors="replace").splitlines()
-    body = data[end + len("end_header"):]
-    body = body[1:] if body.startswith(b"\n") else body[2:] if body.startswith(b"\r\n") else body
-    fmt, n, props, element = None, None, [], None
-    for line in header[1:]:
-        words = line.split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        if words[0] == "format":
-            fmt = words[1]
-        elif words[0] == "element":
-            element = words[1]
-            if element == "vertex":
-                n = int(words[2])
-            elif n is None:
-                raise InputError(field, f"PLY element {element!r} comes before 'vertex'")
-        elif words[0] == "property" and element == "vertex":
-            if words[1] == "list":
-                raise InputError(field, "PLY vertex element has a list property")
-            if words[1] not in _PLY_TYPES:
-                raise InputError(field, f"PLY property type {words[1]!r} unknown")
-            props.append((words[2], _PLY_TYPES[words[1]]))
-    names = [p[0] for p in props]
-    if n is None or not {"x", "y", "z"} <= set(names):
-        raise InputError(field, "PLY file has no vertex element with x, y, z")
-    if fmt == "ascii":
-        rows = body.decode("ascii", errors="replace").split("\n")[:n]
-        try:
-            table = np.array([r.split()[: len(props)] for r in rows], dtype=np.float64)
-        except ValueError:
-            raise InputError(field, "PLY ascii vertex rows are not all numbers of the declared count") from None
-        if table.shape != (n, len(props)):
-            raise InputError(field, f"PLY declares {n} vertices, found {len(table)}")
-        return table[:, [names.index(a) for a in "xyz"]]
-    if fmt not in ("binary_little_endian", "binary_big_endian"):
-        raise InputError(field, f"PLY format {fmt!r} unknown")
-    order = "<" if fmt == "binary_little_endian" else ">"
-    dtype = np.dtype([(name, order + code) for name, code in props])
-    if len(body) < n * dtype.itemsize:
-        raise InputError(field, f"PLY declares {n} vertices but the file is truncated")
-    table = np.frombuffer(body, dtype=dtype, count=n)
-    return np.stack([table[a].astype(np.float64) for a in "xyz"], axis=1)
-
-
-_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
-              ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
-
-
-def read_pcd(data: bytes, field: str = "file") -> np.ndarray:
-    """x, y, z of a PCD file (DATA ascii or binary) as (n, 3) float64, NaN points dropped.
-
-    ``binary_compressed`` (LZF) is refused with a message: saving as binary is one flag in PCL.
-    """
-    header, pos = {}, 0
-    while True:
-        nl = data.find(b"\n", pos)
-        if nl < 0:
-            raise InputError(field, "not a PCD file (no DATA line)")
-        line = data[pos:nl].decode("ascii", errors="replace").strip()
-        pos = nl + 1
-        if not line or line.startswith("#"):
-            continue
-        key, _, value = line.partition(" ")
-        header[key.upper()] = value.split()
-        if key.upper() == "DATA":
-            break
+def read_npy(data: bytes, field: str = "file") -> np.ndarray:
+    """An ``.npy`` file's points as (n, 3) float64: a numeric N×3 array, or a structured one
+    with ``x``, ``y``, ``z`` fields. Loaded with ``allow_pickle=False`` (no code from a file)."""
     try:
-        fields = header["FIELDS"]
-        sizes = [int(s) for s in header["SIZE"]]
-        types = header["TYPE"]
-        counts = [int(c) for c in header.get("COUNT", ["1"] * len(fields))]
-        n = int(header["POINTS"][0])
-    except (KeyError, ValueError, IndexError):
-        raise InputError(field, "PCD header lacks FIELDS/SIZE/TYPE/POINTS") from None
-    if not {"x", "y", "z"} <= set(fields):
-        raise InputError(field, "PCD file has no x, y, z fields")
-    mode = header["DATA"][0].lower()
-    if mode == "ascii":
-        columns = np.cumsum([0] + counts)
-        rows = data[pos:].decode("ascii", errors="replace").split("\n")[:n]
-        try:
-            table = np.array([r.split()[: columns[-1]] for r in rows], dtype=np.float64)
-        except ValueError:
-            raise InputError(field, "PCD ascii rows are not all numbers of the declared count") from None
-        if table.shape != (n, columns[-1]):
-            raise InputError(field, f"PCD declares {n} points, found {len(table)}")
-        xyz = table[:, [columns[fields.index(a)] for a in "xyz"]]
-    elif mode == "binary":
-        try:
-            dtype = np.dtype([(f, "<" + _PCD_TYPES[(t, s)], (c,)) for f, s, t, c in zip(fields, sizes, types, counts)])
-        except KeyError:
-            raise InputError(field, "PCD has a field type/size this reader does not know") from None
-        if len(data) - pos < n * dtype.itemsize:
-            raise InputError(field, f"PCD declares {n} points but the file is truncated")
-        table = np.frombuffer(data, dtype=dtype, count=n, offset=pos)
-        xyz = np.stack([table[a][:, 0].astype(np.float64) for a in "xyz"], axis=1)
-    else:
-        raise InputError(field, f"PCD DATA {mode!r} not supported; save the cloud as ascii or binary")
-    return xyz[np.isfinite(xyz).all(axis=1)]
+        arr = np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise InputError(field, f"not a readable .npy array ({exc})") from None
+    if arr.dtype.names is not None:
+        if not {"x", "y", "z"} <= set(arr.dtype.names):
+            raise InputError(field, f".npy structured array has fields {list(arr.dtype.names)}, no x, y, z")
+        return np.stack([arr[a].astype(np.float64).ravel() for a in "xyz"], axis=1)
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(field, f".npy array of dtype {arr.dtype} is not numeric coordinates")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(field, f".npy array has shape {list(arr.shape)}, expected N×3 coordinates")
+    return arr.astype(np.float64)
 
 
 def read_cloud_file(data: bytes, max_points: int, field: str = "file") -> np.ndarray:
-    """A PLY or PCD file's points (detected from its first bytes), checked like any cloud."""
+    """A PLY, PCD or ``.npy`` file's points (detected from its first bytes), checked like any cloud."""
     head = data[:64].lstrip()
-    if head.startswith(b"ply"):
-        points = read_ply(data, field)
+    if data.startswith(NPY_MAGIC):
+        points = read_npy(data, field)
+    elif head.startswith(b"ply"):
+        points = read_ply(data, max_points, field)
     elif head.startswith(b"# .PCD") or re.match(rb"(VERSION|FIELDS)\b", head):
-        points = read_pcd(data, field)
+        points = read_pcd(data, max_points, field)
     else:
-        raise InputError(field, "neither a PLY nor a PCD file")
+        raise InputError(field, "neither a PLY, a PCD nor a .npy file")
     return check_points(points, field, max_points)
 
 
@@ -268,9 +178,32 @@ router = APIRouter(prefix="/v1/clouds", tags=["clouds"])
     response_model=CloudUploaded,
     responses={401: {"model": MessageBody}, 413: {"model": MessageBody}, 422: {"model": ValidationErrorBody},
                503: {"model": MessageBody}},
-    summary="Upload a PLY or PCD point cloud (multipart field 'file')",
+    summary="Upload a PLY, PCD or .npy point cloud (multipart field 'file')",
 )
 def upload_cloud(file: UploadFile, ctx: Context = Depends(context)) -> CloudUploaded:
     points = read_cloud_file(file.file.read(), ctx.settings.max_points)
     cloud_id = put_array(ctx.redis, points.astype(np.float32), ctx.settings.upload_expiry)
     return CloudUploaded(cloud_id=cloud_id, points=len(points), expires_in=ctx.settings.upload_expiry)
+
+
+class CloudPoints(CloudUploaded):
+    """An uploaded cloud's points, as the server parsed and stores them."""
+
+    points_b64: str = Field(description="base64 of little-endian float32 N×3")
+
+
+@router.get(
+    "/{cloud_id}",
+    response_model=CloudPoints,
+    responses={401: {"model": MessageBody}, 404: {"model": MessageBody}, 503: {"model": MessageBody}},
+    summary="An uploaded cloud's points (as stored: float32, the file's frame)",
+)
+def get_cloud(cloud_id: str = Path(pattern=CLOUD_ID, description="id POST /v1/clouds returned"),
+              ctx: Context = Depends(context)):
+    try:
+        points = get_array(ctx.redis, cloud_id)
+    except InputError:
+        return error_response(404, f"unknown or expired cloud id {cloud_id!r} (uploads live "
+                                   f"{ctx.settings.upload_expiry} s): upload the file again")
+    return CloudPoints(cloud_id=cloud_id, points=len(points), expires_in=max(int(ctx.redis.ttl(array_key(cloud_id))), 0),
+                       points_b64=encode_b64_points(points))

@@ -96,13 +96,19 @@ def submit(
 ) -> str:
     """Decode, record and enqueue a job; returns its id.
 
-    Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud and
-    IdempotencyConflict when the key was used with another body. A replayed key returns the
-    first job; when the first request died before writing it, this one writes and enqueues it;
-    when it died after writing, before enqueuing (nothing is queued, the job is unfinished),
-    this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
+    Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud,
+    IdempotencyConflict when the key was used with another body, and QueueFull (nothing
+    written) when the job's items would take the queue past ``max_queued_items``; a batch
+    larger than that limit could never be admitted and is an InputError on ``items``. A
+    replayed key returns the first job; when the first request died before writing it, this
+    one writes and enqueues it; when it died after writing, before enqueuing (nothing is
+    queued, the job is unfinished), this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
     once.
     """
+    limit = ctx.settings.max_queued_items
+    if len(kinds_requests) > limit:
+        raise InputError("items", f"{len(kinds_requests)} items are more than the queue holds "
+                                  f"(max_queued_items {limit}); split the batch")
     payloads = []
     for i, (kind, request) in enumerate(kinds_requests):
         try:
@@ -112,19 +118,19 @@ def submit(
     kinds = [k.name for k, _ in kinds_requests]
     if idempotency_key is None:  # the body's digest only serves to compare a replayed key's body
         job_id = uuid.uuid4().hex
-        ctx.jobs.create(job_id, kinds, payloads)
+        ctx.jobs.create(job_id, kinds, payloads, max_queued=limit)
         pending = range(len(payloads))
     else:
         digest = body_digest(kinds_requests)
         job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest)
-        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True):
+        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True, max_queued=limit):
             pending = range(len(payloads))
         else:
             record = ctx.jobs.get(job_id)
             if record is None or record.state in ("done", "cancelled") or ctx.redis.llen(QUEUE):
                 return job_id
             pending = ctx.jobs.missing(job_id, record.total)
-    enqueue(ctx.celery, job_id, pending)
+    enqueue(ctx.celery, ctx.settings, job_id, kinds, pending)
     return job_id
 
 
@@ -175,6 +181,8 @@ def item_response(result: dict | None):
         )
     if error.get("type") == "store_error":
         return error_response(503, f"store unavailable: {error.get('message')}", {"Retry-After": "10"})
+    if error.get("type") == "timeout":  # the worker behind the gateway did not answer in time
+        return error_response(504, error.get("message", "the item ran past its time limit"))
     return error_response(500, error.get("message", "internal error"))
 
 
@@ -184,7 +192,8 @@ COMMON_RESPONSES = {
     409: {"model": MessageBody, "description": "The job was cancelled"},
     413: {"model": MessageBody},
     422: {"model": ValidationErrorBody},
-    503: {"model": MessageBody, "description": "Redis or the store is unavailable"},
+    503: {"model": MessageBody, "description": "Redis or the store is unavailable, or the queue is full"},
+    504: {"model": MessageBody, "description": "The item ran past its kind's time limit"},
 }
 
 

@@ -1,12 +1,14 @@
-"""Cloud decoding: base64 float32, JSON arrays, PLY and PCD files (known points, known errors)."""
+"""Cloud decoding: base64 float32, JSON arrays, PLY, PCD and .npy files (known points, known errors),
+and an upload read back by id."""
 from __future__ import annotations
 
 import base64
+import io
 
 import numpy as np
 import pytest
 
-from api.clouds import check_points, decode_b64_points, read_cloud_file, read_pcd, read_ply
+from api.clouds import check_points, decode_b64_points, read_cloud_file, read_npy
 from graspdb.wire import encode_b64_points
 from models_store.errors import InputError
 
@@ -45,54 +47,71 @@ def test_wrong_shape_is_refused():
         check_points(np.zeros((3, 2)), "object.points", 10)
 
 
-def ply_header(fmt: str, n: int, props: str = "property float x\nproperty float y\nproperty float z\n") -> bytes:
-    return f"ply\nformat {fmt} 1.0\ncomment test\nelement vertex {n}\n{props}element face 1\nproperty list uchar int vertex_indices\nend_header\n".encode()
-
-
-def test_ply_ascii():
-    rows = "".join(f"{x} {y} {z}\n" for x, y, z in POINTS) + "3 0 1 2\n"
-    np.testing.assert_allclose(read_ply(ply_header("ascii", 3) + rows.encode()), POINTS)
-
-
-@pytest.mark.parametrize("fmt, order", [("binary_little_endian", "<"), ("binary_big_endian", ">")])
-def test_ply_binary_with_extra_vertex_property(fmt, order):
-    props = "property double x\nproperty double y\nproperty double z\nproperty uchar red\n"
-    dtype = np.dtype([("x", order + "f8"), ("y", order + "f8"), ("z", order + "f8"), ("red", "u1")])
-    table = np.zeros(3, dtype=dtype)
-    table["x"], table["y"], table["z"], table["red"] = POINTS[:, 0], POINTS[:, 1], POINTS[:, 2], 7
-    data = ply_header(fmt, 3, props) + table.tobytes() + b"\x03" + np.array([0, 1, 2], order + "i4").tobytes()
-    np.testing.assert_array_equal(read_ply(data), POINTS)
-
-
-def test_ply_truncated_is_refused():
-    with pytest.raises(InputError, match="truncated"):
-        read_ply(ply_header("binary_little_endian", 3) + b"\x00" * 20)
-
-
-def pcd(data_mode: str, body: bytes, fields="x y z", size="4 4 4", type_="F F F", n=3) -> bytes:
-    return (f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {type_}\nCOUNT 1 1 1\n"
-            f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data_mode}\n").encode() + body
-
-
-def test_pcd_ascii_drops_nan_points():
-    body = b"0 0 0\n0.1 -0.2 0.3\nnan nan nan\n"
-    np.testing.assert_allclose(read_pcd(pcd("ascii", body)), POINTS[:2])
-
-
-def test_pcd_binary():
-    np.testing.assert_allclose(read_pcd(pcd("binary", POINTS.astype("<f4").tobytes())), POINTS.astype(np.float32))
-
-
-def test_pcd_binary_compressed_is_refused_with_advice():
-    with pytest.raises(InputError, match="save the cloud as ascii or binary"):
-        read_pcd(pcd("binary_compressed", b"\x00" * 16))
-
-
 def test_unknown_file_type_is_refused():
-    with pytest.raises(InputError, match="neither a PLY nor a PCD"):
+    with pytest.raises(InputError, match="neither a PLY, a PCD nor a .npy"):
         read_cloud_file(b"OFF\n3 0 0\n", 10)
 
 
 def test_pcd_of_only_nan_points_is_an_empty_cloud():
+    from tests.api.test_cloud_files import pcd
+
     with pytest.raises(InputError, match="empty cloud"):
         read_cloud_file(pcd("ascii", b"nan nan nan\n", n=1), 10)
+
+
+def npy(arr: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("dtype", ["<f4", ">f8", "<i2"])
+def test_npy_n_by_3_of_any_numeric_dtype(dtype):
+    np.testing.assert_array_equal(read_cloud_file(npy(POINTS.astype(dtype)), 10), POINTS.astype(dtype).astype(float))
+
+
+def test_npy_structured_xyz_fields():
+    table = np.zeros(3, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4")])
+    for i, a in enumerate("xyz"):
+        table[a] = POINTS[:, i]
+    np.testing.assert_allclose(read_npy(npy(table)), POINTS, rtol=1e-6)
+
+
+@pytest.mark.parametrize("data, message", [
+    (npy(np.zeros((4, 2))), r"shape \[4, 2\], expected N×3"),
+    (npy(np.array(["a", "b", "c"])), "not numeric"),
+    (npy(np.zeros(3, dtype=[("a", "<f4")])), "no x, y, z"),
+    (npy(np.zeros((0, 3))), "empty cloud"),
+    (npy(POINTS)[:70], "not a readable .npy"),
+])
+def test_bad_npy_names_the_file(data, message):
+    with pytest.raises(InputError, match=message) as err:
+        read_cloud_file(data, 10)
+    assert err.value.field == "file"
+
+
+def test_pickled_npy_is_refused_not_loaded():
+    with pytest.raises(InputError, match="not a readable .npy"):
+        read_npy(npy_pickled())
+
+
+def npy_pickled() -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    return buf.getvalue()
+
+
+def test_uploaded_cloud_reads_back_as_stored(client):
+    up = client.post("/v1/clouds", files={"file": ("c.npy", npy(POINTS))})
+    assert up.status_code == 201, up.text
+    back = client.get(f"/v1/clouds/{up.json()['cloud_id']}")
+    assert back.status_code == 200
+    body = back.json()
+    assert body["points"] == 3 and 0 < body["expires_in"] <= 24 * 3600
+    np.testing.assert_array_equal(decode_b64_points(body["points_b64"], "p", 10), POINTS.astype(np.float32))
+
+
+def test_unknown_cloud_is_404_saying_upload_again(client):
+    response = client.get("/v1/clouds/" + "0" * 32)
+    assert response.status_code == 404
+    assert "upload the file again" in response.json()["detail"]

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
 import redis as redis_lib
+from redis.exceptions import LockError
 
 from graspdb.settings import Settings, get_settings
 from models_store.errors import StoreError
@@ -115,14 +116,35 @@ class _no_lock:
         return False
 
 
+class ObjectLock:
+    """A Redis lock on one object of a build, lapsing after ``timeout`` s (its holder may die).
+
+    An object that takes longer than the lease is still written atomically, so a lapsed lock
+    is not an error: it only means another worker may have built the object too.
+    """
+
+    def __init__(self, client: redis_lib.Redis, name: str, timeout: float):
+        self.lock = client.lock(name, timeout=timeout, blocking_timeout=timeout)
+
+    def __enter__(self) -> "ObjectLock":
+        self.lock.acquire()
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        try:
+            self.lock.release()
+        except LockError:  # lapsed while the object was built (LockNotOwnedError is one)
+            pass
+        return False
+
+
 @app.task(name=BUILD_TASK, bind=True, autoretry_for=TRANSIENT, retry_backoff=1, retry_backoff_max=30,
           max_retries=get_settings().task_max_retries)
 def build_object_task(self, build_id: str, root: str, spec: dict, object_id: str, config_hash: str) -> None:
     """Celery task: :func:`build_one`, then one report on the build's list (an error is reported, not retried)."""
     settings = get_settings()
     client = redis_client(settings)
-    lock = functools.partial(client.lock, object_lock_key(root, object_id), timeout=settings.visibility_timeout,
-                             blocking_timeout=settings.visibility_timeout)
+    lock = functools.partial(ObjectLock, client, object_lock_key(root, object_id), settings.visibility_timeout)
     try:
         report = {"object": object_id, "status": build_one(Path(root), spec, object_id, config_hash, lock)}
     except TRANSIENT:

@@ -69,7 +69,7 @@ from workers.visibility import Visibility
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 6
+BUILD_REVISION = 7
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
@@ -111,7 +111,9 @@ class BuildConfig:
         """Hash of what one object's output depends on (resume key)."""
         per_object = self.to_dict() | {"object": obj.object_id, "params": obj.params, "mesh": mesh_sha,
                                        "revision": BUILD_REVISION}
-        per_object["profile"] = {k: v for k, v in per_object["profile"].items() if k != "n_objects"}
+        # Catalog size and the dictionary's example count change no object's output.
+        per_object["profile"] = {k: v for k, v in per_object["profile"].items()
+                                 if k not in ("n_objects", "prototype_examples")}
         return hashlib.sha256(json.dumps(per_object, sort_keys=True, default=str).encode()).hexdigest()
 
 

@@ -28,6 +28,9 @@ class Profile:
         ``n_rolls`` templates and ``n_rolls × len(standoffs)`` grasps.
     n_perturbations : int
         Perturbed poses per grasp for the robustness label.
+    prototype_examples : int
+        Grasp examples per preshape the prototype dictionary learns from (seed-002 §IV-A used
+        32 in all); each gives up to 3 part candidates.
     seed : int
         Master seed; every object's generator derives from it.
     """
@@ -38,6 +41,7 @@ class Profile:
     views_per_pose: int
     points_per_view: int
     n_perturbations: int = 8
+    prototype_examples: int = 16
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -45,10 +49,11 @@ class Profile:
 
 
 PROFILES: dict[str, Profile] = {
-    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40),
+    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40, prototype_examples=8),
     # 64 origins a view: enough that thin parts (handles, rims) get a few candidates in every view
-    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64),
-    "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12),
+    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=16),
+    "full": Profile("full", n_objects=240, n_poses=3, views_per_pose=3, points_per_view=64, n_perturbations=12,
+                    prototype_examples=32),
 }
 
 
@@ -58,3 +63,14 @@ def get_profile(name: str) -> Profile:
         return PROFILES[name]
     except KeyError:
         raise GraspdbError(f"unknown store profile {name!r}; choose one of {', '.join(PROFILES)}") from None
+
+
+#: Sizes of the ``fusion`` store stage (workers/fusion/stage.py) per profile: stored views of
+#: train objects used for the calibrations (the small profile's train objects have 4 views
+#: each), and exemplar rows fitted/scored for the classifier's confidence. Kept out of
+#: :class:`Profile` so adding them does not change the per-object build hash.
+FUSION_SIZES: dict[str, dict[str, int]] = {
+    "tiny": {"views": 16, "classify_rows": 4000},
+    "small": {"views": 200, "classify_rows": 20000},
+    "full": {"views": 900, "classify_rows": 60000},
+}

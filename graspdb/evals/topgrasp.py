@@ -36,15 +36,16 @@ import numpy as np
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
+from graspdb.evals.calibration import reliability_plot
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from models_store.labeller import GraspLabeller, LabelParams
-from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
-from graspdb.evals.calibration import reliability_plot
-from workers.calibration import expected_calibration_error, fit_calibration
+from models_store.labeller import GraspLabeller
+from workers.calibration import expected_calibration_error
 from workers.classify import TemplateClassifier, assemble_classifier, score_scene
-from workers.forest import fit_forest, positive_probability
+from workers.forest import fit_forest
+from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 from workers.leaf_index import build_leaf_index
+from workers.templates import TemplateSpec
 
 TOP_K = (1, 5, 10)
 MAX_CANDIDATES = 100
@@ -55,8 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("topgrasp", help="top classified grasp vs random grasps on test objects",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
-    parser.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"resting poses per object ({DEFAULT_POSES})")
-    parser.add_argument("--views", type=int, default=DEFAULT_VIEWS, help=f"viewpoints per pose ({DEFAULT_VIEWS})")
+    common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
     parser.add_argument("--candidates", type=int, default=MAX_CANDIDATES,
                         help=f"template origins sampled per scene ({MAX_CANDIDATES})")
     parser.set_defaults(func=run)
@@ -65,18 +65,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
     """The served classifier's structure with forests fitted on the train split of every set only.
 
-    Each forest's calibration is fitted as the store's is (:mod:`workers.forest_stage`): its
-    votes on the validation split's executable grasps against their labels.
+    Each forest's calibration is cross-fitted as the store's is
+    (:func:`workers.forest_stage.cross_fitted_calibration`), over the train and validation objects'
+    executable grasps: the test objects stay unseen by forests and calibrations alike.
     """
     table = data.table
     split = table.object_split[table.object]
     train = np.flatnonzero(split == "train")
     forests, calibrations = [], []
     for s in range(len(table.standoffs)):
-        forest = fit_forest(data.X[train], data.labels(train, s), random_state=seed)
-        held_out = np.flatnonzero((split == "validation") & np.isfinite(np.asarray(table.depth[:, s])))
-        calibrations.append(fit_calibration(positive_probability(forest, data.X[held_out]), data.labels(held_out, s)))
-        forests.append(forest)
+        y = np.asarray(table.label[:, s])
+        forests.append(fit_forest(data.X[train], y[train], random_state=seed))
+        held = np.flatnonzero((split != "test") & np.isfinite(np.asarray(table.depth[:, s])))
+        calibrations.append(cross_fitted_calibration(data.X, y, np.asarray(table.object), train, held, seed,
+                                                     CALIBRATION_FOLDS))
     return assemble_classifier(data.store, forests, [build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
                                calibrations)
 
@@ -115,6 +117,55 @@ class SceneResult:
         return float(self.label.mean())
 
 
+@dataclass(frozen=True)
+class RenderedScene:
+    """One rendered view of a test object resting on the table.
+
+    Attributes
+    ----------
+    object_id, object_set : str
+    view : models_store.sensor.View
+        The noisy cloud (table frame) and its viewpoint.
+    labeller : GraspLabeller
+        The object's labeller in this resting pose (full mesh, store parameters).
+    """
+
+    object_id: str
+    object_set: str
+    view: object
+    labeller: GraspLabeller
+
+
+def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np.random.Generator,
+                    *, poses: int, views: int):
+    """Yield every :class:`RenderedScene` of one object: its most probable resting poses × new viewpoints.
+
+    The scenes every evaluation of unseen objects judges on (here, ``graspdb eval prototypes``
+    and, through :func:`graspdb.evals._common.rendered_scenes`, ``graspdb eval fusion``); ``rng``
+    (seeded per object by the caller) draws poses, viewpoints and sensor noise, and the caller
+    may draw from it between scenes.
+    """
+    object_id = str(table.object_ids[object_index])
+    for scene in common.rendered_scenes(store, object_id, rng, poses, views, spec.diameter / 2 + 0.02):
+        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller)
+
+
+def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:
+    """The generator of one test object's scenes (the same views for every method judged on them)."""
+    return np.random.default_rng([seed, 7, object_index])
+
+
+def classify_scene(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator,
+                   candidates: int) -> SceneResult:
+    """Classify one rendered scene and judge every ranked candidate (InputError when nothing segments)."""
+    view = scene.view
+    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=int(rng.integers(2**31)))
+    order = scored.ranked()
+    robust, label, _ = scene.labeller.label(scored.poses[order], rng)
+    return SceneResult(scene.object_id, scene.object_set, scored.probability[order], scored.forest_probability[order],
+                       label, robust)
+
+
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
                   candidates: int) -> tuple[list[SceneResult], int]:
     """Render, classify and judge every scene of one object.
@@ -125,31 +176,13 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     skipped : int
         Scenes the pipeline refused (InputError: e.g. nothing segmented above the table).
     """
-    store, table = model.store, model.exemplars
-    object_id = str(table.object_ids[object_index])
-    mesh = store.load_mesh(object_id)
-    rng = np.random.default_rng([seed, 7, object_index])
-    noise = NoiseModel(**store.manifest["sensor"])
-    params = LabelParams(**store.manifest["labeller"])
+    rng = scene_object_rng(seed, object_index)
     out, skipped = [], 0
-    for T_table_object, _ in stable_poses(mesh, poses, rng):
-        placed = mesh.copy()
-        placed.apply_transform(T_table_object)
-        labeller = GraspLabeller(placed, model.gripper, params, nthreads=1)
-        target = placed.bounds.mean(axis=0)
-        crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + model.spec.diameter / 2 + 0.02))
-        for viewpoint in sample_viewpoints(views, rng, target=target):
-            view = render_view(placed, viewpoint, target, rng, noise=noise, crop_radius=crop)
-            try:
-                scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates,
-                                     seed=int(rng.integers(2**31)))
-            except InputError:
-                skipped += 1
-                continue
-            order = scored.ranked()
-            robust, label, _ = labeller.label(scored.poses[order], rng)
-            out.append(SceneResult(object_id, str(table.object_set[object_index]),
-                                   scored.probability[order], scored.forest_probability[order], label, robust))
+    for scene in rendered_scenes(model.store, model.exemplars, model.spec, object_index, rng, poses=poses, views=views):
+        try:
+            out.append(classify_scene(model, scene, rng, candidates))
+        except InputError:
+            skipped += 1
     return out, skipped
 
 
@@ -238,8 +271,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
         "",
         "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
-        "scene pooled, for the raw vote share and for the served `score` (isotonic map fitted on the validation "
-        "split, `workers.calibration`).",
+        "scene pooled, for the raw vote share and for the served `score` (isotonic map cross-fitted on the train "
+        "and validation objects, `workers.forest_stage.cross_fitted_calibration`).",
         "",
         "Figures: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
         "`topgrasp_reliability.png` (reliability of the top-20 candidates' scores).",

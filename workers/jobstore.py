@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from redis import Redis
 from redis.exceptions import WatchError
 
-from workers.payloads import pack
+from workers.payloads import pack, unpack
 
 JOBS_INDEX = "graspdb:jobs"
 ACTIVE = "graspdb:jobs:active"

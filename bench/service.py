@@ -68,7 +68,7 @@ from workers.jobstore import JOBS_INDEX, JobStore, results_key  # noqa: E402
 RESULTS = REPO / "docs" / "results"
 # Re-delivery of a dead worker's message and the stalled-job sweep: seconds here, minutes in production.
 RECOVERY = {"visibility_timeout": 10, "requeue_after": 10}
-GOAL_ADDED_P50_MS = 15.0
+GOAL_ADDED_P50_MS = 10.0
 
 
 # -- the requests ------------------------------------------------------------------------------
@@ -153,6 +153,7 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
     with httpx.Client(base_url=url, timeout=60) as http:
         for _ in range(3):  # warm-up: connection, the worker's model load
             http.post(path, json=body, params={"wait": 30})
+        traffic_before = redis_traffic(jobs.redis)
         while len(rows) < n and time.monotonic() < deadline:
             t = time.perf_counter()
             direct(kind, body)
@@ -168,6 +169,7 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
                          "queue": (record.started_at - record.created_at) * 1e3,
                          "worker": (record.finished_at - record.started_at) * 1e3,
                          "gateway_out": (received - record.finished_at) * 1e3})
+    traffic = {k: v - traffic_before[k] for k, v in redis_traffic(jobs.redis).items()}
     jobs.redis.close()
     column = {k: [r[k] for r in rows] for k in rows[0]}
     return {
@@ -177,7 +179,16 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
         "added_p50_ms": float(np.percentile(column["http"], 50) - np.percentile(column["direct"], 50)),
         "added_median_of_pairs_ms": float(np.median(np.subtract(column["http"], column["direct"]))),
         "phases_p50_ms": {k: float(np.median(column[k])) for k in ("gateway_in", "queue", "worker", "gateway_out")},
+        # this loop's own reads (ZREVRANGE + the job's HGETALL, HLEN) are not the request's
+        "redis_commands_per_request": (traffic["commands"] - 3 * len(rows)) / len(rows),
+        "redis_connections_per_request": traffic["connections"] / len(rows),
     }
+
+
+def redis_traffic(client: redis_lib.Redis) -> dict[str, int]:
+    """Commands Redis has executed (scripts' inner calls included) and connections it has accepted."""
+    commands = sum(v["calls"] for v in client.info("commandstats").values())
+    return {"commands": commands, "connections": int(client.info("stats")["total_connections_received"])}
 
 
 def http_load(url: str, path: str, body: dict, clients: int, n_requests: int, max_seconds: float) -> dict:
@@ -479,8 +490,10 @@ def overhead_row(label: str, workers: str, seq: dict) -> str:
     """One row of the added-latency table from a sequential run's numbers."""
     added = seq["added_median_of_pairs_ms"]
     verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
+    traffic = (f"{seq['redis_commands_per_request']:.1f} | {seq['redis_connections_per_request']:.2f}"
+               if "redis_commands_per_request" in seq else "– | –")
     return (f"| {label} | {workers} | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
-            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) |")
+            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) | {traffic} |")
 
 
 def phase_row(label: str, workers: str, seq: dict) -> str:
@@ -556,8 +569,7 @@ Redis, the clients and other jobs.
 One client, {result['args']['requests']} interleaved pairs: the direct in-process call of the same
 work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the request over HTTP.
 
-| kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms (goal < {GOAL_ADDED_P50_MS:.0f}) |
-|---|---|---|---|---|---|---|
+{OVERHEAD_HEADER.format(goal=GOAL_ADDED_P50_MS)}
 {chr(10).join(overhead_rows)}
 
 Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took
@@ -573,8 +585,7 @@ written → a worker started it (enqueue, Celery publish, delivery, the worker's
 *worker* = started → result written (payload load, the handler, the result script); *gateway
 out* = result written → answer received (pub/sub wake-up, results read, response validation, HTTP).
 
-| kind | workers | gateway in ms | queue ms | worker ms | gateway out ms |
-|---|---|---|---|---|---|
+{PHASE_HEADER}
 {chr(10).join(phase_rows)}
 
 ## Malformed uploads (fuzz)
@@ -745,12 +756,18 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=4, help="concurrent clients of the concurrent run")
     parser.add_argument("--batch", type=int, default=60, help="items in the worker-crash batch (≥ 50)")
     parser.add_argument("--redis-down", type=float, default=3.0, help="seconds Redis stays down")
+    parser.add_argument("--overhead-only", action="store_true",
+                        help="re-measure only the interleaved pairs (what the gateway and queue add, and where "
+                             "the time goes) and update those numbers in bench_service.json and service.md")
     parser.add_argument("--fuzz", type=int, default=300, help="uploads per fuzz strategy")
     parser.add_argument("--queue-limit", type=int, default=20, help="GRASPDB_MAX_QUEUED_ITEMS of the admission run")
     parser.add_argument("--admission-seconds", type=float, default=20, help="duration of the admission run")
     parser.add_argument("--only-hardening", action="store_true",
                         help="run sections 6-8 only and merge them into the previous bench_service.json")
     args = parser.parse_args()
+    if args.overhead_only:
+        overhead_only(args)
+        return
     if args.only_hardening:
         return hardening_only(args)
 
@@ -807,6 +824,61 @@ def main() -> None:
         print("redis crashes:", json.dumps(result["redis_crash"]), flush=True)
     write_report(result)
     print((RESULTS / "service.md").read_text())
+
+
+def overhead_only(args: argparse.Namespace) -> None:
+    """The interleaved pairs alone (1 and 2 workers; ``everysec``), merged into the last full run's numbers."""
+    result = json.loads((RESULTS / "bench_service.json").read_text())
+    store = tiny_store_path()
+    direct = Direct(store)
+    kinds = [k for k in ("classify", "affordance") if k in direct.kinds]
+    bodies = {k: REQUESTS[k](LOAD_ARG[k]) for k in kinds}
+    tmp = Path(tempfile.mkdtemp(prefix="graspdb-bench-"))
+    result["overhead_run"] = {"date": time.strftime("%Y-%m-%d"), "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+                              "args": vars(args)}
+    result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
+    with Stack(tmp / "always", store, "always") as stack:
+        for n_workers in ("1", "2"):
+            stack.scale(int(n_workers))
+            for kind in kinds:
+                result["load"][kind][n_workers]["sequential"] = paired_latency(
+                    stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests, args.seconds)
+                print(kind, n_workers, json.dumps(result["load"][kind][n_workers]["sequential"]), flush=True)
+    with Stack(tmp / "everysec", store, "everysec") as stack:
+        result["everysec"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
+                                                args.requests, args.seconds) for k in kinds}
+    (RESULTS / "bench_service.json").write_text(json.dumps(result, indent=1) + "\n")
+    rows = [overhead_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
+    rows += [overhead_row(f"{k} (everysec)", "1", result["everysec"][k]) for k in kinds]
+    phases = [phase_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
+    phases += [phase_row(f"{k} (everysec)", "1", result["everysec"][k]) for k in kinds]
+    note = (f"These pairs were re-measured on {result['overhead_run']['date']} by `python bench/service.py "
+            f"--overhead-only` (load average {result['overhead_run']['loadavg']} before it); the rest of this page "
+            "is from the last full run.")
+    text = (RESULTS / "service.md").read_text()
+    text = replace_table(text, "| kind | workers | pairs |", OVERHEAD_HEADER.format(goal=GOAL_ADDED_P50_MS), rows, note)
+    text = replace_table(text, "| kind | workers | gateway in ms |", PHASE_HEADER, phases)
+    (RESULTS / "service.md").write_text(text)
+    print(text)
+
+
+OVERHEAD_HEADER = ("| kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms "
+                   "(goal < {goal:.0f}) | Redis commands / request | new Redis connections / request |\n"
+                   "|---|---|---|---|---|---|---|---|---|")
+PHASE_HEADER = "| kind | workers | gateway in ms | queue ms | worker ms | gateway out ms |\n|---|---|---|---|---|---|"
+
+
+def replace_table(text: str, starts: str, header: str, rows: list[str], note: str = "") -> str:
+    """``text`` with the markdown table whose header line starts with ``starts`` replaced (``note`` after it)."""
+    lines = text.split("\n")
+    first = next(i for i, line in enumerate(lines) if line.startswith(starts))
+    last = first
+    while last < len(lines) and lines[last].startswith("|"):
+        last += 1
+    if note and last + 1 < len(lines) and lines[last + 1].startswith("These pairs were re-measured"):
+        del lines[last:last + 2]  # the previous re-measurement's note
+    block = [header, *rows] + (["", note] if note else [])
+    return "\n".join(lines[:first] + block + lines[last:])
 
 
 if __name__ == "__main__":

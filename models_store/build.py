@@ -26,9 +26,11 @@ written last (atomically) — until then the loader refuses the directory.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import multiprocessing
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -67,7 +69,7 @@ from workers.visibility import Visibility
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 6
+BUILD_REVISION = 7
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
@@ -252,7 +254,8 @@ def object_is_done(root: Path, obj: CatalogObject, config: BuildConfig) -> bool:
 def write_object(root: Path, obj: CatalogObject, arrays: dict[str, np.ndarray], config: BuildConfig) -> None:
     """Write one object's output atomically (temporary directory, then rename)."""
     final = _object_dir(root, obj.object_id)
-    tmp = final.with_name(f".{obj.object_id}.tmp")
+    # one temporary directory per writer: a cluster build's workers share the store directory
+    tmp = final.with_name(f".{obj.object_id}.{os.getpid()}.tmp")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
@@ -399,6 +402,7 @@ def build_store(
     meshes_dir: Path | None = None,
     workers: int = 1,
     progress: bool = True,
+    run_objects: Callable[[list], Iterable[str]] | None = None,
 ) -> Path:
     """Build (or resume) a store.
 
@@ -416,6 +420,10 @@ def build_store(
         Processes building objects in parallel.
     progress : bool
         Show progress bars on the terminal.
+    run_objects : callable, optional
+        Runs the objects still to build (``[(root, obj, index, config), …]``), yielding each
+        object id once its files are written; default ``workers`` local processes
+        (:func:`models_store.cluster_build.cluster_runner` fans them out over Celery workers).
 
     Returns
     -------
@@ -434,7 +442,7 @@ def build_store(
     todo = [(root, o, i, config) for i, o in enumerate(objects) if not object_is_done(root, o, config)]
     bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc=f"store {prof.name}: objects",
                unit="obj", disable=not progress)
-    for object_id in _run(todo, workers):
+    for object_id in (run_objects or functools.partial(_run, workers=workers))(todo):
         bar.set_postfix_str(object_id)
         bar.update()
     bar.close()

@@ -169,6 +169,15 @@ return depth
 """
 
 
+# KEYS: job hash, results hash, items hash; ARGV: index, now. Stamps started_at if the job exists
+# and has none (HSETNX: no change, nothing reaches the AOF), then reads what a worker needs.
+_START_ITEM = """
+local job = redis.call('HGETALL', KEYS[1])
+if #job > 0 then redis.call('HSETNX', KEYS[1], 'started_at', ARGV[2]); job = redis.call('HGETALL', KEYS[1]) end
+return {job, redis.call('HLEN', KEYS[2]), redis.call('HEXISTS', KEYS[2], ARGV[1]), redis.call('HGET', KEYS[3], ARGV[1])}
+"""
+
+
 def _float(value: bytes | None) -> float | None:
     return float(value) if value not in (None, b"") else None
 
@@ -191,6 +200,7 @@ class JobStore:
         self._put_result = redis.register_script(_PUT_RESULT)
         self._cancel = redis.register_script(_CANCEL)
         self._reconcile = redis.register_script(_RECONCILE)
+        self._start_item = redis.register_script(_START_ITEM)
 
     # -- creation ------------------------------------------------------------------------
     def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
@@ -279,7 +289,30 @@ class JobStore:
         pipe.hlen(results_key(job_id))
         if with_results:
             pipe.hgetall(results_key(job_id))
-        out = pipe.execute()
+        return self._record(job_id, pipe.execute())
+
+    def start_item(self, job_id: str, index: int) -> tuple[JobRecord | None, bool, bytes | None]:
+        """What a worker reads before running item ``index``, in one round trip.
+
+        Stamps the job's ``started_at`` unless it has one (a no-op write, so nothing reaches
+        the AOF, for every item but the job's first).
+
+        Returns
+        -------
+        record : JobRecord or None
+            As :meth:`get` (None: unknown or expired; the stamp is not written then).
+        has_result : bool
+            The item's result is already recorded (a re-delivery).
+        request : bytes or None
+            The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
+        """
+        job, n_results, has_result, request = self._start_item(
+            keys=[job_key(job_id), results_key(job_id), items_key(job_id)], args=[index, time.time()])
+        raw = dict(zip(job[0::2], job[1::2]))
+        return self._record(job_id, [raw, n_results]), bool(has_result), request
+
+    def _record(self, job_id: str, out: list) -> JobRecord | None:
+        """A :class:`JobRecord` from the replies to HGETALL job, HLEN results [, HGETALL results]."""
         raw = out[0]
         if b"total" not in raw:  # unknown, expired (or a stray partial hash)
             return None
@@ -294,7 +327,7 @@ class JobStore:
             finished_at=_float(raw.get(b"finished_at")),
             last_progress_at=_float(raw.get(b"last_progress_at")),
         )
-        if with_results:
+        if len(out) > 2:
             stored = {int(k): json.loads(v) for k, v in out[2].items()}
             record.results = [stored.get(i) for i in range(record.total)]
         return record
@@ -317,13 +350,13 @@ class JobStore:
         text = self.redis.hget(items_key(job_id), index)
         return None if text is None else unpack(self.redis, text)
 
+    def has_result(self, job_id: str, index: int) -> bool:
+        return bool(self.redis.hexists(results_key(job_id), index))
+
     def missing(self, job_id: str, total: int) -> list[int]:
         """Indices of items with no result yet."""
         have = {int(k) for k in self.redis.hkeys(results_key(job_id))}
         return [i for i in range(total) if i not in have]
-
-    def has_result(self, job_id: str, index: int) -> bool:
-        return bool(self.redis.hexists(results_key(job_id), index))
 
     # -- updates -------------------------------------------------------------------------
     def cancel(self, job_id: str) -> JobRecord | None:
@@ -333,9 +366,6 @@ class JobStore:
         if not self._cancel(keys=keys, args=[job_id]):
             return None
         return self.get(job_id)
-
-    def mark_started(self, job_id: str) -> None:
-        self._update(job_key(job_id), "HSETNX", "started_at", time.time())
 
     def put_result(self, job_id: str, index: int, result_json: str) -> bool:
         """Record item ``index``'s result once; returns False when it was already recorded

@@ -40,6 +40,7 @@ from models_store.errors import InputError, StoreError
 from workers.celery_app import TASK_NAME, app, enqueue, redis_client
 from workers.item_lease import ItemLease, lease_key
 from workers.jobstore import JobStore
+from workers.payloads import unpack
 from workers.resources import Resources, get_resources
 
 log = logging.getLogger("graspdb.worker")
@@ -143,8 +144,8 @@ def run_item(self, job_id: str, index: int) -> None:
     """Run item ``index`` of job ``job_id`` unless it is done, cancelled, expired or running
     elsewhere (then it is re-enqueued for when that run's lease would lapse)."""
     jobs = job_store()
-    record = jobs.get(job_id)
-    if record is None or record.cancelled or jobs.has_result(job_id, index):
+    record, has_result, packed = jobs.start_item(job_id, index)  # one round trip
+    if record is None or record.cancelled or has_result or packed is None:
         return
     lease = ItemLease(jobs.redis, job_id, index)
     if not lease.acquire():
@@ -155,16 +156,14 @@ def run_item(self, job_id: str, index: int) -> None:
     with lease:
         if jobs.has_result(job_id, index):  # the previous holder finished just before
             return
-        if record.started_at is None:  # the job's first item: one write per job, not per item
-            jobs.mark_started(job_id)
         soft = (self.request.timelimit or (None, None))[1]
         try:
-            request = jobs.load_item(job_id, index)
-            if request is None:
-                return
+            request = unpack(jobs.redis, packed)
             result = run_handler(record.kinds[index], get_resources(get_settings()), request)
         except InputError as exc:  # an uploaded cloud it names expired
             result = input_error(exc)
+        except StoreError as exc:  # the worker started before the store was built, and it still is not
+            result = {"error": {"type": "store_error", "message": str(exc)}}
         except SoftTimeLimitExceeded:
             log.warning("job %s item %d (%s): past its time limit of %s s", job_id, index, record.kinds[index], soft)
             result = timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0])

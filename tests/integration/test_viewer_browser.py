@@ -186,7 +186,7 @@ def stem_point(grasp: dict, gripper: dict) -> list[float]:
     return (np.array(grasp["pose"]["position"]) + behind * approach).tolist()
 
 
-def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(server, driver, tmp_path):
+def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_path):
     from selenium.webdriver.common.actions.action_builder import ActionBuilder
     from selenium.webdriver.support import expected_conditions
     from selenium.webdriver.support.ui import WebDriverWait
@@ -288,6 +288,42 @@ def test_viewer_draws_classify_retrieve_affordance_and_the_docs_work_offline(ser
     assert driver.execute_script("return window.viewer.count('com')") == 2  # the point and its ellipsoid
     assert np.linalg.norm(np.array(answer["com"]["position"][:2])) < 0.02  # near the cube's axis
     driver.save_screenshot(str(RESULTS / "viewer_affordance.png"))
+
+    # Prototype fits: each fit's hand and its fitted part, listed by id; a workspace far from the
+    # cube leaves no fit, and the page says why in words.
+    answer = run_kind(driver, "prototypes", top_k=3, workspace="null")
+    fits = answer["fits"]
+    assert 0 < len(fits) <= 3
+    assert driver.execute_script("return window.viewer.count('grasp')") == len(fits)
+    assert driver.execute_script("return window.viewer.count('part')") == len(fits)
+    rows = driver.find_elements("css selector", "#results li")
+    assert [f["prototype_id"] in row.text and f["preshape"] in row.text for f, row in zip(fits, rows)] == [True] * len(fits)
+    assert json.loads(driver.find_element("id", "selected-json").text) == fits[0]
+    driver.save_screenshot(str(RESULTS / "viewer_prototypes.png"))
+    far = {"min": [5.0, 5.0, 5.0], "max": [5.1, 5.1, 5.1]}
+    answer = run_kind(driver, "prototypes", workspace=json.dumps(far))
+    assert answer["fits"] == [] and answer["reason"]
+    assert driver.find_element("css selector", "#results li.note").text == answer["reason"]
+    assert driver.execute_script("return window.viewer.count('grasp') + window.viewer.count('part')") == 0
+
+    # The collaborative plan: fused hands with their contributions, the hypotheses' meshes placed.
+    answer = run_kind(driver, "plan", top_k=5)
+    grasps, hypotheses = answer["grasps"], answer["hypotheses"]
+    assert len(grasps) == 5
+    assert driver.execute_script("return window.viewer.count('grasp')") == 5
+    assert driver.execute_script("return window.viewer.count('hypothesis')") == min(len(hypotheses), 3) > 0
+    assert len(driver.find_elements("css selector", "#results li")) == 5 + min(len(hypotheses), 3)
+    bars = driver.find_elements("css selector", "#results .contributions")
+    assert [len(b.find_elements("css selector", "span")) for b in bars] == [
+        sum(v > 0 for v in g["contributions"].values()) for g in grasps]
+    best = max(grasps[0]["contributions"], key=grasps[0]["contributions"].get)
+    assert best in driver.find_elements("css selector", "#results .contribution-values")[0].text
+    assert len(driver.find_elements("css selector", "#chart .bar-row")) == len(answer["confidences"])
+    driver.save_screenshot(str(RESULTS / "viewer_plan.png"))
+    driver.find_element("id", "param-plan-naive").click()
+    answer = run_kind(driver, "plan", top_k=5)
+    assert driver.execute_script("return window.viewer.state.shown.inputs.naive") is True
+    assert driver.execute_script("return window.viewer.count('grasp')") == len(answer["grasps"]) > 0
 
     # An existing job by URL: its cloud and answer come back.
     driver.get(f"{url}/viewer?job={classify_job}")

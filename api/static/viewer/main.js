@@ -251,6 +251,7 @@ function show(kind, answer, inputs, jobId) {
   state.shown = { kind: kind.name, jobId, answer, inputs };
   if (kind.name === 'classify') state.lastGrasps = answer.grasps;
   kind.render(answer, state.results, inputs);
+  if (answer.reason) state.results.note(answer.reason); // an empty answer says why, for every kind
   state.results.select(0);
   history.replaceState(null, '', `/viewer?job=${jobId}`);
   $('job-id').value = jobId;

@@ -22,6 +22,7 @@ export class Results {
     this.onSelect = null;
     this.categories = new Map();
     this.pending = [];
+    scene.owner = this; // what arrives late for an answer no longer shown is dropped (see later)
     scene.clearOverlay();
     scene.setCloudOpacity(1);
     ui.list.replaceChildren();
@@ -52,7 +53,10 @@ export class Results {
     return this.categories.get(category);
   }
 
-  /** Grasps drawn as hands coloured by score (the answer's range), listed best first. */
+  /**
+   * Grasps drawn as hands coloured by score (the answer's range), listed best first; `labelOf`
+   * gives a string or a DOM node. Returns each grasp's css colour.
+   */
   graspList(title, grasps, labelOf) {
     if (!this.gripper) throw new Error('no gripper to draw with: GET /v1/store failed when the page loaded (reload it)');
     const scores = grasps.map((g) => g.score);
@@ -60,7 +64,9 @@ export class Results {
     const t = (s) => (hi > lo ? (s - lo) / (hi - lo) : 1);
     grasps.forEach((g, i) => this.add(graspObject(g, this.gripper, scale(t(g.score))), 'grasp', i));
     if (grasps.length) this.legend('grasp score p(success)', lo.toFixed(3), hi.toFixed(3));
-    this.list(title, grasps.map((g, i) => ({ label: labelOf(g, i), colour: `#${scale(t(g.score)).getHexString()}`, json: g })));
+    const colours = grasps.map((g) => `#${scale(t(g.score)).getHexString()}`);
+    this.list(title, grasps.map((g, i) => ({ label: labelOf(g, i), colour: colours[i], json: g })));
+    return colours;
   }
 
   /**
@@ -84,25 +90,51 @@ export class Results {
     return this.add(new THREE.Points(geometry, material), kind, index);
   }
 
-  /** A store mesh (PLY, object frame) placed by the 4×4 row-major `transform`, translucent. */
-  mesh(url, transform, colour, opacity, kind, index) {
+  /**
+   * Draw with `draw(value)` once `promise` resolves, if this answer is still the one shown; a
+   * failure is noted in the list in words. Tracked in `pending` (the browser test waits on it).
+   */
+  later(promise, draw) {
+    const done = promise.then((value) => {
+      if (this.scene.owner !== this) return;
+      draw(value);
+      this.scene.render();
+    }).catch((err) => { if (this.scene.owner === this) this.note(err.message); });
+    this.pending.push(done);
+    return done;
+  }
+
+  /**
+   * A store mesh (PLY, object frame) placed by `transform` (a THREE.Matrix4, or 4×4 row-major
+   * nested arrays), translucent. With an `index`, drawn only while that list item is selected;
+   * with `index` null, drawn for the whole answer.
+   */
+  mesh(url, transform, colour, opacity, kind, index = null) {
     if (!meshCache.has(url)) {
-      meshCache.set(url, this.api.request(url).then((r) => r.arrayBuffer()).then((data) => {
+      const loading = this.api.request(url).then((r) => r.arrayBuffer()).then((data) => {
         const geometry = new PLYLoader().parse(data);
         geometry.computeVertexNormals();
         return geometry;
-      }));
+      });
+      loading.catch(() => meshCache.delete(url)); // a failed download is retried next time
+      meshCache.set(url, loading);
     }
-    const placed = meshCache.get(url).then((geometry) => {
-      if (this.selectedIndex !== index) return; // another grasp was selected meanwhile
+    const matrix = transform.isMatrix4 ? transform : new THREE.Matrix4().set(...transform.flat());
+    return this.later(meshCache.get(url), (geometry) => {
+      if (index !== null && this.selectedIndex !== index) return; // another item was selected meanwhile
       const mesh = new THREE.Mesh(geometry, new THREE.MeshStandardMaterial({
         color: colour, transparent: true, opacity, depthWrite: false, side: THREE.DoubleSide }));
-      mesh.applyMatrix4(new THREE.Matrix4().set(...transform.flat()));
+      mesh.applyMatrix4(matrix);
       this.add(mesh, kind, index);
-      this.scene.render();
     });
-    this.pending.push(placed);
-    return placed;
+  }
+
+  /** A line of words under the list (why an answer is empty, what failed to load). */
+  note(text) {
+    const li = document.createElement('li');
+    li.className = 'note';
+    li.textContent = text;
+    this.ui.list.append(li);
   }
 
   /** Horizontal bars of [[name, share], …] (shares in [0, 1]). */

@@ -2,3 +2,5 @@
 import './classify.js';
 import './retrieve.js';
 import './affordance.js';
+import './prototypes.js';
+import './plan.js';

@@ -8,11 +8,12 @@
 //                               cloud() {points_b64 | cloud_id, viewpoint, frame_id},
 //                               objectPoints() (the selected segment), grasps() (last classify)
 //   fromInputs(inputs, params)  optional: form values from an opened job's item inputs
-//   render(answer, view)        draws the answer: view.grasp(), view.add(), view.list(),
-//                               view.legend(), view.chart() (see results.js)
+//   render(answer, view)        draws the answer: view.graspList(), view.add(), view.points(),
+//                               view.mesh(), view.list(), view.legend(), view.chart(),
+//                               view.later() for what loads asynchronously (see results.js);
+//                               an answer's `reason` is shown under the list by the page
 //
-// Prototype fits and fused plans (kinds 'prototypes', 'plan') join as one more module
-// imported in kinds/index.js, drawing their parts and contributions through the same view.
+// A new kind is one more module imported in kinds/index.js.
 const KINDS = new Map();
 
 export function registerKind(kind) {

@@ -63,7 +63,7 @@ def server(redis_server, tiny_store, tmp_path_factory):
                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
-        wait_serving(url, serve, log)
+        wait_serving(url, serve, log, timeout=300)  # the CLI imports open3d: slow on a loaded machine
         yield url, redis_lib.Redis.from_url(redis_server.url)
     finally:
         serve.send_signal(signal.SIGINT)
@@ -289,8 +289,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     assert np.linalg.norm(np.array(answer["com"]["position"][:2])) < 0.02  # near the cube's axis
     driver.save_screenshot(str(RESULTS / "viewer_affordance.png"))
 
-    # Prototype fits: each fit's hand and its fitted part, listed by id; a workspace far from the
-    # cube leaves no fit, and the page says why in words.
+    # Prototype fits: each fit's hand and its fitted part, listed by id.
     answer = run_kind(driver, "prototypes", top_k=3, workspace="null")
     fits = answer["fits"]
     assert 0 < len(fits) <= 3
@@ -300,11 +299,11 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     assert [f["prototype_id"] in row.text and f["preshape"] in row.text for f, row in zip(fits, rows)] == [True] * len(fits)
     assert json.loads(driver.find_element("id", "selected-json").text) == fits[0]
     driver.save_screenshot(str(RESULTS / "viewer_prototypes.png"))
-    far = {"min": [5.0, 5.0, 5.0], "max": [5.1, 5.1, 5.1]}
-    answer = run_kind(driver, "prototypes", workspace=json.dumps(far))
-    assert answer["fits"] == [] and answer["reason"]
-    assert driver.find_element("css selector", "#results li.note").text == answer["reason"]
-    assert driver.execute_script("return window.viewer.count('grasp') + window.viewer.count('part')") == 0
+    set_value(driver, "param-prototypes-workspace", json.dumps({"min": [5.0, 5.0, 5.0], "max": [5.1, 5.1, 5.1]}))
+    driver.find_element("id", "run-prototypes").click()  # a box holding no object point: refused in words
+    wait_for(driver, "window.viewer.state.message.startsWith('workspace: none of')", what="the workspace message")
+    assert driver.execute_script("return window.viewer.count('part')") == len(fits)  # the drawing stays
+    set_value(driver, "param-prototypes-workspace", "null")
 
     # The collaborative plan: fused hands with their contributions, the hypotheses' meshes placed.
     answer = run_kind(driver, "plan", top_k=5)

@@ -322,7 +322,10 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     driver.find_element("id", "param-plan-naive").click()
     answer = run_kind(driver, "plan", top_k=5)
     assert driver.execute_script("return window.viewer.state.shown.inputs.naive") is True
-    assert driver.execute_script("return window.viewer.count('grasp')") == len(answer["grasps"]) > 0
+    assert driver.execute_script("return window.viewer.count('grasp')") == len(answer["grasps"])
+    # on the tiny store the top hypothesis holds no grasp good enough: an empty answer, and why in words
+    assert answer["grasps"] == [] and answer["reason"]
+    assert driver.find_element("css selector", "#results li.note").text == answer["reason"]
 
     # An existing job by URL: its cloud and answer come back.
     driver.get(f"{url}/viewer?job={classify_job}")

@@ -96,7 +96,7 @@ import open3d as o3d
 import trimesh
 
 from models_store.errors import InputError
-from workers.execution import box_corners, table_backoff
+from workers.execution import box_corners, retreat, table_backoff
 from workers.geometry import compose, normalize, random_rotations_small
 from workers.gripper import Gripper
 
@@ -332,10 +332,7 @@ class GraspLabeller:
         """
         if not self.table:
             return poses
-        backoff = table_backoff(poses, self.gripper, _TABLE_NORMAL, 0.0, self.params.table_clearance)
-        out = poses.copy()
-        out[:, :3, 3] -= np.where(np.isfinite(backoff), backoff, 0.0)[:, None] * poses[:, :3, 2]
-        return out
+        return retreat(poses, table_backoff(poses, self.gripper, _TABLE_NORMAL, 0.0, self.params.table_clearance))
 
     def _cast(self, poses: np.ndarray, template: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Cast hand-frame rays from every pose.

@@ -88,6 +88,13 @@ def table_backoff(poses: np.ndarray, gripper: Gripper, normal: np.ndarray, offse
     return backoff
 
 
+def retreat(poses: np.ndarray, backoff: np.ndarray) -> np.ndarray:
+    """Poses ``(G, 4, 4)`` moved back along their own −z by ``backoff (G,)`` metres (unchanged where it is inf)."""
+    moved = np.array(poses, dtype=np.float64)
+    moved[:, :3, 3] -= np.where(np.isfinite(backoff), backoff, 0.0)[:, None] * moved[:, :3, 2]
+    return moved
+
+
 def guarded_stop(poses: np.ndarray, standoff: np.ndarray, gripper: Gripper, normal: np.ndarray, offset: float,
                  clearance: float) -> Stop:
     """The guarded approach of planned grasps against a table plane (module docstring).
@@ -116,8 +123,5 @@ def guarded_stop(poses: np.ndarray, standoff: np.ndarray, gripper: Gripper, norm
     backoff = table_backoff(poses, gripper, normal, offset, clearance)
     depth = standoff - backoff
     reachable = np.isfinite(backoff) & (depth >= -gripper.finger_length / 2)
-    moved = poses.copy()
-    shift = np.where(np.isfinite(backoff), backoff, 0.0)
-    moved[:, :3, 3] -= shift[:, None] * poses[:, :3, 2]
-    return Stop(poses=moved, depth=np.where(np.isfinite(backoff), depth, -np.inf), backoff=backoff,
+    return Stop(poses=retreat(poses, backoff), depth=np.where(np.isfinite(backoff), depth, -np.inf), backoff=backoff,
                 reachable=reachable)

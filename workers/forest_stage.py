@@ -94,8 +94,9 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
     """
     objects = np.unique(group[calibration_rows])
     rng = np.random.default_rng(random_state)
-    fold_of = dict(zip(rng.permutation(objects).tolist(), np.arange(len(objects)) % n_folds))
-    fold = np.array([fold_of.get(int(g), -1) for g in group])
+    fold_of = np.full(int(group.max()) + 1, -1)
+    fold_of[rng.permutation(objects)] = np.arange(len(objects)) % n_folds
+    fold = fold_of[group]
     votes, labels = [], []
     for f in range(min(n_folds, len(objects))):
         train = fit_rows[fold[fit_rows] != f]

@@ -5,11 +5,12 @@ candidate), on one new noisy rendered view of each of ``--objects`` store object
 (:func:`graspdb.evals._common.rendered_scenes`, the evaluations' renderer):
 
 - ``plan``: :func:`workers.fusion.planner.plan_cloud` with every representation (cluster,
-  recognition, classify), wall time per plan, and its phases timed with the same functions:
-  segmentation (:func:`workers.fusion.observation.observe`), recognition
+  recognition, classify, prototypes: the default request without a history), wall time per
+  plan, and the same plan without the prototype fit; its phases timed with the same
+  functions: segmentation (:func:`workers.fusion.observation.observe`), recognition
   (:func:`workers.fusion.recognition.recognise`: prune + coarse alignment + ICP), the
-  template classifier's candidates, and the fusion of eq. 1 (every representation evaluating
-  every pooled candidate, eq. 2–4 included);
+  template classifier's candidates, the prototype fit, and the fusion of eq. 1 (every
+  representation evaluating every pooled candidate, eq. 2–4 included);
 - ``recognition without the prune`` (baseline, the paper's matcher done naively: coarse
   alignment and ICP against every (model, resting pose) of the store) against the pruned
   recognition, on the same clusters;
@@ -49,7 +50,8 @@ from workers.geometry import invert
 
 from _report import write_report  # bench/ is on sys.path when a script runs
 
-NAMES = ["cluster", "recognition", "classify"]
+NAMES = ["cluster", "recognition", "classify", "prototypes"]
+WITHOUT_PROTOTYPES = NAMES[:3]
 
 
 def clock(fn):
@@ -68,7 +70,8 @@ def main() -> None:
     t_load, model = clock(lambda: load_fusion_model(store))
     pairs = sum(len(m.poses) for m in model.models)
     ids = store.object_ids[:: max(1, len(store.object_ids) // args.objects)][: args.objects]
-    rows = {k: [] for k in ("plan", "observe", "recognition", "unpruned", "classify", "fusion", "candidates",
+    rows = {k: [] for k in ("plan", "plan_without_prototypes", "observe", "recognition", "unpruned", "classify",
+                            "prototypes", "fusion", "candidates",
                             "regression_s", "explicit_s", "grasps")}
     agree_reg, agree_lab = [], []
     for index, object_id in enumerate(tqdm(ids, desc="bench fusion", unit="obj")):
@@ -79,13 +82,15 @@ def main() -> None:
             t_plan, _ = clock(lambda: plan_cloud(model, points, eye, representations=NAMES, seed=args.seed))
         except InputError:
             continue
+        t_plan3, _ = clock(lambda: plan_cloud(model, points, eye, representations=WITHOUT_PROTOTYPES, seed=args.seed))
         t_obs, obs = clock(lambda: observe(points, eye, args.seed))
         t_rec, matches = clock(lambda: recognise(obs.cluster, model.models, seed=args.seed))
         every = [(m, p) for m in model.models for p in m.poses]
         t_all, _ = clock(lambda: register(subsample(obs.cluster, args.seed), every))
         inputs = PlanInputs(obs=obs, names=NAMES, exclude=set(), seed=args.seed, _matches=matches)
         t_cls, classify = clock(lambda: BUILDERS["classify"](model, inputs))
-        reps = BUILDERS["cluster"](model, inputs) + BUILDERS["recognition"](model, inputs) + classify
+        t_proto, prototypes = clock(lambda: BUILDERS["prototypes"](model, inputs))
+        reps = BUILDERS["cluster"](model, inputs) + BUILDERS["recognition"](model, inputs) + classify + prototypes
         t_fuse, fused = clock(lambda: fuse(reps))
         poses = obs.to_cloud(fused.poses)  # the view's table frame, where the true pose is known
         grasps = model.grasps(object_id)
@@ -94,8 +99,8 @@ def main() -> None:
         regressor = grasps.regressor(store_pose_of(scene.T_table_object, view_pose, pose_index))
         t_reg, predicted = clock(lambda: regressor.predict(invert(scene.T_table_object) @ poses))
         t_lab, (labelled, _, _) = clock(lambda: scene.labeller.label(poses, rng))
-        for key, value in (("plan", t_plan), ("observe", t_obs), ("recognition", t_rec), ("unpruned", t_all),
-                           ("classify", t_cls), ("fusion", t_fuse), ("candidates", len(poses)),
+        for key, value in (("plan", t_plan), ("plan_without_prototypes", t_plan3), ("observe", t_obs), ("recognition", t_rec), ("unpruned", t_all),
+                           ("classify", t_cls), ("prototypes", t_proto), ("fusion", t_fuse), ("candidates", len(poses)),
                            ("regression_s", t_reg), ("explicit_s", t_lab), ("grasps", len(poses))):
             rows[key].append(value)
         agree_reg.append(predicted)
@@ -127,10 +132,12 @@ def main() -> None:
         "",
         "| phase | mean seconds a plan |",
         "|---|---|",
-        f"| **plan (collaborative, cluster + recognition + classify)** | **{mean['plan']:.3f}** (median {result['median_plan_seconds']:.3f}) |",
+        f"| **plan (collaborative, every representation: cluster + recognition + classify + prototypes)** | **{mean['plan']:.3f}** (median {result['median_plan_seconds']:.3f}) |",
+        f"| plan without the prototype fit (cluster + recognition + classify) | {mean['plan_without_prototypes']:.3f} |",
         f"| segmentation and table frame | {mean['observe']:.3f} |",
         f"| recognition: prune + coarse alignment + ICP | {mean['recognition']:.3f} |",
         f"| template classifier candidates | {mean['classify']:.3f} |",
+        f"| prototype fit (every prototype annealed, seed-002 eq. 7) | {mean['prototypes']:.3f} |",
         f"| fusion: {mean['candidates']:.0f} pooled candidates × every representation (eq. 1–4) | {mean['fusion']:.3f} |",
         "",
         "| comparison | baseline | ours | ratio |",

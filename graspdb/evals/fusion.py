@@ -26,7 +26,7 @@ store's labels), the ground truth seed-003 gets from GraspIt!. Reported:
 * a reliability diagram of the collaborative confidence with its expected calibration error
   (:func:`workers.calibration.expected_calibration_error`, 10 equal-width bins);
 * the ablation — the collaborative planner without each representation in turn, and each of
-  cluster / recognition alone: top-grasp success, precision at the cutoff and ECE.
+  the representations alone: top-grasp success, precision at the cutoff and ECE.
 
 One recognition per scene and condition serves every planner variant (the representations
 are built once and fused in subsets). Writes ``docs/results/fusion.md``, ``fusion.json``,
@@ -59,7 +59,7 @@ SUCCESS = 0.8
 LABEL_THRESHOLD = 0.5
 THRESHOLDS = (0.5, 0.8, 0.9)
 CONDITIONS = ("database", "novel")
-FULL = ("cluster", "recognition", "classify")
+FULL = ("cluster", "recognition", "classify", "prototypes")
 DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
 N_RELIABILITY_BINS = 10
 
@@ -76,7 +76,7 @@ def variants() -> dict[str, tuple[str, ...]]:
     """Planner name → representations fused: the full planner, leave-one-out and singles."""
     out = {"collaborative": FULL}
     out |= {f"without {name}": tuple(n for n in FULL if n != name) for name in FULL}
-    out |= {f"{name} only": (name,) for name in ("cluster", "recognition")}
+    out |= {f"{name} only": (name,) for name in FULL}
     return out
 
 
@@ -106,11 +106,11 @@ class Returned:
 def plan_variants(model: FusionModel, obs, exclude: set[str], seed: int) -> dict[str, np.ndarray]:
     """Table-frame poses ``(≤ TOP_K, 4, 4)`` and confidences of every planner variant on one scene."""
     shared = PlanInputs(obs=obs, names=list(FULL), exclude=exclude, seed=seed)
-    classify = BUILDERS["classify"](model, shared)  # independent of the other representations
+    independent = {n: BUILDERS[n](model, shared) for n in ("classify", "prototypes")}  # of the other representations
     out = {}
     for name, names in variants().items():
         inputs = PlanInputs(obs=obs, names=list(names), exclude=exclude, seed=seed, _matches=shared.matches(model))
-        reps = [r for n in names for r in (classify if n == "classify" else BUILDERS[n](model, inputs))]
+        reps = [r for n in names for r in (independent[n] if n in independent else BUILDERS[n](model, inputs))]
         fused = fuse(reps)
         best = fused.ranked()[:TOP_K]
         out[name] = (fused.poses[best], fused.confidence[best])

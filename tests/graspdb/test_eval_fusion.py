@@ -20,8 +20,10 @@ def test_precision_at_the_cutoff_counts_only_confident_grasps():
 
 def test_variants_are_the_full_planner_leave_one_out_and_singles():
     v = fusion.variants()
-    assert v["collaborative"] == fusion.FULL and len(v) == 1 + len(fusion.FULL) + 2
+    assert v["collaborative"] == fusion.FULL and len(v) == 1 + 2 * len(fusion.FULL)
     assert all(name not in v[f"without {name}"] for name in fusion.FULL)
+    assert all(v[f"{name} only"] == (name,) for name in fusion.FULL)
+    assert "prototypes" in fusion.FULL
 
 
 def test_summary_counts_top_grasp_successes_and_the_ece_of_returned_grasps():

@@ -2,8 +2,8 @@
 
 Loaded once per worker (``Resources.model("fusion", load_fusion_model)``) from the store and
 its ``fusion`` stage (:mod:`workers.fusion.stage`): the recognition and cluster calibration
-curves and the representations' confidences. The template classifier and the affordance
-model are loaded on first use, from their own stages.
+curves and the representations' confidences. The template classifier, the prototype
+dictionary and the affordance model are loaded on first use, from their own stages.
 """
 from __future__ import annotations
 
@@ -39,8 +39,9 @@ class FusionModel:
     clearance : float, metres — the labeller's table clearance (the table plane respected)
     standoffs : (s,) float, metres
     models : list of ModelEntry — every store model, for recognition
-    recognition_calibration, cluster_calibration : BinnedLogistic
-    confidences : dict — ``{"classify": c, "history": {k: c}}`` from the stage
+    recognition_calibration, cluster_calibration, prototype_calibration : BinnedLogistic
+        P(correct | recognition score), P(success | cluster raw score), P(success | fit score)
+    confidences : dict — ``{"classify": c, "prototypes": c, "history": {k: c}}`` from the stage
     n_hypotheses : int
     delta : float, metres — the eq. 4 perturbation size
     """
@@ -52,12 +53,14 @@ class FusionModel:
     models: list[ModelEntry]
     recognition_calibration: BinnedLogistic
     cluster_calibration: BinnedLogistic
+    prototype_calibration: BinnedLogistic
     confidences: dict
     n_hypotheses: int = N_HYPOTHESES
     delta: float = DELTA
     _grasps: dict = field(default_factory=dict, repr=False)
     _classifier: object = field(default=None, repr=False)
     _affordance: object = field(default=None, repr=False)
+    _prototypes: object = field(default=None, repr=False)
 
     @property
     def object_ids(self) -> list[str]:
@@ -76,6 +79,14 @@ class FusionModel:
 
             self._classifier = load_classifier(self.store)
         return self._classifier
+
+    def prototypes(self):
+        """The served prototype dictionary (seed-002), loaded on first use."""
+        if self._prototypes is None:
+            from workers.prototypes.artifacts import load_prototype_model
+
+            self._prototypes = load_prototype_model(self.store)
+        return self._prototypes
 
     def affordance(self):
         """The served exploration-history model (seed-001), loaded on first use."""
@@ -104,6 +115,7 @@ def load_fusion_model(store: Store) -> FusionModel:
         models=load_models(store, load_resting(store)),
         recognition_calibration=BinnedLogistic.from_dict(doc["recognition"]),
         cluster_calibration=BinnedLogistic.from_dict(doc["cluster"]),
+        prototype_calibration=BinnedLogistic.from_dict(doc["prototypes"]),
         confidences=doc["confidences"],
     )
 

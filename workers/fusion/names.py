@@ -4,6 +4,6 @@
 builds (a test keeps the two equal): a new representation is one name here and one builder
 there.
 """
-REPRESENTATIONS: tuple[str, ...] = ("cluster", "recognition", "classify", "history")
+REPRESENTATIONS: tuple[str, ...] = ("cluster", "recognition", "classify", "prototypes", "history")
 #: Most grasps one plan returns.
 MAX_TOP_K = 1000

@@ -2,8 +2,7 @@
 
 :data:`BUILDERS` maps a representation name of the request (``"representations": [...]``) to
 a builder ``builder(model, inputs) -> list[Representation]``; :mod:`workers.fusion.fusion`
-only ever sees the resulting list, so a new representation (e.g. ``prototypes``) is one
-builder added here and its name in :data:`workers.fusion.names.REPRESENTATIONS`.
+only ever sees the resulting list, so a new representation is one builder added here and its name in :data:`workers.fusion.names.REPRESENTATIONS`.
 
 * ``cluster`` — :mod:`workers.fusion.cluster_planner`: proposes bounding-box grasps; scores
   any grasp by its calibrated raw heuristic, made robust by eq. 4; confidence eq. 5.
@@ -17,6 +16,12 @@ builder added here and its name in :data:`workers.fusion.names.REPRESENTATIONS`.
   either explicitly or by using the regression method"; here because extracting a template
   per pooled candidate would cost more than the whole plan); confidence = its Brier skill on
   held-out store objects (:mod:`workers.fusion.stage`).
+* ``prototypes`` — the prototype fit (seed-002, :mod:`workers.prototypes`): every prototype
+  fitted to the cloud by the served fit; proposes each fit's grasp; its fit score s*·R mapped
+  to a success probability by a calibration the ``fusion`` stage fits on *validation* objects'
+  stored views (the dictionary was learnt from train objects, so their views would flatter
+  it); scores any grasp by the regression of eq. 2–3 over its fits' grasps; confidence = the
+  calibrated fit's Brier skill on those views.
 * ``history`` — the exploration-history affordance model (seed-001) when attempts are sent:
   scores a grasp by the predicted success of a grasp at its TCP's table position given the
   attempts (the model's map is for a top-down suction cup: named simplification, the
@@ -144,20 +149,33 @@ class RecognitionRepresentation:
 
 
 @dataclass
-class ClassifyRepresentation:
+class ScoredSetRepresentation:
+    """A method that scores its own candidate set: the template classifier, the prototype fit.
+
+    Proposes its ``n_propose`` best candidates; scores any grasp by the regression of eq. 2–3
+    over its own scored candidates (module text).
+
+    Attributes
+    ----------
+    poses : (m, 4, 4) float, table frame — where each candidate's guarded approach stops
+    probability : (m,) float in [0, 1] — each candidate's calibrated success probability
+    depth : (m,) float, metres
+    sources : list of dict, (m,) — the store ids each came from
+    n_propose : int
+    """
+
     name: str
     key: str
     confidence: float
     poses: np.ndarray
     probability: np.ndarray
     depth: np.ndarray
-    standoff: np.ndarray
-    roll: np.ndarray
+    sources: list
+    n_propose: int
 
     def propose(self) -> Candidates:
-        best = np.lexsort((np.arange(len(self.probability)), -self.probability))[:PROPOSE_CLASSIFY]
-        return Candidates(self.poses[best], self.depth[best],  # classify serves its poses at the guarded stop already
-                          [{"standoff": int(self.standoff[i]), "roll": int(self.roll[i])} for i in best])
+        best = np.lexsort((np.arange(len(self.probability)), -self.probability))[: self.n_propose]
+        return Candidates(self.poses[best], self.depth[best], [self.sources[i] for i in best])
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
         from workers.fusion.regression import GraspRegressor
@@ -209,10 +227,49 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
     scored = score_scene(model.classifier(), inputs.obs.cloud_points, inputs.obs.cloud_viewpoint,
                          max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed)
-    poses = invert(inputs.obs.T_cloud_table) @ scored.poses
-    return [ClassifyRepresentation("classify", "classify", model.confidences["classify"], poses,
-                                   np.asarray(scored.probability, dtype=np.float64), np.asarray(scored.depth),
-                                   np.asarray(scored.standoff), np.asarray(scored.roll))]
+    sources = [{"standoff": int(s), "roll": int(r)} for s, r in zip(scored.standoff, scored.roll)]
+    # classify serves its poses at the guarded stop already
+    return [ScoredSetRepresentation("classify", "classify", model.confidences["classify"],
+                                    invert(inputs.obs.T_cloud_table) @ scored.poses,
+                                    np.asarray(scored.probability, dtype=np.float64), np.asarray(scored.depth),
+                                    sources, PROPOSE_CLASSIFY)]
+
+
+def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
+    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed)
+    if fitted is None:
+        return []
+    poses, score, depth, ids = fitted
+    return [ScoredSetRepresentation("prototypes", "prototypes", model.confidences["prototypes"],
+                                    poses, model.prototype_calibration.predict(score), depth,
+                                    [{"prototype_id": i} for i in ids], len(ids))]
+
+
+def prototype_fits(prototypes, obs: Observation, seed: int):
+    """Every prototype fitted to the observation (seed-002 eq. 7), its grasps in the table frame.
+
+    Returns
+    -------
+    ``(poses (m, 4, 4), fit score (m,), depth (m,), prototype ids)`` of the fits with a
+    collision-free reachable pose (score > 0), or None when the snapshot has too few object
+    points for a part (the prototype fit cannot speak; the other representations still plan).
+    """
+    from models_store.errors import InputError
+    from workers.prototypes.fit import FitParams, prepare_snapshot, reachability
+    from workers.prototypes.service import fit_all
+
+    params = FitParams()
+    try:
+        snapshot = prepare_snapshot(obs.cloud_points, obs.cloud_viewpoint, min_points=prototypes.min_points,
+                                    params=params, sim=prototypes.similarity, seed=seed)
+    except InputError:
+        return None
+    fits = fit_all(prototypes, snapshot, reachability(snapshot.table, None, None), params, seed)
+    keep = [i for i, f in enumerate(fits) if f.score > 0]
+    to_table = invert(obs.T_cloud_table)
+    return (np.array([to_table @ fits[i].T_cloud_hand for i in keep]).reshape(-1, 4, 4),
+            np.array([min(1.0, fits[i].score) for i in keep]), np.array([fits[i].depth for i in keep]),
+            [prototypes.dictionary.ids[i] for i in keep])
 
 
 def build_history(model, inputs: PlanInputs) -> list[Representation]:
@@ -226,6 +283,7 @@ BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
     "cluster": build_cluster,
     "recognition": build_recognition,
     "classify": build_classify,
+    "prototypes": build_prototypes,
     "history": build_history,
 }
 #: Used when a request names none.

@@ -17,6 +17,12 @@ over):
   role): the planner's candidates on the same views, each labelled on the full mesh in the
   view's resting pose by the store's labeller (robust success probability); candidates with a
   raw score of 0 are left out (the planner never keeps them).
+* ``prototypes`` — the prototype fit's score s*·R → success probability: every prototype fitted
+  to stored views of *validation* objects (at most the profile's ``prototype_views``; the
+  dictionary was learnt from train objects, whose views would flatter it), each fit's grasp
+  labelled on the full mesh like the cluster planner's; 25 bins and a logistic fit.
+  ``confidences.prototypes`` is the calibrated curve's Brier skill on those samples (a
+  two-parameter curve: in-sample, named simplification).
 * ``confidences.classify`` — the template classifier's C(r|o): the Brier skill
   (:func:`~workers.fusion.calibration.brier_skill`) of forests fitted on the train objects'
   exemplars, on the exemplars of the other objects (the served forests have seen every
@@ -86,15 +92,48 @@ def calibration_samples(store: Store, rests: dict[str, np.ndarray], limit: int, 
         scores = raw_scores(poses, score_points(obs.cluster), bounding_box(obs.cluster), gripper, params.table_clearance)
         keep = scores > 0
         if keep.any():
-            mesh = store.load_mesh(object_id)
-            mesh.apply_transform(T_table_object)
-            labeller = GraspLabeller(mesh, gripper, params, nthreads=1)
-            probability, _, _ = labeller.label(obs.to_cloud(poses[keep]), rng)
             raw.append(scores[keep])
-            success.append(probability)
+            success.append(label_on_mesh(store, object_id, T_table_object, obs.to_cloud(poses[keep]), gripper, params,
+                                         rng))
     return {"recognition_score": np.asarray(rec_score), "recognition_correct": np.asarray(rec_correct, dtype=float),
             "cluster_raw": np.concatenate(raw) if raw else np.zeros(0),
             "cluster_success": np.concatenate(success) if success else np.zeros(0), "views": len(views)}
+
+
+def label_on_mesh(store: Store, object_id: str, T_table_object: np.ndarray, poses: np.ndarray, gripper: Gripper,
+                  params: LabelParams, rng: np.random.Generator) -> np.ndarray:
+    """Robust success probability ``(m,)`` of hand poses ``(m, 4, 4)`` (view frame) on the full mesh in its resting pose."""
+    mesh = store.load_mesh(object_id)
+    mesh.apply_transform(T_table_object)
+    probability, _, _ = GraspLabeller(mesh, gripper, params, nthreads=1).label(poses, rng)
+    return probability
+
+
+def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> dict[str, np.ndarray]:
+    """(fit score, labelled success) of every prototype's fit on stored views of validation objects (module text)."""
+    from workers.fusion.representations import prototype_fits
+    from workers.prototypes.artifacts import load_prototype_model
+
+    prototypes = load_prototype_model(store)
+    gripper = Gripper.from_dict(store.manifest["gripper"])
+    params = LabelParams(**_label_params(store.manifest["labeller"]))
+    validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
+    rng = np.random.default_rng([seed, 15])
+    score, success = [], []
+    views = list(stored_views(store, validation, limit))
+    for object_id, points, viewpoint, T_table_object in tqdm(views, desc="store: prototype calibration", unit="view",
+                                                            disable=not progress):
+        try:
+            obs = observe(points, viewpoint, seed)
+        except InputError:
+            continue
+        fitted = prototype_fits(prototypes, obs, seed)
+        if fitted is None or not len(fitted[1]):
+            continue
+        score.append(fitted[1])
+        success.append(label_on_mesh(store, object_id, T_table_object, obs.to_cloud(fitted[0]), gripper, params, rng))
+    return {"score": np.concatenate(score) if score else np.zeros(0),
+            "success": np.concatenate(success) if success else np.zeros(0), "views": len(views)}
 
 
 def classify_confidence(store: Store, seed: int, max_rows: int) -> float:
@@ -161,11 +200,18 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     if len(samples["recognition_score"]) < 2 or len(samples["cluster_raw"]) < 2:
         raise StoreError(f"{root}: too few calibration samples for fusion "
                          f"({len(samples['recognition_score'])} recognition, {len(samples['cluster_raw'])} cluster)")
+    fits = prototype_samples(store, sizes["prototype_views"], config.seed, progress)
+    if len(fits["score"]) < 2:
+        raise StoreError(f"{root}: too few prototype fits on validation views for the fusion calibration "
+                         f"({len(fits['score'])})")
     recognition = BinnedLogistic.fit(samples["recognition_score"], samples["recognition_correct"])
     cluster = BinnedLogistic.fit(samples["cluster_raw"], samples["cluster_success"])
+    prototypes = BinnedLogistic.fit(fits["score"], fits["success"])
     confidences = {"classify": classify_confidence(store, config.seed, sizes["classify_rows"]),
+                   "prototypes": brier_skill(prototypes.predict(fits["score"]), fits["success"]),
                    "history": history_confidences(root, config.seed)}
-    doc = {"recognition": recognition.to_dict(), "cluster": cluster.to_dict(), "confidences": confidences}
+    doc = {"recognition": recognition.to_dict(), "cluster": cluster.to_dict(), "prototypes": prototypes.to_dict(),
+           "confidences": confidences}
     (out / CALIBRATION_FILE).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return {
         "views": samples["views"],
@@ -173,6 +219,9 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
         "recognition_correct": int(samples["recognition_correct"].sum()),
         "cluster_samples": int(len(samples["cluster_raw"])),
         "cluster_mean_success": round(float(samples["cluster_success"].mean()), 4),
+        "prototype_views": fits["views"],
+        "prototype_samples": int(len(fits["score"])),
+        "prototype_mean_success": round(float(fits["success"].mean()), 4),
         "confidences": confidences,
         "files": [f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}"],
         "seconds": round(time.time() - t0, 1),

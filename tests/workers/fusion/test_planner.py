@@ -66,7 +66,19 @@ def test_excluding_the_true_model_removes_it_from_recognition_and_regression(mod
 
 
 def test_every_builder_is_a_representation_the_api_accepts_and_back():
-    assert set(BUILDERS) == set(REPRESENTATIONS) == {"cluster", "recognition", "classify", "history"}
+    assert set(BUILDERS) == set(REPRESENTATIONS) == {"cluster", "recognition", "classify", "prototypes", "history"}
+
+
+def test_the_prototype_fit_joins_with_its_fits_grasps_and_their_prototype_ids(model, view):
+    answer = plan_cloud(model, *view, representations=["cluster", "prototypes"], top_k=50)
+    assert set(answer["confidences"]) == {"cluster", "prototypes"}
+    assert sum(answer["confidences"].values()) == pytest.approx(1.0)
+    ids = set(model.prototypes().dictionary.ids)
+    proposed = [g for g in answer["grasps"] if g["source"]["representation"] == "prototypes"]
+    assert proposed and all(g["source"]["prototype_id"] in ids for g in proposed)
+    for g in answer["grasps"]:
+        assert set(g["contributions"]) == {"cluster", "prototypes"}
+        assert sum(g["contributions"].values()) == pytest.approx(g["score"])
 
 
 @pytest.mark.parametrize("kwargs, field", [

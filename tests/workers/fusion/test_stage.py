@@ -15,6 +15,17 @@ def test_the_stage_writes_its_files_into_the_manifest_checksums(tiny_store):
     info = store.manifest["models"][STAGE]
     assert {f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}"} <= set(store.manifest["files"])
     assert info["recognition_samples"] >= info["recognition_correct"] > 0 and info["cluster_samples"] > 0
+    assert info["prototype_samples"] >= 2 and info["prototype_views"] > 0
+
+
+def test_the_prototype_calibration_is_fitted_on_labelled_fits_of_validation_views(tiny_store):
+    doc = json.loads((tiny_store / STAGE / CALIBRATION_FILE).read_text())
+    curve = BinnedLogistic.from_dict(doc["prototypes"])
+    info = Store.open(tiny_store).manifest["models"][STAGE]
+    assert sum(curve.bin_count) == info["prototype_samples"]
+    ratios = [r for r in curve.bin_ratio if r is not None]
+    assert all(0 <= r <= 1 for r in ratios)
+    assert min(ratios) <= info["prototype_mean_success"] <= max(ratios)
 
 
 def test_calibrations_are_plain_json_and_recognition_falls_with_the_distance(tiny_store):
@@ -23,7 +34,7 @@ def test_calibrations_are_plain_json_and_recognition_falls_with_the_distance(tin
     assert len(rec.bin_count) == 25
     p = rec.predict(np.array([0.001, 0.005, 0.02]))
     assert p[0] > p[1] > p[2]
-    assert 0 <= doc["confidences"]["classify"] <= 1
+    assert 0 <= doc["confidences"]["classify"] <= 1 and 0 <= doc["confidences"]["prototypes"] <= 1
     assert set(doc["confidences"]["history"]) == {str(k) for k in range(6)}
 
 

@@ -41,7 +41,7 @@ from workers.geometry import matrix_to_pose, pose_to_matrix
 from workers.gripper import Gripper
 from workers.leaf_index import LeafIndex, load_leaf_index
 from workers.probes import probe_features
-from workers.scene import check_cloud, segment_scene
+from workers.scene import Segmentation, check_cloud, segment_scene
 from workers.templates import TemplateSpec, extract_templates
 from workers.visibility import Visibility
 
@@ -225,9 +225,9 @@ def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray, tre
 
 
 def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray,
-                  max_candidates: int, seed: int) -> ScoredGrasps:
+                  max_candidates: int, seed: int, scene: Segmentation | None = None) -> ScoredGrasps:
     """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
-    scene = segment_scene(points, viewpoint, seed)
+    scene = scene or segment_scene(points, viewpoint, seed)
     tree = cKDTree(points)
     index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([seed, 1]))
     cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint, tree), scene.table.normal,
@@ -275,7 +275,8 @@ def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nd
 
 
 def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
-                grasps: list[dict] | None = None, max_candidates: int = 200, seed: int = 0) -> ScoredGrasps:
+                grasps: list[dict] | None = None, max_candidates: int = 200, seed: int = 0,
+                segmentation: Segmentation | None = None) -> ScoredGrasps:
     """All candidate grasps of a scene, scored (sampled ones, or the client's ``grasps``).
 
     Parameters
@@ -291,6 +292,9 @@ def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nda
         Template origins sampled on the objects (each gives ``n_rolls × s`` grasps).
     seed : int
         Seed of the RANSAC hypotheses and the origin sampling.
+    segmentation : Segmentation, optional
+        ``segment_scene(points, viewpoint, seed)`` when the caller has it already (the
+        planner shares one among its representations); computed here otherwise.
 
     Raises
     ------
@@ -302,7 +306,7 @@ def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nda
         return score_client(model, points, viewpoint, grasps)
     if int(max_candidates) < 1:
         raise InputError("max_candidates", f"must be at least 1, got {max_candidates}")
-    return score_sampled(model, points, viewpoint, int(max_candidates), seed)
+    return score_sampled(model, points, viewpoint, int(max_candidates), seed, segmentation)
 
 
 def pose_doc(T: np.ndarray) -> dict:

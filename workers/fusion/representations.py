@@ -31,6 +31,7 @@ only ever sees the resulting list, so a new representation is one builder added 
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -52,6 +53,8 @@ PROPOSE_QUALITY = 0.5
 #: Grasps the template classifier proposes, and template origins it samples.
 PROPOSE_CLASSIFY = 16
 CLASSIFY_CANDIDATES = 24
+#: Threads :func:`build_all` builds the representations on (the machine's 2 cores).
+BUILD_THREADS = 2
 
 
 def executed(model, candidates: Candidates) -> Candidates:
@@ -88,6 +91,7 @@ class PlanInputs:
     history: object = None
     seed: int = 0
     _matches: list | None = field(default=None, repr=False)
+    _segmentation: object = field(default=None, repr=False)
 
     def matches(self, model) -> list[Match]:
         """The registrations of the cluster against the non-excluded models (computed once)."""
@@ -95,6 +99,18 @@ class PlanInputs:
             models = [m for m in model.models if m.object_id not in self.exclude]
             self._matches = recognise(self.obs.cluster, models, seed=self.seed)
         return self._matches
+
+    def segmentation(self):
+        """The full-resolution segmentation of the request cloud the classifier and the prototype fit share.
+
+        ``segment_scene`` with its defaults and the plan's seed, exactly what each of them would
+        compute on its own (computed once). Raises InputError as ``segment_scene`` does.
+        """
+        if self._segmentation is None:
+            from workers.scene import segment_scene
+
+            self._segmentation = segment_scene(self.obs.cloud_points, self.obs.cloud_viewpoint, self.seed)
+        return self._segmentation
 
     def hypotheses(self, model) -> tuple[list[Match], np.ndarray]:
         """The top ``n_hypotheses`` matches and their calibrated P(correct)."""
@@ -226,7 +242,7 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
     from workers.classify import score_scene
 
     scored = score_scene(model.classifier(), inputs.obs.cloud_points, inputs.obs.cloud_viewpoint,
-                         max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed)
+                         max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed, segmentation=inputs.segmentation())
     sources = [{"standoff": int(s), "roll": int(r)} for s, r in zip(scored.standoff, scored.roll)]
     # classify serves its poses at the guarded stop already
     return [ScoredSetRepresentation("classify", "classify", model.confidences["classify"],
@@ -236,7 +252,13 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
-    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed)
+    from models_store.errors import InputError
+
+    try:
+        segmentation = inputs.segmentation()
+    except InputError:
+        return []  # the prototype fit cannot speak; the other representations still plan
+    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed, segmentation)
     if fitted is None:
         return []
     poses, score, depth, ids = fitted
@@ -245,8 +267,10 @@ def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
                                     [{"prototype_id": i} for i in ids], len(ids))]
 
 
-def prototype_fits(prototypes, obs: Observation, seed: int):
+def prototype_fits(prototypes, obs: Observation, seed: int, segmentation=None):
     """Every prototype fitted to the observation (seed-002 eq. 7), its grasps in the table frame.
+
+    ``segmentation`` : the cloud's :class:`workers.scene.Segmentation`, if the caller has it.
 
     Returns
     -------
@@ -261,7 +285,7 @@ def prototype_fits(prototypes, obs: Observation, seed: int):
     params = FitParams()
     try:
         snapshot = prepare_snapshot(obs.cloud_points, obs.cloud_viewpoint, min_points=prototypes.min_points,
-                                    params=params, sim=prototypes.similarity, seed=seed)
+                                    params=params, sim=prototypes.similarity, seed=seed, segmentation=segmentation)
     except InputError:
         return None
     fits = fit_all(prototypes, snapshot, reachability(snapshot.table, None, None), params, seed)
@@ -277,6 +301,28 @@ def build_history(model, inputs: PlanInputs) -> list[Representation]:
         return []
     return [HistoryRepresentation("history", "history", model.history_confidence(len(inputs.history)),
                                   model.affordance(), inputs.obs, inputs.history)]
+
+
+def build_all(model, inputs: PlanInputs) -> list[Representation]:
+    """Every representation ``inputs.names`` asks for, in that order, built on two threads.
+
+    What several builders share (the registrations, the segmentation) is computed first; the
+    builders then run concurrently — the classifier's compiled occlusion march and forests,
+    open3d's ICP and the k-d tree queries of the fit release the GIL — each with its own
+    seeded generators, so the answer is the one a sequential build gives.
+    """
+    from models_store.errors import InputError
+
+    if {"cluster", "recognition"} & set(inputs.names):
+        inputs.matches(model)
+    if {"classify", "prototypes"} & set(inputs.names):
+        try:
+            inputs.segmentation()
+        except InputError:
+            pass  # each builder meets it again and answers as it does alone
+    with ThreadPoolExecutor(max_workers=BUILD_THREADS) as pool:
+        built = list(pool.map(lambda name: BUILDERS[name](model, inputs), inputs.names))
+    return [r for reps in built for r in reps]
 
 
 BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {

@@ -53,7 +53,7 @@ from workers.gripper import Gripper
 from workers.prototypes.model import PrototypeModel
 from workers.prototypes.parts import in_box
 from workers.prototypes.similarity import SimilarityParams, draw_samples, kernel_sum
-from workers.scene import Plane, SceneParams, check_cloud, fit_table_plane, segment_scene
+from workers.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
 from workers.visibility import Visibility
 
 
@@ -203,8 +203,13 @@ class Snapshot:
 
 
 def prepare_snapshot(points: np.ndarray, viewpoint: np.ndarray, *, min_points: int, params: FitParams,
-                     sim: SimilarityParams, seed: int, scene: SceneParams = SceneParams()) -> Snapshot:
+                     sim: SimilarityParams, seed: int, scene: SceneParams = SceneParams(),
+                     segmentation: Segmentation | None = None) -> Snapshot:
     """Check, segment and sample a snapshot.
+
+    ``segmentation`` is ``segment_scene(points, viewpoint, seed, scene)`` when the caller has
+    it already (the planner shares one among its representations): its table is the plane
+    this function's RANSAC would find (the same seed draws the same hypotheses).
 
     Raises
     ------
@@ -215,13 +220,14 @@ def prepare_snapshot(points: np.ndarray, viewpoint: np.ndarray, *, min_points: i
         prototype part needs (``min_points``).
     """
     points, viewpoint = check_cloud(points, viewpoint)
-    plane, _ = fit_table_plane(points, viewpoint, np.random.default_rng(seed), scene)
+    plane = segmentation.table if segmentation else fit_table_plane(points, viewpoint, np.random.default_rng(seed),
+                                                                    scene)[0]
     height = plane.height(points)
     below, above = int((height < -scene.min_height).sum()), int((height > scene.min_height).sum())
     if below > above:
         raise InputError("cloud", f"{below} points lie below the table plane RANSAC found and {above} above it "
                                   "(on the cloud.viewpoint side): the cloud is not a view of objects on a table")
-    segmentation = segment_scene(points, viewpoint, seed, scene)
+    segmentation = segmentation or segment_scene(points, viewpoint, seed, scene)
     obj = points[segmentation.object_points]
     if len(obj) < min_points:
         raise InputError("cloud", f"{len(obj)} object points above the table; a prototype part needs at least "

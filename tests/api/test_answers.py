@@ -11,6 +11,7 @@ import uuid
 import pytest
 import redis
 
+from api.waiter import CompletionWaiter
 from tests.api.test_affordance import GOOD
 from workers.jobstore import JobStore, idempotency_key
 
@@ -76,10 +77,12 @@ def test_item_error_is_the_endpoints_status(client, redis_server, error, status,
     assert response.json()["detail"] == detail
 
 
-def test_cancelled_while_waiting_is_409_at_once(client, redis_server):
-    response, seconds = post_waiting(client, redis_server, cancel=True)
+def test_cancelled_while_waiting_is_409_at_once(client, redis_server, monkeypatch):
+    # the periodic re-read pushed out of reach: only the cancel's message can answer within the wait
+    monkeypatch.setattr(CompletionWaiter, "recheck_after", lambda self: 30.0)
+    response, seconds = post_waiting(client, redis_server, cancel=True, wait=20)
     assert response.status_code == 409
-    assert seconds < 0.3 + 0.7  # the cancel's message wakes it before the 1 s re-look
+    assert seconds < 10
 
 
 def test_no_result_within_wait_is_202_to_poll(client):

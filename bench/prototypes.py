@@ -17,7 +17,8 @@ Two measurements, each against a naive Python loop of the same maths in the same
   evaluations the five fits make.
 
 Usage: ``python bench/prototypes.py [--store DIR] [--naive-pairs N] [--naive-poses N]``
-(default store: ``$GRASPDB_STORE`` or the tiny one). Writes ``docs/results/bench_prototypes.md`` / ``.json``.
+(default store: the settings' (``$GRASPDB_STORE``, else the default profile's, whose dictionary
+has the five prototypes the paper's measurement fits), else the tiny one). Writes ``docs/results/bench_prototypes.md`` / ``.json``.
 """
 from __future__ import annotations
 
@@ -140,11 +141,14 @@ def bench_fit(store: Store, args) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--store", default=None, help="store directory (default: settings, else tiny)")
+    parser.add_argument("--store", default=None, help="store directory (default: the settings' store, "
+                                                     "else the tiny one)")
     parser.add_argument("--naive-pairs", type=int, default=6)
     parser.add_argument("--naive-poses", type=int, default=24)
     args = parser.parse_args()
-    path = args.store or (os.environ.get("GRASPDB_STORE") or get_settings().store_path("tiny"))
+    settings = get_settings()
+    path = args.store or next((p for p in (settings.store_path(), settings.store_path("tiny"))
+                               if (p / "manifest.json").exists()), settings.store_path())
     store = Store.open(path)
     sim = bench_similarity(store, args)
     fit = bench_fit(store, args)

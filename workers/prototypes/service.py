@@ -19,6 +19,8 @@ the best fit's grasp succeeds.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from models_store.errors import InputError
@@ -28,15 +30,24 @@ from workers.prototypes.fit import (FitParams, FitResult, Snapshot, anneal, obje
 from workers.prototypes.model import PrototypeModel
 
 
+#: Threads the prototypes are fitted on (the machine's 2 cores).
+FIT_THREADS = 2
+
+
 def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int,
             indices=None) -> list[FitResult]:
-    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``); all, or those of ``indices``."""
-    out = []
-    for i in range(len(model.dictionary)) if indices is None else indices:
+    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``); all, or those of ``indices``.
+
+    The fits run on ``FIT_THREADS`` threads (the k-d tree queries and the larger array
+    operations release the GIL); each has its own generator, so the results are those of a
+    sequential loop, in ``indices`` order.
+    """
+    def fit(i: int) -> FitResult:
         rng = np.random.default_rng([seed, 13, i])
-        obj = objective(model, i, snapshot, reach, params, rng)
-        out.append(anneal(obj, params, rng))
-    return out
+        return anneal(objective(model, i, snapshot, reach, params, rng), params, rng)
+
+    with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
+        return list(pool.map(fit, range(len(model.dictionary)) if indices is None else indices))
 
 
 def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:

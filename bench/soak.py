@@ -376,8 +376,9 @@ def write_report(result: dict, out: Path) -> None:
     note = f"\n**Notes on this run** (the operator's): {result['note']}\n" if result.get("note") else ""
     rm = result.get("redis_memory")
     redis_note = ("the bundled redis-server keeps freed memory (see bench/soak.py, JUDGED)." if rm is None else
-                  f"this redis-server allocates with `{rm['allocator']}` (no jemalloc, no active defragmentation), "
-                  f"so its RSS holds the data's high-water mark ({rm['used_memory_peak_mb']:.1f} MB used at the peak) "
+                  f"this redis-server{' ' + rm['version'] if rm.get('version') else ''} allocates with "
+                  f"`{rm['allocator']}`{'' if 'jemalloc' in str(rm['allocator']) else ' (no jemalloc, no active defragmentation)'}"
+                  f", so its RSS holds the data's high-water mark ({rm['used_memory_peak_mb']:.1f} MB used at the peak) "
                   f"and drifts with fragmentation (ratio {rm['fragmentation_ratio']} at the end).")
     text = f"""# Soak test
 
@@ -476,6 +477,7 @@ def main(argv: list[str] | None = None) -> dict:
         samples.append(sample(serve, client, t0))
         memory = client.info("memory")
         result["redis_memory"] = {"allocator": memory.get("mem_allocator"),
+                                  "version": client.info("server").get("redis_version"),
                                   "used_memory_peak_mb": memory["used_memory_peak"] / 2**20,
                                   "fragmentation_ratio": memory.get("mem_fragmentation_ratio")}
         client.close()

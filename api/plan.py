@@ -61,7 +61,9 @@ class Hypothesis(Schema):
 class PlanRequest(Schema):
     cloud: SceneCloud
     representations: list[RepresentationName] | None = Field(  # type: ignore[valid-type]
-        default=None, min_length=1, description="representations fused (default: all; history needs attempts)")
+        default=None, min_length=1,
+        description="representations fused (default: every one whose skill the store measured at 0.05 or more, "
+                    "see the answer's confidences; history needs attempts)")
     naive: bool = Field(default=False, description="seed-003's naive planner instead of the collaborative one")
     exclude_objects: list[str] = Field(default_factory=list, max_length=MAX_EXCLUDED,
                                        description="store object ids removed from recognition and regression")

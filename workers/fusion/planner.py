@@ -26,15 +26,16 @@ from workers.fusion.fusion import Candidates, Fused, fuse
 from workers.fusion.model import FusionModel
 from workers.fusion.names import MAX_TOP_K
 from workers.fusion.observation import observe
-from workers.fusion.representations import BUILDERS, DEFAULT, PlanInputs, build_all, executed
+from workers.fusion.representations import BUILDERS, PlanInputs, build_all, default_names, executed
 from workers.geometry import invert
 
 NAIVE_QUALITY = 0.9
 
 
-def check_names(names, object_ids: list[str], exclude) -> tuple[list[str], set[str]]:
-    """Validated representation names and excluded object ids (InputError naming the entry)."""
-    names = list(DEFAULT if names is None else names)
+def check_names(names, model: FusionModel, exclude) -> tuple[list[str], set[str]]:
+    """Validated representation names (the model's defaults when None) and excluded object ids (InputError naming the entry)."""
+    object_ids = model.object_ids
+    names = default_names(model.confidences) if names is None else list(names)
     for i, name in enumerate(names):
         if name not in BUILDERS:
             raise InputError(f"representations[{i}]", f"unknown representation {name!r}; known: {', '.join(BUILDERS)}")
@@ -124,8 +125,9 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
     model : FusionModel
     points : (n, 3) float, metres, any frame — the object and the table under it
     viewpoint : (3,) float, metres, same frame
-    representations : list of str, optional — subset of :data:`BUILDERS` (default all; ``history``
-        contributes only when attempts are sent)
+    representations : list of str, optional — subset of :data:`BUILDERS` (default: every one
+        whose store-measured skill reaches ``MIN_DEFAULT_SKILL``, :func:`default_names`;
+        ``history`` contributes only when attempts are sent)
     naive : bool — the naive planner instead of the collaborative one
     exclude_objects : list of str, optional — store ids removed from recognition and regression
     history : list of ``{"position", "force", "torque", "success"}``, optional — earlier attempts,
@@ -148,7 +150,7 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
     """
     if not 1 <= int(top_k) <= MAX_TOP_K:
         raise InputError("top_k", f"must be in 1…{MAX_TOP_K}, got {top_k}")
-    names, exclude = check_names(representations, model.object_ids, exclude_objects)
+    names, exclude = check_names(representations, model, exclude_objects)
     if naive and exclude >= set(model.object_ids):
         raise InputError("exclude_objects", "excludes every store model: the naive planner has nothing to recognise")
     obs = observe(points, viewpoint, seed)

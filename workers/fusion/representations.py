@@ -332,5 +332,14 @@ BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
     "prototypes": build_prototypes,
     "history": build_history,
 }
-#: Used when a request names none.
-DEFAULT = REPRESENTATIONS
+#: A representation whose skill the ``fusion`` stage measured on store data (``confidences``) is
+#: below this is left out of a request that names none: after the normalisation of eq. 1 its
+#: weight is negligible, its cost is not (the prototype fit on the small store: skill 0.03,
+#: three times the rest of the plan's time; docs/results/fusion.md's ablation).
+MIN_DEFAULT_SKILL = 0.05
+
+
+def default_names(confidences: dict) -> list[str]:
+    """The representations a request that names none fuses: every one but those of too little measured skill."""
+    return [name for name in REPRESENTATIONS
+            if not isinstance(confidences.get(name), float) or confidences[name] >= MIN_DEFAULT_SKILL]

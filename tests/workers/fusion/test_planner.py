@@ -69,6 +69,17 @@ def test_every_builder_is_a_representation_the_api_accepts_and_back():
     assert set(BUILDERS) == set(REPRESENTATIONS) == {"cluster", "recognition", "classify", "prototypes", "history"}
 
 
+def test_a_request_naming_no_representation_leaves_out_those_of_too_little_store_skill(model):
+    from workers.fusion.representations import MIN_DEFAULT_SKILL, default_names
+
+    assert default_names({"classify": 0.4, "prototypes": 0.01, "history": {"0": 0.0}}) == [
+        "cluster", "recognition", "classify", "history"]
+    assert default_names({"classify": MIN_DEFAULT_SKILL, "prototypes": 0.3, "history": {}}) == [
+        "cluster", "recognition", "classify", "prototypes", "history"]
+    names = default_names(model.confidences)
+    assert ("prototypes" in names) == (model.confidences["prototypes"] >= MIN_DEFAULT_SKILL)
+
+
 def test_the_prototype_fit_joins_with_its_fits_grasps_and_their_prototype_ids(model, view):
     answer = plan_cloud(model, *view, representations=["cluster", "prototypes"], top_k=50)
     assert set(answer["confidences"]) == {"cluster", "prototypes"}

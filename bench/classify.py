@@ -35,7 +35,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from graspdb.settings import Settings
 from models_store.store import Store
 from workers.candidates import sample_origins, sampled_candidates
 from workers.classify import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
@@ -47,7 +46,7 @@ from workers.scene import check_cloud, segment_scene
 from workers.templates import CHANNELS, extract_templates
 from workers.visibility import Visibility
 
-from _report import write_report  # bench/ is on sys.path when a script runs
+from _report import default_store, write_report  # bench/ is on sys.path when a script runs
 from _scene import mug_view
 
 
@@ -111,7 +110,8 @@ def naive_scores(model, points: np.ndarray, viewpoint: np.ndarray, origins: np.n
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--store", type=Path, default=Settings().store_path("tiny"), help="store with forests")
+    ap.add_argument("--store", type=Path, default=None,
+                    help="store with forests (default: the served one, else the tiny one)")
     ap.add_argument("--candidates", type=int, default=1000, help="template origins of the served path")
     ap.add_argument("--naive", type=int, default=25, help="candidates run through the naive path")
     ap.add_argument("--retrievals", type=int, default=20, help="top grasps whose retrieval is timed")
@@ -119,6 +119,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
+    args.store = args.store or default_store()
     store_model = load_classifier(Store.open(args.store))
     models = {m: dataclasses.replace(store_model, spec=dataclasses.replace(store_model.spec, occlusion=m))
               for m in ("exact", "march")}
@@ -147,11 +148,15 @@ def main() -> None:
 
     scored = scores["march"]
     g, r, s = n, model.n_rolls, len(model.standoffs)
-    served = scored.probability.reshape(g, r, s)
+    # the forests' vote share on the (candidate, roll, stand-off) grid; NaN where the guarded stop
+    # left the grasp unreachable (served answers drop those)
+    served = np.full((g * r, s), np.nan)
+    served[scored.feature_row, scored.standoff] = scored.forest_probability
+    served = served.reshape(g, r, s)
     k = min(args.naive, n)
     t_naive_k, naive = timed(lambda: naive_scores(model, points, viewpoint, cand.origins[:k], cand.frames[:k]))
     t_naive = t_naive_k * n / k
-    gap = np.abs(naive - served[:k])
+    gap = np.abs(naive - served[:k])[np.isfinite(served[:k])]
 
     order = scored.ranked()[: args.retrievals]
     lat = {}
@@ -211,7 +216,7 @@ def main() -> None:
         f"Same answers: on this scene ({n} candidates) the march's templates agree with the exact extractor's on "
         + ", ".join(f"{100 * v:.2f} % ({name})" for name, v in channel_agreement.items())
         + f" of cells to within half a cell; the final probabilities differ by {p_gap.mean():.4f} on average "
-        f"(max {p_gap.max():.3f}) over all {n * r * s} grasps, and {top_overlap} of the 10 best grasps are the same.",
+        f"(max {p_gap.max():.3f}) over all {len(p_gap)} reachable grasps, and {top_overlap} of the 10 best grasps are the same.",
         "",
         "| served stage (march) | seconds |",
         "|---|---|",

@@ -29,7 +29,6 @@ import time
 
 import numpy as np
 
-from graspdb.settings import get_settings
 from models_store.store import Store
 from workers.prototypes.artifacts import load_prototype_model, part_candidates
 from workers.prototypes.examples import select_examples
@@ -39,7 +38,7 @@ from workers.prototypes.service import fit_all
 from workers.prototypes.similarity import Density, SimilarityParams, density, dissimilarity_matrix, perturbations
 from workers.gripper import Gripper
 
-from _report import write_report  # bench/ is on sys.path when a script runs
+from _report import default_store, write_report  # bench/ is on sys.path when a script runs
 from _scene import mug_view
 
 
@@ -146,9 +145,7 @@ def main() -> None:
     parser.add_argument("--naive-pairs", type=int, default=6)
     parser.add_argument("--naive-poses", type=int, default=24)
     args = parser.parse_args()
-    settings = get_settings()
-    path = args.store or next((p for p in (settings.store_path(), settings.store_path("tiny"))
-                               if (p / "manifest.json").exists()), settings.store_path())
+    path = args.store or default_store()
     store = Store.open(path)
     sim = bench_similarity(store, args)
     fit = bench_fit(store, args)

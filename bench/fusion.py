@@ -4,9 +4,10 @@ In one run, against the store's served fusion model (every store model a recogni
 candidate), on one new noisy rendered view of each of ``--objects`` store objects
 (:func:`graspdb.evals._common.rendered_scenes`, the evaluations' renderer):
 
-- ``plan``: :func:`workers.fusion.planner.plan_cloud` with every representation (cluster,
-  recognition, classify, prototypes: the default request without a history), wall time per
-  plan, and the same plan without the prototype fit; its phases timed with the same
+- ``plan``: :func:`workers.fusion.planner.plan_cloud` as a request naming no representation
+  gets it (:func:`workers.fusion.representations.default_names`: every one whose store-measured
+  skill reaches ``MIN_DEFAULT_SKILL``; no history is sent), wall time per plan, and the same
+  plan with every representation (cluster, recognition, classify, prototypes); its phases timed with the same
   functions: segmentation (:func:`workers.fusion.observation.observe`), recognition
   (:func:`workers.fusion.recognition.recognise`: prune + coarse alignment + ICP), the
   template classifier's candidates, the prototype fit, and the fusion of eq. 1 (every
@@ -45,13 +46,12 @@ from workers.fusion.model import load_fusion_model
 from workers.fusion.observation import observe
 from workers.fusion.planner import plan_cloud
 from workers.fusion.recognition import recognise, register, store_pose_of, subsample
-from workers.fusion.representations import BUILDERS, PlanInputs
+from workers.fusion.representations import BUILDERS, PlanInputs, default_names
 from workers.geometry import invert
 
 from _report import write_report  # bench/ is on sys.path when a script runs
 
 NAMES = ["cluster", "recognition", "classify", "prototypes"]
-WITHOUT_PROTOTYPES = NAMES[:3]
 
 
 def clock(fn):
@@ -70,7 +70,8 @@ def main() -> None:
     t_load, model = clock(lambda: load_fusion_model(store))
     pairs = sum(len(m.poses) for m in model.models)
     ids = store.object_ids[:: max(1, len(store.object_ids) // args.objects)][: args.objects]
-    rows = {k: [] for k in ("plan", "plan_without_prototypes", "observe", "recognition", "unpruned", "classify",
+    default = default_names(model.confidences)
+    rows = {k: [] for k in ("plan", "plan_every", "observe", "recognition", "unpruned", "classify",
                             "prototypes", "fusion", "candidates",
                             "regression_s", "explicit_s", "grasps")}
     agree_reg, agree_lab = [], []
@@ -79,10 +80,10 @@ def main() -> None:
         scene = next(rendered_scenes(store, object_id, rng, 1, 1, margin=0.08))
         points, eye = scene.view.points.astype(np.float64), np.asarray(scene.view.viewpoint, dtype=np.float64)
         try:
-            t_plan, _ = clock(lambda: plan_cloud(model, points, eye, representations=NAMES, seed=args.seed))
+            t_plan, _ = clock(lambda: plan_cloud(model, points, eye, seed=args.seed))
         except InputError:
             continue
-        t_plan3, _ = clock(lambda: plan_cloud(model, points, eye, representations=WITHOUT_PROTOTYPES, seed=args.seed))
+        t_every, _ = clock(lambda: plan_cloud(model, points, eye, representations=NAMES, seed=args.seed))
         t_obs, obs = clock(lambda: observe(points, eye, args.seed))
         t_rec, matches = clock(lambda: recognise(obs.cluster, model.models, seed=args.seed))
         every = [(m, p) for m in model.models for p in m.poses]
@@ -99,7 +100,7 @@ def main() -> None:
         regressor = grasps.regressor(store_pose_of(scene.T_table_object, view_pose, pose_index))
         t_reg, predicted = clock(lambda: regressor.predict(invert(scene.T_table_object) @ poses))
         t_lab, (labelled, _, _) = clock(lambda: scene.labeller.label(poses, rng))
-        for key, value in (("plan", t_plan), ("plan_without_prototypes", t_plan3), ("observe", t_obs), ("recognition", t_rec), ("unpruned", t_all),
+        for key, value in (("plan", t_plan), ("plan_every", t_every), ("observe", t_obs), ("recognition", t_rec), ("unpruned", t_all),
                            ("classify", t_cls), ("prototypes", t_proto), ("fusion", t_fuse), ("candidates", len(poses)),
                            ("regression_s", t_reg), ("explicit_s", t_lab), ("grasps", len(poses))):
             rows[key].append(value)
@@ -115,7 +116,7 @@ def main() -> None:
         "resting_pose_pairs": pairs, "objects": n, "seed": args.seed, "load_seconds": t_load,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "load_average": os.getloadavg()[0],
-        "mean_seconds": mean, "median_plan_seconds": float(np.median(rows["plan"])),
+        "default_representations": default, "mean_seconds": mean, "median_plan_seconds": float(np.median(rows["plan"])),
         "prune_speedup": mean["unpruned"] / mean["recognition"],
         "regression_ms_per_grasp": 1000 * per_grasp_reg, "explicit_ms_per_grasp": 1000 * per_grasp_lab,
         "regression_speedup": per_grasp_lab / per_grasp_reg,
@@ -132,8 +133,9 @@ def main() -> None:
         "",
         "| phase | mean seconds a plan |",
         "|---|---|",
-        f"| **plan (collaborative, every representation: cluster + recognition + classify + prototypes)** | **{mean['plan']:.3f}** (median {result['median_plan_seconds']:.3f}) |",
-        f"| plan without the prototype fit (cluster + recognition + classify) | {mean['plan_without_prototypes']:.3f} |",
+        f"| **plan, the default request ({' + '.join(n for n in default if n != 'history')})** | **{mean['plan']:.3f}** "
+        f"(median {result['median_plan_seconds']:.3f}) |",
+        f"| plan with every representation ({' + '.join(NAMES)}) | {mean['plan_every']:.3f} |",
         f"| segmentation and table frame | {mean['observe']:.3f} |",
         f"| recognition: prune + coarse alignment + ICP | {mean['recognition']:.3f} |",
         f"| template classifier candidates | {mean['classify']:.3f} |",

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
 import time
 from pathlib import Path
@@ -167,6 +168,7 @@ def main() -> None:
 
     result = {
         "machine": f"{platform.machine()}, {platform.python_version()}",
+        "load_average": os.getloadavg()[0],
         "store": str(args.store), "store_profile": model.store.manifest["profile"],
         "store_training_rows": model.leaves[0].rows.shape[1],
         "points": int(len(points)), "object_points": int(n_objects),
@@ -188,7 +190,8 @@ def main() -> None:
     lines = [
         "# Scene classification and retrieval speed",
         "",
-        f"`python bench/classify.py` on {result['machine']} (2 cores shared with other engineers: loaded; ratios measured in one run), a `{result['store_profile']}` store "
+        f"`python bench/classify.py` on {result['machine']} (2 cores, 1-min load average {result['load_average']:.1f} at the "
+        f"end; ratios measured in one run), a `{result['store_profile']}` store "
         f"({result['store_training_rows']} training exemplars a forest). Scene: one noisy rendered view of a procedural "
         f"mug on a table, {result['points']} points ({n_objects} on the object). Served times are the best of 3 runs; "
         f"the best grasp's score is {result['top_score']:.2f}.",

@@ -449,13 +449,10 @@ def admission_control(stack: "Stack", limit: int, seconds: float, clients: int) 
 
 
 def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
-    """A slow retrieval past a ``limit``-second retrieve limit, then an ordinary item."""
-    from api.retrieve import MAX_EXEMPLARS, MAX_SAMPLE_POINTS
-    from tests.scenes import box_view
+    """A slow retrieval past a ``limit``-second retrieve limit (the runaway test's), then an ordinary item."""
+    from tests.integration.test_runaway import slow_retrieve
 
-    points, eye = box_view(pixels=120)
-    slow = {"cloud": {"points_b64": encode_b64_points(points), "viewpoint": eye.tolist(), "frame_id": "table"},
-            "sample_points": MAX_SAMPLE_POINTS, "max_exemplars": MAX_EXEMPLARS, "max_candidates": 200}
+    slow = slow_retrieve()
     t = time.perf_counter()
     direct("retrieve", slow)
     unlimited = time.perf_counter() - t
@@ -474,8 +471,9 @@ def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
     api.stop()
     first, second = job["results"]
     return {
-        "limit_s": limit, "request": f"`POST /v1/shapes/retrieve`, {len(points)} points, sample_points "
-                                     f"{MAX_SAMPLE_POINTS}, max_exemplars {MAX_EXEMPLARS}, max_candidates 200",
+        "limit_s": limit, "request": f"`POST /v1/shapes/retrieve`, {len(base64.b64decode(slow['cloud']['points_b64'])) // 12} "
+                                     f"points, sample_points {slow['sample_points']}, max_exemplars "
+                                     f"{slow['max_exemplars']}, max_candidates {slow['max_candidates']}",
         "direct_seconds_without_limit": unlimited,
         "first_item": (first or {}).get("error", {}).get("type", "answer"),
         "second_item_answered": bool(second and "error" not in second),

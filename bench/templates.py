@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import platform
 import time
 
@@ -128,6 +129,7 @@ def main() -> None:
     }
     result = {
         "machine": f"{platform.machine()}, {platform.python_version()}",
+        "load_average": os.getloadavg()[0],
         "points_in_view": int(len(points)),
         "visibility_build_ms": 1e3 * t_vis,
         **per,
@@ -158,8 +160,9 @@ def main() -> None:
     lines = [
         "# Template extraction and labelling speed",
         "",
-        f"`python bench/templates.py` on {result['machine']}, 2 cores shared with other engineers' jobs (loaded: "
-        "absolute times vary run to run, the ratios are measured in one run); one rendered view of a procedural mug "
+        f"`python bench/templates.py` on {result['machine']}, 2 cores (1-min load average {result['load_average']:.1f} at "
+        "the end: other jobs on the machine move the absolute times, the ratios are measured in one run); one rendered "
+        "view of a procedural mug "
         f"({result['points_in_view']} points, object + table), templates 48×48, D = 0.12 m. "
         "Times are the best of repeated runs in one process; the visibility (z-buffer) build, "
         f"{result['visibility_build_ms']:.1f} ms, is paid once per view and excluded from the per-template times.",

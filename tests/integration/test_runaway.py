@@ -2,9 +2,12 @@
 goes on serving; an item whose lease another run holds waits for it instead of running twice.
 
 The slow request is a legitimate one: shape retrieval at its largest (100,000 sample points,
-10,000 exemplars, 200 candidates on a 120×120-pixel view) takes several seconds on the tiny
-store. A gateway with a one-second retrieve limit (the test-only part: the limit, not the
-work) sends it to the session's worker.
+10,000 exemplars, 5,000 candidates on a 320×320-pixel view) takes about 2.5 s on the tiny store
+on an idle 2-core machine. A gateway with a half-second retrieve limit (the test-only part: the
+limit, not the work) sends it to the session's worker. Celery's pool checks the limits once a
+second, so the item is stopped between 0.5 and 1.5 s after it started: the work must outlast
+that on a fast machine too (200 candidates on a 120-pixel view no longer did once templates
+were marched through a z-buffer).
 """
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ from fastapi.testclient import TestClient
 
 from api.affordance import KIND, AffordanceRequest
 from api.app import create_app
+from api.classify import MAX_CANDIDATES
 from api.retrieve import MAX_EXEMPLARS, MAX_SAMPLE_POINTS
 from graspdb.settings import Settings
 from graspdb.wire import encode_b64_points
@@ -28,18 +32,18 @@ from workers.jobstore import JobStore
 
 pytestmark = pytest.mark.integration
 
-LIMIT = 1.0
+LIMIT = 0.5
 
 
 def slow_retrieve() -> dict:
-    points, eye = box_view(pixels=120)
+    points, eye = box_view(pixels=320)
     return {"cloud": {"points_b64": encode_b64_points(points), "viewpoint": eye.tolist(), "frame_id": "table"},
-            "sample_points": MAX_SAMPLE_POINTS, "max_exemplars": MAX_EXEMPLARS, "max_candidates": 200}
+            "sample_points": MAX_SAMPLE_POINTS, "max_exemplars": MAX_EXEMPLARS, "max_candidates": MAX_CANDIDATES}
 
 
 @pytest.fixture(scope="module")
 def strict(env, worker):
-    """A gateway (in-process) on the session's Redis whose retrieve items may run one second."""
+    """A gateway (in-process) on the session's Redis whose retrieve items may run half a second."""
     settings = Settings(redis_url=env["GRASPDB_REDIS_URL"], store=env["GRASPDB_STORE"],
                         item_time_limits={"retrieve": LIMIT})
     with TestClient(create_app(settings)) as client:
@@ -59,7 +63,7 @@ def test_item_past_its_time_limit_ends_as_timeout_and_the_worker_goes_on(strict,
     assert time.monotonic() - started < 30
     # Inline, the endpoint answers 504 naming the limit; the worker still serves the next request.
     inline = strict.post("/v1/shapes/retrieve", json=slow_retrieve(), params={"wait": 60})
-    assert inline.status_code == 504 and "time limit of 1 s" in inline.json()["detail"]
+    assert inline.status_code == 504 and f"time limit of {LIMIT:g} s" in inline.json()["detail"]
     assert http.post("/v1/affordance", json=affordance_request(2), params={"wait": 30}).status_code == 200
 
 

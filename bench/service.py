@@ -450,9 +450,11 @@ def admission_control(stack: "Stack", limit: int, seconds: float, clients: int) 
 
 def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
     """A slow retrieval past a ``limit``-second retrieve limit (the runaway test's), then an ordinary item."""
+    from api.clouds import decode_b64_points
     from tests.integration.test_runaway import slow_retrieve
 
     slow = slow_retrieve()
+    n_points = len(decode_b64_points(slow["cloud"]["points_b64"], "cloud.points_b64", Settings().max_points))
     t = time.perf_counter()
     direct("retrieve", slow)
     unlimited = time.perf_counter() - t
@@ -471,7 +473,7 @@ def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
     api.stop()
     first, second = job["results"]
     return {
-        "limit_s": limit, "request": f"`POST /v1/shapes/retrieve`, {len(base64.b64decode(slow['cloud']['points_b64'])) // 12} "
+        "limit_s": limit, "request": f"`POST /v1/shapes/retrieve`, {n_points} "
                                      f"points, sample_points {slow['sample_points']}, max_exemplars "
                                      f"{slow['max_exemplars']}, max_candidates {slow['max_candidates']}",
         "direct_seconds_without_limit": unlimited,

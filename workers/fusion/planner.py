@@ -26,7 +26,7 @@ from workers.fusion.fusion import Candidates, Fused, fuse
 from workers.fusion.model import FusionModel
 from workers.fusion.names import MAX_TOP_K
 from workers.fusion.observation import observe
-from workers.fusion.representations import BUILDERS, PlanInputs, build_all, default_names, executed
+from workers.fusion.representations import BUILDERS, PlanInputs, default_names, executed
 from workers.geometry import invert
 
 NAIVE_QUALITY = 0.9
@@ -157,7 +157,7 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
     inputs = PlanInputs(obs=obs, names=names, exclude=exclude, history=table_history(history, obs), seed=seed)
     if naive:
         return {**plan_naive(model, inputs, int(top_k)), "frame_id": frame_id}
-    fused = fuse(build_all(model, inputs))
+    fused = fuse([r for name in names for r in BUILDERS[name](model, inputs)])
     grasps = grasp_docs(model, obs, fused, int(top_k))
     hypotheses = []
     if "recognition" in names:

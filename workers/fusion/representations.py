@@ -2,7 +2,8 @@
 
 :data:`BUILDERS` maps a representation name of the request (``"representations": [...]``) to
 a builder ``builder(model, inputs) -> list[Representation]``; :mod:`workers.fusion.fusion`
-only ever sees the resulting list, so a new representation is one builder added here and its name in :data:`workers.fusion.names.REPRESENTATIONS`.
+only ever sees the resulting list, so a new representation is one builder added here and its
+name in :data:`workers.fusion.names.REPRESENTATIONS`.
 
 * ``cluster`` — :mod:`workers.fusion.cluster_planner`: proposes bounding-box grasps; scores
   any grasp by its calibrated raw heuristic, made robust by eq. 4; confidence eq. 5.
@@ -31,12 +32,12 @@ only ever sees the resulting list, so a new representation is one builder added 
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from models_store.errors import InputError
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
 from workers.fusion.fusion import Candidates, Representation
 from workers.fusion.hypotheses import confidences
@@ -53,8 +54,6 @@ PROPOSE_QUALITY = 0.5
 #: Grasps the template classifier proposes, and template origins it samples.
 PROPOSE_CLASSIFY = 16
 CLASSIFY_CANDIDATES = 24
-#: Threads :func:`build_all` builds the representations on (the machine's 2 cores).
-BUILD_THREADS = 2
 
 
 def executed(model, candidates: Candidates) -> Candidates:
@@ -252,8 +251,6 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
-    from models_store.errors import InputError
-
     try:
         segmentation = inputs.segmentation()
     except InputError:
@@ -278,7 +275,6 @@ def prototype_fits(prototypes, obs: Observation, seed: int, segmentation=None):
     collision-free reachable pose (score > 0), or None when the snapshot has too few object
     points for a part (the prototype fit cannot speak; the other representations still plan).
     """
-    from models_store.errors import InputError
     from workers.prototypes.fit import FitParams, prepare_snapshot, reachability
     from workers.prototypes.service import fit_all
 
@@ -303,28 +299,6 @@ def build_history(model, inputs: PlanInputs) -> list[Representation]:
                                   model.affordance(), inputs.obs, inputs.history)]
 
 
-def build_all(model, inputs: PlanInputs) -> list[Representation]:
-    """Every representation ``inputs.names`` asks for, in that order, built on two threads.
-
-    What several builders share (the registrations, the segmentation) is computed first; the
-    builders then run concurrently — the classifier's compiled occlusion march and forests,
-    open3d's ICP and the k-d tree queries of the fit release the GIL — each with its own
-    seeded generators, so the answer is the one a sequential build gives.
-    """
-    from models_store.errors import InputError
-
-    if {"cluster", "recognition"} & set(inputs.names):
-        inputs.matches(model)
-    if {"classify", "prototypes"} & set(inputs.names):
-        try:
-            inputs.segmentation()
-        except InputError:
-            pass  # each builder meets it again and answers as it does alone
-    with ThreadPoolExecutor(max_workers=BUILD_THREADS) as pool:
-        built = list(pool.map(lambda name: BUILDERS[name](model, inputs), inputs.names))
-    return [r for reps in built for r in reps]
-
-
 BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
     "cluster": build_cluster,
     "recognition": build_recognition,
@@ -335,7 +309,7 @@ BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
 #: A representation whose skill the ``fusion`` stage measured on store data (``confidences``) is
 #: below this is left out of a request that names none: after the normalisation of eq. 1 its
 #: weight is negligible, its cost is not (the prototype fit on the small store: skill 0.03,
-#: three times the rest of the plan's time; docs/results/fusion.md's ablation).
+#: about twice the rest of the plan's time, bench_fusion.md; docs/results/fusion.md's ablation).
 MIN_DEFAULT_SKILL = 0.05
 
 

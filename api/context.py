@@ -61,6 +61,10 @@ class Context:
     waiter: CompletionWaiter
 
 
-def context(request: Request) -> Context:
-    """FastAPI dependency: the app's :class:`Context`."""
+async def context(request: Request) -> Context:
+    """FastAPI dependency: the app's :class:`Context`.
+
+    ``async`` although it awaits nothing: FastAPI runs a plain ``def`` dependency in its thread
+    pool, a hop to another thread and back on the path of every request.
+    """
     return request.app.state.ctx

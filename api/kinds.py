@@ -20,7 +20,7 @@ from datetime import datetime, timezone
 from typing import Callable, Literal
 
 from fastapi import APIRouter, Body, Depends, Header, Query
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
 from api.base import MessageBody, Schema, ValidationErrorBody
@@ -134,28 +134,33 @@ def submit(
     return job_id
 
 
-def wait_for(ctx: Context, job_id: str, timeout: float) -> JobRecord | None:
-    """The job with its results once done or cancelled, or None after ``timeout`` seconds.
+def wait_for_item(ctx: Context, job_id: str, timeout: float) -> tuple[dict | None, bytes | None] | None:
+    """The result of one-item job ``job_id`` once done, as ``(parsed, stored JSON)``;
+    ``(None, None)`` once cancelled before it ran; None after ``timeout`` seconds.
 
     Registers with the process's job-events subscription (:class:`api.waiter.CompletionWaiter`)
-    before looking, so a result written between the look and the wait still wakes it; it
-    re-looks at least once a second regardless.
+    before looking, so a result written between the look and the wait still wakes it; the
+    message that wakes it is the result itself. It re-looks at least once a second regardless.
     """
     if timeout <= 0:
         return None
     deadline = time.monotonic() + timeout
-    with ctx.waiter.watching(job_id) as woken:
+    with ctx.waiter.watching(job_id) as watch:
         while True:
+            if watch.message is not None and watch.message.startswith(b"{"):
+                return json.loads(watch.message), watch.message
             record = ctx.jobs.get(job_id, with_results=True)
             if record is None:
                 return None
-            if record.state in ("done", "cancelled"):
-                return record
+            if record.state == "done":
+                return record.results[0], record.raw_results[0]
+            if record.state == "cancelled":
+                return None, None
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
-            woken.wait(min(remaining, ctx.waiter.recheck_after()))
-            woken.clear()
+            watch.event.wait(min(remaining, ctx.waiter.recheck_after()))
+            watch.event.clear()
 
 
 def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:
@@ -167,13 +172,19 @@ def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:
     )
 
 
-def item_response(result: dict | None):
-    """An item's stored result as the endpoint's HTTP answer."""
+def item_response(result: dict | None, raw: bytes | None, response_model: type[Schema]):
+    """An item's stored result (parsed, and its stored JSON) as the endpoint's HTTP answer.
+
+    An answer is validated against ``response_model`` and written from it by pydantic's own
+    JSON parser and serialiser (the contract is kept, as FastAPI's response validation keeps
+    it) and returned as a finished response, so FastAPI does not convert and validate it again
+    in its thread pool.
+    """
     if result is None:
         return error_response(409, "the job was cancelled before this item ran")
     error = result.get("error")
     if error is None:
-        return result
+        return Response(response_model.model_validate_json(raw).model_dump_json(), media_type="application/json")
     if error.get("type") == "input_error":
         return JSONResponse(
             {"detail": [{"loc": field_loc(error["field"]), "msg": error["message"], "type": "value_error"}]},
@@ -221,10 +232,10 @@ def algorithm_router(kind: Kind) -> APIRouter:
         ctx: Context = Depends(context),
     ):
         job_id = submit(ctx, [(kind, body)], idempotency_key)
-        record = wait_for(ctx, job_id, wait_query(ctx, wait))
-        if record is None:
+        outcome = wait_for_item(ctx, job_id, wait_query(ctx, wait))
+        if outcome is None:
             return accepted(job_id)
-        return item_response(record.results[0])
+        return item_response(*outcome, kind.response_model)
 
     router.add_api_route(
         kind.path,

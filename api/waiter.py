@@ -1,7 +1,8 @@
 """Waking the requests that wait for their job: one Redis subscription per API process.
 
-A request answered inline waits for its job's ``done`` (or ``cancelled``) message on the job's
-events channel (:func:`workers.jobstore.events_channel`). Subscribing per request costs a
+A request answered inline waits for its job's completion (or ``cancelled``) message on the
+job's events channel (:func:`workers.jobstore.events_channel`); a one-item job's completion
+message is its result, so the request answers from it without reading the job again. Subscribing per request costs a
 fresh Redis connection each time (redis-py disconnects a closed pub/sub connection), with its
 handshake, on the path of every request; instead one thread per process holds one pattern
 subscription to every job's channel and sets the events of the requests waiting on that job.
@@ -30,6 +31,17 @@ RECONNECT_AFTER = 1.0
 SUBSCRIBE_WAIT = 0.5
 
 
+class Watch:
+    """One waiting request: ``event`` is set when its job publishes, ``message`` is what it
+    published last (``done``, ``cancelled``, or a one-item job's result JSON)."""
+
+    __slots__ = ("event", "message")
+
+    def __init__(self):
+        self.event = threading.Event()
+        self.message: bytes | None = None
+
+
 class CompletionWaiter:
     """Per-process registry of the requests waiting on jobs, fed by one pattern subscription.
 
@@ -41,7 +53,7 @@ class CompletionWaiter:
 
     def __init__(self, redis: Redis):
         self.redis = redis
-        self._waiting: dict[str, set[threading.Event]] = {}
+        self._waiting: dict[str, set[Watch]] = {}
         self._lock = threading.Lock()
         self._subscribed = threading.Event()
         self._stopping = threading.Event()
@@ -67,7 +79,7 @@ class CompletionWaiter:
                 while not self._stopping.is_set():
                     message = pubsub.get_message(timeout=1.0)
                     if message is not None and message["type"] == "pmessage":
-                        self._wake(message["channel"].decode()[len(_PREFIX):-len(_SUFFIX) or None])
+                        self._wake(message["channel"].decode()[len(_PREFIX):-len(_SUFFIX) or None], message["data"])
             except (RedisError, OSError) as exc:
                 log.warning("job events subscription lost (%s); waiting requests poll until it is back", exc)
             finally:
@@ -75,26 +87,27 @@ class CompletionWaiter:
                 pubsub.close()
             self._stopping.wait(RECONNECT_AFTER)
 
-    def _wake(self, job_id: str) -> None:
+    def _wake(self, job_id: str, data: bytes) -> None:
         with self._lock:
-            for event in self._waiting.get(job_id, ()):
-                event.set()
+            for watch in self._waiting.get(job_id, ()):
+                watch.message = data
+                watch.event.set()
 
     @contextmanager
-    def watching(self, job_id: str) -> Iterator[threading.Event]:
-        """An event set when ``job_id`` publishes, registered for the block's duration."""
+    def watching(self, job_id: str) -> Iterator["Watch"]:
+        """A :class:`Watch` woken when ``job_id`` publishes, registered for the block's duration."""
         self._start()
         self._subscribed.wait(SUBSCRIBE_WAIT)  # the process's first request: until the subscription is up
-        event = threading.Event()
+        watch = Watch()
         with self._lock:
-            self._waiting.setdefault(job_id, set()).add(event)
+            self._waiting.setdefault(job_id, set()).add(watch)
         try:
-            yield event
+            yield watch
         finally:
             with self._lock:
                 waiting = self._waiting.get(job_id)
                 if waiting is not None:
-                    waiting.discard(event)
+                    waiting.discard(watch)
                     if not waiting:
                         del self._waiting[job_id]
 

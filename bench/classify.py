@@ -33,7 +33,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from models_store.store import Store
@@ -82,9 +81,8 @@ def stage_times(model, points: np.ndarray, viewpoint: np.ndarray, n: int, seed: 
     """Seconds of each stage of the served path (the functions ``score_sampled`` chains), and its candidates."""
     t = {}
     t["segmentation (RANSAC + DBSCAN)"], seg = timed(lambda: segment_scene(points, viewpoint, seed))
-    tree = cKDTree(points)
     index = sample_origins(seg, points, n, model.origin_voxel, np.random.default_rng([seed, 1]))
-    t["normals at the origins"], normals = timed(lambda: normals_at(points, index, viewpoint, tree))
+    t["normals at the origins"], normals = timed(lambda: normals_at(points, index, viewpoint))
     cand = sampled_candidates(index, points[index], normals, seg.table.normal, model.standoffs, model.n_rolls)
     t["visibility (z-buffer)"], vis = timed(lambda: Visibility(points, viewpoint))
     t["base templates (batched)"], templates = timed(lambda: scene_templates(points, cand.origins, cand.frames, vis,

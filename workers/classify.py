@@ -213,13 +213,19 @@ def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray,
     return extract_templates(points, origins, frames, visibility, spec).astype(np.float16).astype(np.float32)
 
 
-def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray, tree: cKDTree) -> np.ndarray:
+def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
     """Outward normals ``(g, 3)`` at ``points[index]``, equal to :func:`workers.cloud.estimate_normals` over the cloud.
 
     The fit at a point uses only neighbours within ``NORMAL_RADIUS``, so fitting on the points
     that near an origin gives the whole cloud's normals at the origins at a fraction of the cost.
+    The neighbours are searched among the points of the origins' bounding box grown by the
+    radius (a k-d tree of the whole cloud cost more than the rest of this).
     """
-    near = np.unique(np.concatenate([np.asarray(nb, dtype=np.int64) for nb in tree.query_ball_point(points[index], NORMAL_RADIUS)]))
+    origins = points[index]
+    inside = ((points >= origins.min(axis=0) - NORMAL_RADIUS) & (points <= origins.max(axis=0) + NORMAL_RADIUS)).all(axis=1)
+    crop = np.flatnonzero(inside)
+    found = cKDTree(points[crop]).query_ball_point(origins, NORMAL_RADIUS)
+    near = crop[np.unique(np.concatenate([np.asarray(nb, dtype=np.int64) for nb in found]))]
     normals = estimate_normals(points[near], viewpoint)
     return normals[np.searchsorted(near, index)]
 
@@ -228,9 +234,8 @@ def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.n
                   max_candidates: int, seed: int, scene: Segmentation | None = None) -> ScoredGrasps:
     """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
     scene = scene or segment_scene(points, viewpoint, seed)
-    tree = cKDTree(points)
     index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([seed, 1]))
-    cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint, tree), scene.table.normal,
+    cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint), scene.table.normal,
                               model.standoffs, model.n_rolls)
     templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)

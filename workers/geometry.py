@@ -56,12 +56,41 @@ def pose_to_matrix(position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
     return compose(R, position)
 
 
+def matrix_quaternions(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` xyzw, w >= 0, of rotation matrices ``(..., 3, 3)``.
+
+    Shepperd's method, vectorised: per matrix the largest of 4w², 4x², 4y², 4z² (from the trace
+    and the diagonal) fixes the component the others are divided by, so no division is
+    ill-conditioned. For the orthonormal matrices of rigid transforms it equals scipy's
+    ``Rotation.from_matrix(R).as_quat()`` (up to sign, to rounding) at a small fraction of the
+    cost: scipy first projects every matrix onto the rotations by a singular value
+    decomposition, which was the largest single cost of a collaborative plan's regression.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    four_sq = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + m00 + m11 + m22], axis=1)
+    k = np.argmax(four_sq, axis=1)
+    s = 2.0 * np.sqrt(np.maximum(four_sq[np.arange(len(R)), k], 1e-300))  # 4 × the largest component
+    xy, xz, yz = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    wx, wy, wz = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    options = np.stack([
+        np.stack([s * s / 4, xy, xz, wx], axis=1),  # x largest
+        np.stack([xy, s * s / 4, yz, wy], axis=1),  # y largest
+        np.stack([xz, yz, s * s / 4, wz], axis=1),  # z largest
+        np.stack([wx, wy, wz, s * s / 4], axis=1),  # w largest
+    ], axis=1) / s[:, None, None]
+    q = options[np.arange(len(R)), k]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q = np.where(q[:, 3:4] < 0, -q, q)
+    return q.reshape(shape + (4,))
+
+
 def matrix_to_pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(..., 4, 4)`` -> (position ``(..., 3)``, quaternion ``(..., 4)`` xyzw, w >= 0)."""
     T = np.asarray(T, dtype=np.float64)
-    q = Rotation.from_matrix(T[..., :3, :3].reshape(-1, 3, 3)).as_quat()
-    q = np.where(q[:, 3:4] < 0, -q, q).reshape(T.shape[:-2] + (4,))
-    return T[..., :3, 3].copy(), q
+    return T[..., :3, 3].copy(), matrix_quaternions(T[..., :3, :3])
 
 
 def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -4,13 +4,14 @@ Keys (all expire ``job_expiry`` seconds after the job was created)::
 
     graspdb:job:<id>            hash: total, kinds (JSON), created_at, started_at, finished_at,
                                 last_progress_at, cancelled (0/1), digest
-    graspdb:job:<id>:items      hash: index -> packed request (see payloads.pack)
+    graspdb:job:<id>:items      hash: index -> packed request (see payloads.pack_doc),
+                                "<index>:arrays" -> the array keys it references (JSON)
     graspdb:job:<id>:results    hash: index -> result JSON ({"error": ...} for a failed item)
     graspdb:jobs                sorted set of job ids by creation time (listing, paging)
     graspdb:jobs:active         set of unfinished job ids (the re-enqueue sweep)
     graspdb:idem:<key>          "<job id> <body digest>" for Idempotency-Key
-    graspdb:job:<id>:events     pub/sub channel: "done" when the last item is written,
-                                "cancelled" on DELETE
+    graspdb:job:<id>:events     pub/sub channel: when the last item is written "done", or
+                                for a one-item job its result JSON; "cancelled" on DELETE
     graspdb:queue:items         the queue depth: items accepted and not yet finished (of jobs
                                 not cancelled), the number admission control bounds
 
@@ -23,7 +24,7 @@ Updates of a job hash happen only while it exists, so a late write never resurre
 job as a partial record.
 
 Admission control (``max_queued_items``): creating a job checks the depth and adds its items in
-one WATCH/MULTI transaction with the record itself, so a job is either admitted whole (record,
+one Lua script with the record itself, so a job is either admitted whole (record,
 payloads and depth together) or refused with nothing written. The first write of an item's
 result takes one off the depth in the result script; a cancel takes off the job's unfinished
 items once, in the cancel script; a result written after the cancel takes nothing off. The
@@ -38,16 +39,18 @@ import json
 import time
 import uuid
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, NamedTuple
 
 from redis import Redis
-from redis.exceptions import WatchError
 
-from workers.payloads import pack, unpack
+from workers.payloads import pack_doc, unpack
+
+if TYPE_CHECKING:
+    from workers.item_lease import ItemLease
 
 JOBS_INDEX = "graspdb:jobs"
 ACTIVE = "graspdb:jobs:active"
 QUEUE_DEPTH = "graspdb:queue:items"
-CREATE_ATTEMPTS = 100  # WATCH retries when concurrent submissions move the depth under us
 
 
 def job_key(job_id: str) -> str:
@@ -84,6 +87,7 @@ class JobRecord:
     finished_at: float | None = None
     last_progress_at: float | None = None
     results: list[dict | None] = field(default_factory=list)
+    raw_results: list[bytes | None] = field(default_factory=list)  # the stored JSON, as written
 
     @property
     def state(self) -> str:
@@ -95,6 +99,34 @@ class JobRecord:
         if self.started_at is not None or self.done > 0:
             return "running"
         return "queued"
+
+
+class StartedItem(NamedTuple):
+    """What :meth:`JobStore.start_item` read (and took).
+
+    Attributes
+    ----------
+    record : JobRecord or None
+        As :meth:`JobStore.get` (None: unknown or expired; nothing was written then).
+    has_result : bool
+        The item's result is already recorded (a re-delivery).
+    request : bytes or None
+        The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
+    leased : bool
+        The lease passed in is now held by its caller.
+    lease_remaining : float
+        Seconds until another holder's lease lapses, when it was held elsewhere (else 0).
+    arrays : dict of str to bytes or None
+        With the lease taken: array key → ``.npy`` bytes (None if expired) of every array the
+        request references (:func:`workers.payloads.unpack_loaded`); else empty.
+    """
+
+    record: JobRecord | None
+    has_result: bool
+    request: bytes | None
+    leased: bool
+    lease_remaining: float
+    arrays: dict[str, bytes | None]
 
 
 class IdempotencyConflict(Exception):
@@ -109,6 +141,35 @@ class QueueFull(Exception):
         self.items, self.depth, self.limit = items, depth, limit
 
 
+# KEYS: queue depth, job hash, items hash, jobs index, active set, then each array key the
+# items reference; ARGV: if_absent (0/1), max queued (-1: no limit), n items, expiry, now, id,
+# kinds JSON, digest, the n packed requests, the n requests' array-key lists (JSON), then per
+# array key its .npy bytes, or '' for a pre-existing one (an upload: its life is extended).
+# Returns {1, depth} when written, {0, depth} when the job exists (if_absent), {-1, depth} when
+# the queue is too full; nothing is written in the last two cases.
+_CREATE = """
+if ARGV[1] == '1' and redis.call('EXISTS', KEYS[2]) == 1 then return {0, 0} end
+local n = tonumber(ARGV[3])
+local depth = tonumber(redis.call('GET', KEYS[1]) or '0')
+local limit = tonumber(ARGV[2])
+if limit >= 0 and depth + n > limit then return {-1, depth} end
+local expiry = ARGV[4]
+for i = 1, n do
+  redis.call('HSET', KEYS[3], i - 1, ARGV[8 + i], (i - 1) .. ':arrays', ARGV[8 + n + i])
+end
+redis.call('HSET', KEYS[2], 'total', n, 'kinds', ARGV[7], 'created_at', ARGV[5], 'cancelled', 0, 'digest', ARGV[8])
+redis.call('EXPIRE', KEYS[2], expiry)
+redis.call('EXPIRE', KEYS[3], expiry)
+for j = 6, #KEYS do
+  local blob = ARGV[8 + 2 * n + j - 5]
+  if blob == '' then redis.call('EXPIRE', KEYS[j], expiry) else redis.call('SET', KEYS[j], blob, 'EX', expiry) end
+end
+redis.call('ZADD', KEYS[4], ARGV[5], ARGV[6])
+redis.call('SADD', KEYS[5], ARGV[6])
+redis.call('INCRBY', KEYS[1], n)
+return {1, depth}
+"""
+
 # KEYS[1] the job hash; ARGV: command and its arguments.
 _IF_EXISTS = """
 if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
@@ -116,9 +177,12 @@ redis.call(ARGV[1], KEYS[1], unpack(ARGV, 2))
 return 1
 """
 
-# KEYS: results hash, job hash, active set, events channel, queue depth;
-# ARGV: index, result, expiry, now, id.
+# KEYS: results hash, job hash, active set, events channel, queue depth[, the run's lease];
+# ARGV: index, result, expiry, now, id[, lease token]. The run is over either way: its lease
+# goes first. The message that finishes a one-item job is its result itself, so a request
+# waiting for it (api.kinds.wait_for_item) needs no further read.
 _PUT_RESULT = """
+if KEYS[6] and redis.call('GET', KEYS[6]) == ARGV[6] then redis.call('DEL', KEYS[6]) end
 if redis.call('EXISTS', KEYS[2]) == 0 then return 0 end
 if redis.call('HSETNX', KEYS[1], ARGV[1], ARGV[2]) == 0 then return 0 end
 if redis.call('HGET', KEYS[2], 'cancelled') ~= '1' and tonumber(redis.call('GET', KEYS[5]) or '0') > 0 then
@@ -130,7 +194,7 @@ local total = tonumber(redis.call('HGET', KEYS[2], 'total'))
 if total ~= nil and redis.call('HLEN', KEYS[1]) >= total then
   redis.call('HSETNX', KEYS[2], 'finished_at', ARGV[4])
   redis.call('SREM', KEYS[3], ARGV[5])
-  redis.call('PUBLISH', KEYS[4], 'done')
+  redis.call('PUBLISH', KEYS[4], total == 1 and ARGV[2] or 'done')
 end
 return 1
 """
@@ -169,12 +233,28 @@ return depth
 """
 
 
-# KEYS: job hash, results hash, items hash; ARGV: index, now. Stamps started_at if the job exists
-# and has none (HSETNX: no change, nothing reaches the AOF), then reads what a worker needs.
+# KEYS: job hash, results hash, items hash[, lease]; ARGV: index, now[, lease token, lease ttl ms].
+# Stamps started_at if the job exists and has none (HSETNX: no change, nothing reaches the AOF),
+# then reads what a worker needs and, given a lease, takes it when the item is to run (the job
+# exists, is not cancelled, has the item and no result for it): checking the result and taking
+# the lease in one step leaves no gap in which another run could finish unseen. A run that took
+# the lease gets the item's arrays too (their keys are derived here, as in _RECONCILE).
 _START_ITEM = """
 local job = redis.call('HGETALL', KEYS[1])
-if #job > 0 then redis.call('HSETNX', KEYS[1], 'started_at', ARGV[2]); job = redis.call('HGETALL', KEYS[1]) end
-return {job, redis.call('HLEN', KEYS[2]), redis.call('HEXISTS', KEYS[2], ARGV[1]), redis.call('HGET', KEYS[3], ARGV[1])}
+if #job == 0 then return {job, 0, 0, false, 0, 0, {}, {}} end
+redis.call('HSETNX', KEYS[1], 'started_at', ARGV[2])
+job = redis.call('HGETALL', KEYS[1])
+local has_result = redis.call('HEXISTS', KEYS[2], ARGV[1])
+local request = redis.call('HGET', KEYS[3], ARGV[1])
+local leased, lease_ms, names, blobs = 0, 0, {}, {}
+if KEYS[4] and has_result == 0 and request and redis.call('HGET', KEYS[1], 'cancelled') ~= '1' then
+  if redis.call('SET', KEYS[4], ARGV[3], 'NX', 'PX', ARGV[4]) then leased = 1 else lease_ms = redis.call('PTTL', KEYS[4]) end
+end
+if leased == 1 then
+  names = cjson.decode(redis.call('HGET', KEYS[3], ARGV[1] .. ':arrays') or '[]')
+  if #names > 0 then blobs = redis.call('MGET', unpack(names)) end
+end
+return {job, redis.call('HLEN', KEYS[2]), has_result, request, leased, lease_ms, names, blobs}
 """
 
 
@@ -201,6 +281,7 @@ class JobStore:
         self._cancel = redis.register_script(_CANCEL)
         self._reconcile = redis.register_script(_RECONCILE)
         self._start_item = redis.register_script(_START_ITEM)
+        self._create = redis.register_script(_CREATE)
 
     # -- creation ------------------------------------------------------------------------
     def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
@@ -226,56 +307,25 @@ class JobStore:
 
     def create(self, job_id: str, kinds: list[str], requests: list, digest: str = "",
                if_absent: bool = False, max_queued: int | None = None) -> bool:
-        """Write the job record and its packed item requests in one transaction, adding its
+        """Write the job record and its packed item requests in one atomic script, adding its
         items to the queue depth.
 
         With ``if_absent`` nothing is written when the job exists already, and the return value
         says whether this call created it. With ``max_queued``, :class:`QueueFull` is raised
-        (nothing written) when the depth plus this job's items would pass it. Both checks hold
-        at the moment of writing: the job key and the depth are WATCHed, and the transaction
-        retried when another writer moved either.
+        (nothing written) when the depth plus this job's items would pass it. Both checks and
+        the writes are one Lua script, so they hold at the moment of writing; it is one round
+        trip (a WATCH/MULTI transaction took four).
         """
-        for _ in range(CREATE_ATTEMPTS):
-            with self.redis.pipeline(transaction=True) as pipe:
-                pipe.watch(QUEUE_DEPTH, *([job_key(job_id)] if if_absent else []))
-                if if_absent and pipe.exists(job_key(job_id)):
-                    return False
-                depth = int(pipe.get(QUEUE_DEPTH) or 0)
-                if max_queued is not None and depth + len(kinds) > max_queued:
-                    raise QueueFull(len(kinds), depth, max_queued)
-                pipe.multi()
-                self._write_job(pipe, job_id, kinds, requests, digest)
-                try:
-                    pipe.execute()
-                    return True
-                except WatchError:  # another job was admitted (or this one created): look again
-                    continue
-        raise WatchError(f"job {job_id}: the queue depth kept changing over {CREATE_ATTEMPTS} attempts")
-
-    def _write_job(self, pipe, job_id: str, kinds: list[str], requests: list, digest: str) -> None:
-        """Queue the writes of a new job (record, payloads, index, depth) on ``pipe``."""
-        now = time.time()
-        array_keys: list[str] = []
-        packed = {}
-        for i, request in enumerate(requests):
-            packed[i], keys = pack(self.redis, request, self.expiry, pipe=pipe)
-            array_keys.extend(keys)
-        pipe.hset(items_key(job_id), mapping=packed)
-        pipe.hset(
-            job_key(job_id),
-            mapping={
-                "total": len(kinds),
-                "kinds": json.dumps(kinds),
-                "created_at": now,
-                "cancelled": 0,
-                "digest": digest,
-            },
-        )
-        for key in (job_key(job_id), items_key(job_id), *array_keys):
-            pipe.expire(key, self.expiry)
-        pipe.zadd(JOBS_INDEX, {job_id: now})
-        pipe.sadd(ACTIVE, job_id)
-        pipe.incrby(QUEUE_DEPTH, len(kinds))
+        packed = [pack_doc(request) for request in requests]
+        blobs = {key: p.new_arrays.get(key, b"") for p in packed for key in p.keys}
+        keys = [QUEUE_DEPTH, job_key(job_id), items_key(job_id), JOBS_INDEX, ACTIVE, *blobs]
+        args = [int(if_absent), -1 if max_queued is None else max_queued, len(kinds), self.expiry, time.time(),
+                job_id, json.dumps(kinds), digest, *(p.text for p in packed),
+                *(json.dumps(p.keys) for p in packed), *blobs.values()]
+        status, depth = self._create(keys=keys, args=args)
+        if status < 0:
+            raise QueueFull(len(kinds), int(depth), int(max_queued))
+        return bool(status)
 
     def _update(self, key: str, command: str, *args) -> bool:
         """Run ``command key *args`` only if the job hash ``key`` exists (never resurrect it)."""
@@ -291,25 +341,23 @@ class JobStore:
             pipe.hgetall(results_key(job_id))
         return self._record(job_id, pipe.execute())
 
-    def start_item(self, job_id: str, index: int) -> tuple[JobRecord | None, bool, bytes | None]:
-        """What a worker reads before running item ``index``, in one round trip.
+    def start_item(self, job_id: str, index: int, lease: ItemLease | None = None) -> StartedItem:
+        """What a worker reads before running item ``index``, in one round trip (one write).
 
         Stamps the job's ``started_at`` unless it has one (a no-op write, so nothing reaches
-        the AOF, for every item but the job's first).
-
-        Returns
-        -------
-        record : JobRecord or None
-            As :meth:`get` (None: unknown or expired; the stamp is not written then).
-        has_result : bool
-            The item's result is already recorded (a re-delivery).
-        request : bytes or None
-            The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
+        the AOF, for every item but the job's first). With ``lease``, takes it when the item is
+        to run: the job exists and is not cancelled, the item has a request and no result.
         """
-        job, n_results, has_result, request = self._start_item(
-            keys=[job_key(job_id), results_key(job_id), items_key(job_id)], args=[index, time.time()])
+        keys = [job_key(job_id), results_key(job_id), items_key(job_id)]
+        args: list = [index, time.time()]
+        if lease is not None:
+            keys.append(lease.key)
+            args += [lease.token, lease.ttl_ms]
+        job, n_results, has_result, request, leased, lease_ms, names, blobs = self._start_item(keys=keys, args=args)
         raw = dict(zip(job[0::2], job[1::2]))
-        return self._record(job_id, [raw, n_results]), bool(has_result), request
+        arrays = {name.decode() if isinstance(name, bytes) else name: blob or None for name, blob in zip(names, blobs)}
+        return StartedItem(self._record(job_id, [raw, n_results]), bool(has_result), request, bool(leased),
+                           max(int(lease_ms), 0) / 1000.0, arrays)
 
     def _record(self, job_id: str, out: list) -> JobRecord | None:
         """A :class:`JobRecord` from the replies to HGETALL job, HLEN results [, HGETALL results]."""
@@ -328,8 +376,9 @@ class JobStore:
             last_progress_at=_float(raw.get(b"last_progress_at")),
         )
         if len(out) > 2:
-            stored = {int(k): json.loads(v) for k, v in out[2].items()}
-            record.results = [stored.get(i) for i in range(record.total)]
+            raw = {int(k): v for k, v in out[2].items()}
+            record.raw_results = [raw.get(i) for i in range(record.total)]
+            record.results = [None if v is None else json.loads(v) for v in record.raw_results]
         return record
 
     def list(self, offset: int, limit: int) -> tuple[int, list[JobRecord]]:
@@ -350,9 +399,6 @@ class JobStore:
         text = self.redis.hget(items_key(job_id), index)
         return None if text is None else unpack(self.redis, text)
 
-    def has_result(self, job_id: str, index: int) -> bool:
-        return bool(self.redis.hexists(results_key(job_id), index))
-
     def missing(self, job_id: str, total: int) -> list[int]:
         """Indices of items with no result yet."""
         have = {int(k) for k in self.redis.hkeys(results_key(job_id))}
@@ -367,16 +413,23 @@ class JobStore:
             return None
         return self.get(job_id)
 
-    def put_result(self, job_id: str, index: int, result_json: str) -> bool:
+    def put_result(self, job_id: str, index: int, result_json: str, lease: ItemLease | None = None) -> bool:
         """Record item ``index``'s result once; returns False when it was already recorded
         (or the job has expired).
 
         The write that completes the job sets ``finished_at``, leaves the active set and
-        publishes ``done`` to waiting requests, in the same atomic script.
+        publishes to waiting requests (``done``, or for a one-item job the result itself), in
+        the same atomic script; given the run's ``lease``, the script releases it too.
         """
         keys = [results_key(job_id), job_key(job_id), ACTIVE, events_channel(job_id), QUEUE_DEPTH]
         args = [index, result_json, self.expiry, time.time(), job_id]
-        return bool(self._put_result(keys=keys, args=args))
+        if lease is not None:
+            keys.append(lease.key)
+            args.append(lease.token)
+        written = bool(self._put_result(keys=keys, args=args))
+        if lease is not None:
+            lease.released_by_result()
+        return written
 
     def depth(self) -> int:
         """Items accepted and not yet finished (of jobs not cancelled)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import json
 import uuid
-from typing import Any
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 from redis import Redis
@@ -52,32 +52,35 @@ def get_array(redis: Redis, array_id: str, field: str = "array") -> np.ndarray:
     return np.load(io.BytesIO(data), allow_pickle=False)
 
 
-def pack(redis: Redis, doc: Any, expiry: int, pipe=None) -> tuple[str, list[str]]:
-    """JSON text of ``doc`` with its arrays moved to Redis keys.
+class Packed(NamedTuple):
+    """A request document ready to be written: its JSON text and the arrays it references.
 
-    Parameters
+    Attributes
     ----------
-    doc : dict / list / scalars / numpy arrays / :class:`ArrayRef`
-        The request; numpy arrays anywhere in it are stored separately.
-    expiry : int
-        Seconds the array keys live (the job's expiry).
-    pipe : redis pipeline, optional
-        Writes go through it (so a job is written in one transaction).
-
-    Returns
-    -------
     text : str
-        The packed document.
+        The document with every array replaced by ``{"$array": id}``.
+    new_arrays : dict of str to bytes
+        Key → ``.npy`` bytes of each array the document carried (to be written).
     keys : list of str
-        Every array key it references (new and pre-existing), so the caller can extend their life.
+        Every array key it references, new and pre-existing (uploaded clouds), so the writer can
+        extend their life and a reader can load them.
     """
-    target = pipe if pipe is not None else redis
+
+    text: str
+    new_arrays: dict[str, bytes]
+    keys: list[str]
+
+
+def pack_doc(doc: Any) -> Packed:
+    """:class:`Packed` form of ``doc`` (dict / list / scalars / numpy arrays / :class:`ArrayRef`);
+    writes nothing. Raises ValueError for NaN or infinity, TypeError for object arrays."""
+    new_arrays: dict[str, bytes] = {}
     keys: list[str] = []
 
     def walk(node: Any) -> Any:
         if isinstance(node, np.ndarray):
             array_id = uuid.uuid4().hex
-            target.set(array_key(array_id), array_bytes(node), ex=expiry)
+            new_arrays[array_key(array_id)] = array_bytes(node)
             keys.append(array_key(array_id))
             return {REF: array_id}
         if isinstance(node, ArrayRef):
@@ -89,35 +92,56 @@ def pack(redis: Redis, doc: Any, expiry: int, pipe=None) -> tuple[str, list[str]
             return [walk(v) for v in node]
         return node
 
-    return json.dumps(walk(doc), allow_nan=False), keys
+    return Packed(json.dumps(walk(doc), allow_nan=False), new_arrays, keys)
+
+
+def unpack_loaded(text: str | bytes, blobs: Mapping[str, bytes | None]) -> Any:
+    """The document of packed ``text`` with its arrays loaded from ``blobs`` (array key →
+    ``.npy`` bytes, None for a key that expired: :class:`InputError`)."""
+    doc = json.loads(text)
+    root = {"doc": doc}
+
+    def fill(node: Any, parent: Any, key: Any) -> None:
+        if isinstance(node, dict):
+            if set(node) == {REF}:
+                blob = blobs.get(array_key(node[REF]))
+                if blob is None:
+                    raise InputError("request", f"array {node[REF]!r} expired before the item ran")
+                parent[key] = np.load(io.BytesIO(blob), allow_pickle=False)
+                return
+            for k, v in node.items():
+                fill(v, node, k)
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                fill(v, node, i)
+
+    fill(doc, root, "doc")
+    return root["doc"]
+
+
+def referenced_keys(text: str | bytes) -> list[str]:
+    """The array keys packed ``text`` references, in document order."""
+    keys: list[str] = []
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            if set(node) == {REF}:
+                keys.append(array_key(node[REF]))
+                return
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(json.loads(text))
+    return keys
 
 
 def unpack(redis: Redis, text: str | bytes) -> Any:
-    """Inverse of :func:`pack`: the document with its arrays loaded (one round trip)."""
-    doc = json.loads(text)
-    refs: list[tuple[Any, Any]] = []
-
-    def collect(node: Any, parent: Any, key: Any) -> None:
-        if isinstance(node, dict):
-            if set(node) == {REF}:
-                refs.append((parent, key))
-                return
-            for k, v in node.items():
-                collect(v, node, k)
-        elif isinstance(node, list):
-            for i, v in enumerate(node):
-                collect(v, node, i)
-
-    root = {"doc": doc}
-    collect(doc, root, "doc")
-    if refs:
-        ids = [parent[key][REF] for parent, key in refs]
-        blobs = redis.mget([array_key(i) for i in ids])
-        for (parent, key), array_id, blob in zip(refs, ids, blobs):
-            if blob is None:
-                raise InputError("request", f"array {array_id!r} expired before the item ran")
-            parent[key] = np.load(io.BytesIO(blob), allow_pickle=False)
-    return root["doc"]
+    """The document of packed ``text`` with its arrays loaded from Redis (one round trip)."""
+    keys = referenced_keys(text)
+    return unpack_loaded(text, dict(zip(keys, redis.mget(keys))) if keys else {})
 
 
 class ArrayRef:

@@ -40,7 +40,7 @@ from models_store.errors import InputError, StoreError
 from workers.celery_app import TASK_NAME, app, enqueue, redis_client
 from workers.item_lease import ItemLease, lease_key
 from workers.jobstore import JobStore
-from workers.payloads import unpack
+from workers.payloads import unpack_loaded
 from workers.resources import Resources, get_resources
 
 log = logging.getLogger("graspdb.worker")
@@ -90,9 +90,9 @@ def timeout_error(limit: float, killed: bool = False) -> dict:
 def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
     """The item's result document (never raises for input or algorithm errors)."""
     try:
-        answer = HANDLERS[kind_name](resources, request)
-        json.dumps(to_jsonable(answer), allow_nan=False)  # refuse NaN/inf before it is stored
-        return to_jsonable(answer)
+        answer = to_jsonable(HANDLERS[kind_name](resources, request))
+        json.dumps(answer, allow_nan=False)  # refuse NaN/inf before it is stored
+        return answer
     except InputError as exc:
         return input_error(exc)
     except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
@@ -144,21 +144,19 @@ def run_item(self, job_id: str, index: int) -> None:
     """Run item ``index`` of job ``job_id`` unless it is done, cancelled, expired or running
     elsewhere (then it is re-enqueued for when that run's lease would lapse)."""
     jobs = job_store()
-    record, has_result, packed = jobs.start_item(job_id, index)  # one round trip
+    lease = ItemLease(jobs.redis, job_id, index)
+    record, has_result, packed, leased, held_for, arrays = jobs.start_item(job_id, index, lease)  # one round trip
     if record is None or record.cancelled or has_result or packed is None:
         return
-    lease = ItemLease(jobs.redis, job_id, index)
-    if not lease.acquire():
-        wait = lease.remaining() + 0.5
+    if not leased:
+        wait = held_for + 0.5
         log.info("job %s item %d: running elsewhere; re-enqueued for %.1fs from now", job_id, index, wait)
         enqueue(app, get_settings(), job_id, record.kinds, [index], countdown=wait)
         return
     with lease:
-        if jobs.has_result(job_id, index):  # the previous holder finished just before
-            return
         soft = (self.request.timelimit or (None, None))[1]
         try:
-            request = unpack(jobs.redis, packed)
+            request = unpack_loaded(packed, arrays)
             result = run_handler(record.kinds[index], get_resources(get_settings()), request)
         except InputError as exc:  # an uploaded cloud it names expired
             result = input_error(exc)
@@ -167,7 +165,7 @@ def run_item(self, job_id: str, index: int) -> None:
         except SoftTimeLimitExceeded:
             log.warning("job %s item %d (%s): past its time limit of %s s", job_id, index, record.kinds[index], soft)
             result = timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0])
-        if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False)):
+        if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False), lease):
             log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
 
 

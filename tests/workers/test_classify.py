@@ -5,7 +5,6 @@ import json
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from models_store.errors import InputError, StoreError
 from models_store.store import Store
@@ -84,7 +83,7 @@ def test_grasps_are_executable_poses_near_the_box(model, answer):
 def test_normals_at_origins_equal_the_whole_cloud_fit(view):
     points, eye = view
     index = np.arange(0, len(points), 997)
-    assert np.allclose(normals_at(points, index, eye, cKDTree(points)), estimate_normals(points, eye)[index])
+    assert np.allclose(normals_at(points, index, eye), estimate_normals(points, eye)[index])
 
 
 def pose_vector(grasp: dict) -> np.ndarray:

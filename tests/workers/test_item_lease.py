@@ -12,7 +12,7 @@ def test_second_run_cannot_take_a_held_lease_and_learns_when_it_lapses(client):
     job_id = uuid.uuid4().hex
     first, second = ItemLease(client, job_id, 0, ttl=5), ItemLease(client, job_id, 0, ttl=5)
     assert first.acquire() and not second.acquire()
-    assert 4.0 < second.remaining() <= 5.0
+    assert 4000 < client.pttl(lease_key(job_id, 0)) <= 5000
     assert ItemLease(client, job_id, 1, ttl=5).acquire()  # another item of the job is free
 
 

@@ -14,7 +14,8 @@ from graspdb.embedded_redis import EmbeddedRedis
 from workers.jobstore import (
     ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, job_key, results_key,
 )
-from workers.payloads import unpack
+from workers.item_lease import ItemLease, lease_key
+from workers.payloads import unpack, unpack_loaded
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def test_created_job_is_queued_with_its_items_readable(jobs):
     job_id = new_job(jobs, 2)
     record = jobs.get(job_id, with_results=True)
     assert (record.state, record.total, record.done, record.results) == ("queued", 2, 0, [None, None])
-    started, has_result, packed = jobs.start_item(job_id, 1)
+    started, has_result, packed = jobs.start_item(job_id, 1)[:3]
     assert started.state == "running" and started.started_at is not None and not has_result
     item = unpack(jobs.redis, packed)
     assert item["i"] == 1
@@ -57,12 +58,31 @@ def test_a_redelivered_result_is_recorded_once(jobs):
     job_id = new_job(jobs, 2)
     first_start = jobs.start_item(job_id, 0)[0].started_at
     assert jobs.put_result(job_id, 0, json.dumps({"answer": "first"}))
-    record, has_result, _ = jobs.start_item(job_id, 0)  # the re-delivery sees the result, keeps the first stamp
+    record, has_result = jobs.start_item(job_id, 0)[:2]  # the re-delivery sees the result, keeps the first stamp
     assert has_result and record.started_at == first_start
     assert not jobs.put_result(job_id, 0, json.dumps({"answer": "second"}))
     record = jobs.get(job_id, with_results=True)
     assert record.done == 1 and record.state == "running"
     assert record.results == [{"answer": "first"}, None]
+
+
+def test_start_item_takes_the_lease_only_for_an_item_that_is_to_run(jobs):
+    job_id = new_job(jobs, 3)
+    first, second = ItemLease(jobs.redis, job_id, 0, ttl=5), ItemLease(jobs.redis, job_id, 0, ttl=5)
+    started = jobs.start_item(job_id, 0, first)
+    assert started.leased  # and with it the request's arrays, in the same round trip
+    np.testing.assert_array_equal(unpack_loaded(started.request, started.arrays)["points"], np.zeros((2, 3)))
+    taken = jobs.start_item(job_id, 0, second)  # a second delivery while the first runs
+    assert not taken.leased and not taken.arrays and 4.0 < taken.lease_remaining <= 5.0
+    assert jobs.redis.get(lease_key(job_id, 0)) == first.token.encode()
+    assert jobs.put_result(job_id, 1, json.dumps({"done": True}))
+    done = jobs.start_item(job_id, 1, ItemLease(jobs.redis, job_id, 1))  # already answered
+    assert done.has_result and not done.leased and not jobs.redis.exists(lease_key(job_id, 1))
+    jobs.cancel(job_id)
+    cancelled = jobs.start_item(job_id, 2, ItemLease(jobs.redis, job_id, 2))
+    assert cancelled.record.cancelled and not cancelled.leased and not jobs.redis.exists(lease_key(job_id, 2))
+    gone = jobs.start_item(uuid.uuid4().hex, 0, ItemLease(jobs.redis, job_id, 0))
+    assert gone.record is None and not gone.leased
 
 
 def test_last_result_finishes_the_job_and_wakes_waiters(jobs, client):
@@ -121,7 +141,7 @@ def test_create_if_absent_writes_once(jobs):
     job_id = uuid.uuid4().hex
     assert jobs.create(job_id, ["a"], [{"v": 1}], if_absent=True)
     assert not jobs.create(job_id, ["a", "b"], [{"v": 2}, {"v": 3}], if_absent=True)
-    assert jobs.get(job_id).total == 1 and unpack(jobs.redis, jobs.start_item(job_id, 0)[2]) == {"v": 1}
+    assert jobs.get(job_id).total == 1 and unpack(jobs.redis, jobs.start_item(job_id, 0).request) == {"v": 1}
 
 
 def test_concurrent_requests_with_one_key_make_one_job(jobs, client):

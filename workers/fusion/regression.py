@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
+
+from workers.geometry import matrix_quaternions
 
 SIGMA_POSITION = 0.01
 SIGMA_ROTATION_DEG = 26.0
@@ -65,7 +66,7 @@ class GraspRegressor:
         self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
         self.quality = np.asarray(self.quality, dtype=np.float64).reshape(-1)
         self._tree = cKDTree(self.poses[:, :3, 3]) if len(self.poses) else None
-        self._quat = Rotation.from_matrix(self.poses[:, :3, :3]).as_quat() if len(self.poses) else np.zeros((0, 4))
+        self._quat = matrix_quaternions(self.poses[:, :3, :3]) if len(self.poses) else np.zeros((0, 4))
 
     @property
     def kappa(self) -> float:
@@ -92,7 +93,7 @@ class GraspRegressor:
                                        distance_upper_bound=CUTOFF_SIGMAS * self.sigma_position)
         dist, index = dist.reshape(m, k), index.reshape(m, k)
         found = index < n
-        q = Rotation.from_matrix(query[:, :3, :3]).as_quat()
+        q = matrix_quaternions(query[:, :3, :3])
         dot = np.einsum("mi,mki->mk", q, self._quat[np.where(found, index, 0)])
         sin2_half = np.clip(1.0 - dot**2, 0.0, 1.0)  # sin²(θ/2) = 1 − cos²(θ/2) = 1 − (q·q_r)²
         weight = np.exp(-np.where(found, dist, 0.0) ** 2 / (2 * self.sigma_position**2) - self.kappa * sin2_half)

@@ -144,7 +144,7 @@ def paired_latency(url: str, redis_url: str, kind: str, body: dict, direct: "Dir
     created (HTTP, validation, decode, job record written); *queue* = job created → worker
     started it (enqueue, publish, delivery, the worker's reads); *worker* = started → result
     written (load payload, handler, result write); *gateway out* = result written → answer
-    received (pub/sub wake-up, results read, response validation, HTTP).
+    received (the completion message carrying the result, schema validation, HTTP).
     """
     path = direct.kinds[kind].path
     jobs = JobStore(redis_lib.Redis.from_url(redis_url), 60)
@@ -574,16 +574,19 @@ work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the re
 
 Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took
 {w['always']['p50_ms']:.2f} ms p50 ({w['always']['p95_ms']:.2f} ms p95) on this machine's disk in this run, against
-{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes about six on its path (the job
-record, the Celery publish, the delivery and its unacknowledged-message bookkeeping, the job's start
-stamp, the result). So with the default the gateway's share rises and falls with the disk's
-fsync latency (it varies between runs on this shared VM); `everysec` removes it.
+{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes five on its path: the job
+record (one script), the Celery publish, the delivery and its unacknowledged-message bookkeeping,
+the worker's start (one script: start stamp, lease, request and arrays), the result (one script:
+result, progress, lease release, the completion message). So with the default the gateway's
+share rises and falls with the disk's fsync latency (it varies between runs on this shared VM);
+`everysec` removes it.
 
 Where an HTTP request's time goes (medians, from the job record's timestamps): *gateway in* =
-sent → job record written (HTTP, validation, base64 decode, the fsync'd transaction); *queue* =
-written → a worker started it (enqueue, Celery publish, delivery, the worker's first reads);
-*worker* = started → result written (payload load, the handler, the result script); *gateway
-out* = result written → answer received (pub/sub wake-up, results read, response validation, HTTP).
+sent → job record written (HTTP, validation, base64 decode, the job script); *queue* = written →
+a worker started it (Celery publish, delivery to the worker and its pool process, the start
+script); *worker* = started → result written (the handler, the result script); *gateway out* =
+result written → answer received (the completion message, which carries the result, wakes the
+request; schema validation of the stored JSON; HTTP).
 
 {PHASE_HEADER}
 {chr(10).join(phase_rows)}

@@ -126,10 +126,13 @@ def check_cloud(points: np.ndarray, viewpoint: np.ndarray) -> tuple[np.ndarray, 
     viewpoint = np.asarray(viewpoint, dtype=np.float64)
     if viewpoint.shape != (3,) or not np.isfinite(viewpoint).all():
         raise InputError("cloud.viewpoint", f"expected three finite numbers [x, y, z], got {viewpoint.tolist()}")
-    rays = normalize(points - viewpoint)
-    if (np.linalg.norm(points - viewpoint, axis=1) < 1e-6).any():
+    offsets = points - viewpoint
+    distance = np.sqrt(np.einsum("ij,ij->i", offsets, offsets))
+    if distance.min() < 1e-6:
         raise InputError("cloud.viewpoint", "coincides with an observed point")
-    spread = np.degrees(np.arccos(np.clip(rays @ normalize(rays.mean(axis=0)), -1.0, 1.0))).max()
+    rays = offsets / distance[:, None]
+    # the widest angle from the mean viewing direction is the arccos of the smallest cosine
+    spread = float(np.degrees(np.arccos(np.clip((rays @ normalize(rays.mean(axis=0))).min(), -1.0, 1.0))))
     if spread > MAX_VIEW_HALF_ANGLE_DEG:
         raise InputError(
             "cloud.viewpoint",

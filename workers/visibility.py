@@ -108,7 +108,8 @@ def fit_virtual_camera(
     tan = pc[:, :2] / pc[:, 2:3]
     # Median nearest-neighbour spacing on the image plane of unit focal length.
     sample = tan if len(tan) <= 20000 else tan[:: len(tan) // 20000 + 1]
-    d, _ = cKDTree(sample).query(sample, k=2)
+    # exact either way: a sliding-midpoint tree builds in half the time, the query uses both cores
+    d, _ = cKDTree(sample, balanced_tree=False).query(sample, k=2, workers=-1)
     spacing = float(np.median(d[:, 1])) if len(sample) > 1 else 1e-3
     spacing = max(spacing * pixel_pitch_factor, 1e-4)
     half = np.abs(tan).max(axis=0) + 3 * spacing

@@ -154,7 +154,7 @@ def raw_scores(poses: np.ndarray, points: np.ndarray, box: Box, gripper: Gripper
     (m,) float in [0, 1]
     """
     R, t = poses[:, :3, :3], poses[:, :3, 3]
-    local = np.einsum("mji,mkj->mki", R, points[None] - t[:, None])  # (m, k, 3) hand frame
+    local = (points[None] - t[:, None]) @ R  # (m, k, 3) hand frame (stacked matmul: einsum was 5x slower)
     a, half_w, half_l = gripper.max_aperture, gripper.finger_width / 2, gripper.finger_length / 2
     x, y, z = local[..., 0], local[..., 1], local[..., 2]
     between = (np.abs(x) <= a / 2) & (np.abs(y) <= half_w) & (np.abs(z) <= half_l)

@@ -16,7 +16,7 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.geometry import invert, normalize, transform_points
-from workers.scene import SceneParams, check_cloud, segment_scene
+from workers.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene
 
 #: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
 MIN_CLUSTER_POINTS = 50
@@ -34,13 +34,16 @@ class Observation:
     Attributes
     ----------
     cluster : (k, 3) float, metres, table frame
-        The object's observed points (z = height above the table).
+        The object's observed points, thinned (z = height above the table).
     viewpoint : (3,) float, metres, table frame
     T_cloud_table : (4, 4) float
         Table frame in the request's (cloud) frame.
     cloud_points : (n, 3) float, metres, cloud frame
         The whole request cloud (the template classifier needs the table around the object).
     cloud_viewpoint : (3,) float, cloud frame
+    table : Plane, cloud frame — the fitted table plane
+    cloud_cluster : (c,) int, ascending — the object at full resolution: the indices into
+        ``cloud_points`` of every point in a voxel of the thinned cluster, above ``min_height``
     """
 
     cluster: np.ndarray
@@ -48,10 +51,24 @@ class Observation:
     T_cloud_table: np.ndarray
     cloud_points: np.ndarray
     cloud_viewpoint: np.ndarray
+    table: Plane
+    cloud_cluster: np.ndarray
 
     def to_cloud(self, poses: np.ndarray) -> np.ndarray:
         """Table-frame poses ``(m, 4, 4)`` in the cloud frame."""
         return self.T_cloud_table @ poses
+
+    def cloud_segmentation(self) -> Segmentation:
+        """The observed object at the request cloud's full resolution, as the template classifier
+        and the prototype fit take a segmentation: the table plane this observation found and one
+        cluster, :attr:`cloud_cluster`.
+
+        Decision: the planner's methods propose grasps on the object the plan is about, not on
+        every object of the scene (a full-resolution ``segment_scene`` of its own would give them
+        every cluster, and cost a second RANSAC and DBSCAN, the largest single part of a plan).
+        """
+        table_mask = np.abs(self.table.height(self.cloud_points)) < SEGMENTATION.table_threshold
+        return Segmentation(table=self.table, table_mask=table_mask, clusters=[self.cloud_cluster])
 
 
 def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
@@ -74,18 +91,28 @@ def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -
     return T
 
 
-def thinned(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
-    """One point per ``voxel`` cell (the first in cloud order), ``(n, 3) -> (m, 3)``.
+def thinned(points: np.ndarray, voxel: float = VOXEL) -> tuple[np.ndarray, np.ndarray]:
+    """One point per ``voxel`` cell (the first in cloud order), and every point's cell.
 
     A 640×480 view holds ~60k points at 1–2 mm spacing; recognition and the cluster planner
     use a few hundred, and RANSAC and DBSCAN cost scales with the count, so segmentation runs
     on the thinned cloud (deterministic: no random draw).
+
+    Returns
+    -------
+    keep : (m,) int, ascending — indices of the kept points
+    cell : (n,) int — each point's cell, as an index into ``keep`` (``keep[cell[i]]`` is the
+        point that represents point ``i``)
     """
     cell = np.floor(points / voxel).astype(np.int64)
     cell -= cell.min(axis=0)
     span = cell.max(axis=0) + 1
-    _, first = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True)
-    return points[np.sort(first)]
+    _, first, inverse = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True,
+                                  return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inverse.reshape(-1)]
 
 
 def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observation:
@@ -104,7 +131,8 @@ def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observa
         ``cloud`` when the object cluster has fewer than :data:`MIN_CLUSTER_POINTS` points.
     """
     points, viewpoint = check_cloud(points, viewpoint)
-    thin = thinned(points)
+    keep, cell = thinned(points)
+    thin = points[keep]
     scene = segment_scene(thin, viewpoint, seed, SEGMENTATION)
     cluster = thin[scene.clusters[0]]
     if len(cluster) < MIN_CLUSTER_POINTS:
@@ -114,6 +142,10 @@ def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observa
     origin = centre - scene.table.height(centre[None])[0] * scene.table.normal
     T = table_frame(scene.table.normal, origin, viewpoint)
     T_table_cloud = invert(T)
+    in_cluster = np.zeros(len(keep), dtype=bool)
+    in_cluster[scene.clusters[0]] = True
+    full = np.flatnonzero(in_cluster[cell] & (scene.table.height(points) > SEGMENTATION.min_height))
     return Observation(cluster=transform_points(T_table_cloud, cluster),
                        viewpoint=transform_points(T_table_cloud, viewpoint[None])[0],
-                       T_cloud_table=T, cloud_points=points, cloud_viewpoint=viewpoint)
+                       T_cloud_table=T, cloud_points=points, cloud_viewpoint=viewpoint, table=scene.table,
+                       cloud_cluster=full)

@@ -194,7 +194,7 @@ def mean_distance(model: ModelEntry, points: np.ndarray, T_table_object: np.ndar
     """Mean distance (m) of table-frame ``points (k, 3)`` to the model surface, per pose ``(..., 4, 4)``."""
     T = np.asarray(T_table_object, dtype=np.float64)
     inv = invert(T.reshape(-1, 4, 4))
-    local = np.einsum("pij,kj->pki", inv[:, :3, :3], points) + inv[:, None, :3, 3]
+    local = points @ inv[:, :3, :3].transpose(0, 2, 1) + inv[:, None, :3, 3]
     d = model.scene.compute_distance(o3d.core.Tensor(local.reshape(-1, 3).astype(np.float32))).numpy()
     return d.reshape(len(inv), len(points)).mean(axis=1).reshape(T.shape[:-2])
 
@@ -214,17 +214,18 @@ def coarse_align(model: ModelEntry, pose: RestingPose, points: np.ndarray, n_yaw
         if step == PRUNE_YAWS_AFTER:  # the starts that have not found the surface by now will not
             T = T[np.argsort(mean_distance(model, points, T))[:KEEP_YAWS]]
         inv = invert(T)
-        local = np.einsum("pij,kj->pki", inv[:, :3, :3], points) + inv[:, None, :3, 3]
+        # stacked matmul, not einsum: the same sums, 5x faster on these small stacks
+        local = points @ inv[:, :3, :3].transpose(0, 2, 1) + inv[:, None, :3, 3]
         closest = model.scene.compute_closest_points(o3d.core.Tensor(local.reshape(-1, 3).astype(np.float32)))
         target = closest["points"].numpy().reshape(local.shape).astype(np.float64)
-        q = np.einsum("pij,pkj->pki", T[:, :3, :3], target)[..., :2] + T[:, None, :2, 3]  # model points, table xy
+        q = (target @ T[:, :3, :3].transpose(0, 2, 1))[..., :2] + T[:, None, :2, 3]  # model points, table xy
         p = np.broadcast_to(points[None, :, :2], q.shape)
         pc, qc = p - p.mean(axis=1, keepdims=True), q - q.mean(axis=1, keepdims=True)
         # the motion A taking the cluster onto the model; the model moves by its inverse
         phi = np.arctan2((pc[..., 0] * qc[..., 1] - pc[..., 1] * qc[..., 0]).sum(axis=1),
                          (pc[..., 0] * qc[..., 0] + pc[..., 1] * qc[..., 1]).sum(axis=1))
         A = _rotz(phi)
-        A[:, :2, 3] = q.mean(axis=1) - np.einsum("pij,pj->pi", A[:, :2, :2], p.mean(axis=1))
+        A[:, :2, 3] = q.mean(axis=1) - (A[:, :2, :2] @ p.mean(axis=1)[..., None])[..., 0]
         T = invert(A) @ T
     return T
 

@@ -94,7 +94,7 @@ class GraspRegressor:
         dist, index = dist.reshape(m, k), index.reshape(m, k)
         found = index < n
         q = matrix_quaternions(query[:, :3, :3])
-        dot = np.einsum("mi,mki->mk", q, self._quat[np.where(found, index, 0)])
+        dot = (self._quat[np.where(found, index, 0)] @ q[:, :, None])[..., 0]
         sin2_half = np.clip(1.0 - dot**2, 0.0, 1.0)  # sin²(θ/2) = 1 − cos²(θ/2) = 1 − (q·q_r)²
         weight = np.exp(-np.where(found, dist, 0.0) ** 2 / (2 * self.sigma_position**2) - self.kappa * sin2_half)
         return index, np.where(found, weight, 0.0)

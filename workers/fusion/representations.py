@@ -100,15 +100,10 @@ class PlanInputs:
         return self._matches
 
     def segmentation(self):
-        """The full-resolution segmentation of the request cloud the classifier and the prototype fit share.
-
-        ``segment_scene`` with its defaults and the plan's seed, exactly what each of them would
-        compute on its own (computed once). Raises InputError as ``segment_scene`` does.
-        """
+        """The observed object at full resolution the classifier and the prototype fit share
+        (:meth:`workers.fusion.observation.Observation.cloud_segmentation`, computed once)."""
         if self._segmentation is None:
-            from workers.scene import segment_scene
-
-            self._segmentation = segment_scene(self.obs.cloud_points, self.obs.cloud_viewpoint, self.seed)
+            self._segmentation = self.obs.cloud_segmentation()
         return self._segmentation
 
     def hypotheses(self, model) -> tuple[list[Match], np.ndarray]:

@@ -64,7 +64,7 @@ def main() -> None:
     args = ap.parse_args()
 
     profile = dataclasses.replace(get_profile(args.profile), n_objects=args.objects)
-    config = build.BuildConfig(profile=profile)
+    config = build.BuildConfig.of(profile)
     objects = build.make_catalog(profile, None)
     ways = {
         "local, 1 process": functools.partial(build._run, workers=1),
@@ -93,8 +93,8 @@ def main() -> None:
         "# Store build scaling: local processes vs Celery workers",
         "",
         f"`python bench/build_scaling.py --profile {args.profile} --objects {args.objects}` on {result['machine']}; "
-        f"load average {loadavg} before and {result['loadavg_after']} after: **the machine was shared with other "
-        "engineers' jobs**, so the absolute rates are low and noisy; the ways ran one after another in one run. "
+        f"load average {loadavg} before and {result['loadavg_after']} after (the run's own processes included; "
+        "the 1-minute average lags); the ways ran one after another in one run. "
         f"Per-object work of the `{args.profile}` profile ({profile.n_poses} pose × {profile.views_per_pose} views × "
         f"{profile.points_per_view} template origins × {config.n_rolls} rolls × {len(config.standoffs)} stand-offs, "
         f"labels with {config.labeller.n_perturbations} perturbations) on its first {args.objects} objects; the model "

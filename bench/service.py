@@ -574,10 +574,10 @@ work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the re
 
 Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took
 {w['always']['p50_ms']:.2f} ms p50 ({w['always']['p95_ms']:.2f} ms p95) on this machine's disk in this run, against
-{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes five on its path: the job
-record (one script), the Celery publish, the delivery and its unacknowledged-message bookkeeping,
-the worker's start (one script: start stamp, lease, request and arrays), the result (one script:
-result, progress, lease release, the completion message). So with the default the gateway's
+{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes six on its path: the job
+record (one script), the Celery publish, the delivery's pop and its unacknowledged-message
+bookkeeping, the worker's start (one script: start stamp, lease, request and arrays), the result
+(one script: result, progress, lease release, the completion message). So with the default the gateway's
 share rises and falls with the disk's fsync latency (it varies between runs on this shared VM);
 `everysec` removes it.
 

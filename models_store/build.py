@@ -91,6 +91,12 @@ class BuildConfig:
     n_rolls: int = N_ROLLS
     origin_voxel: float = ORIGIN_VOXEL
 
+    @classmethod
+    def of(cls, profile: Profile, gripper: Gripper | None = None) -> "BuildConfig":
+        """The build of ``profile``: its labeller draws the profile's ``n_perturbations``."""
+        return cls(profile=profile, gripper=gripper or Gripper(),
+                   labeller=LabelParams(n_perturbations=profile.n_perturbations))
+
     @property
     def seed(self) -> int:
         return self.profile.seed
@@ -432,7 +438,7 @@ def build_store(
     """
     t0 = time.time()
     prof = get_profile(profile) if isinstance(profile, str) else profile
-    config = BuildConfig(profile=prof, gripper=load_gripper(gripper))
+    config = BuildConfig.of(prof, load_gripper(gripper))
     objects = make_catalog(prof, meshes_dir)  # refuses bad user meshes before anything is touched
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)

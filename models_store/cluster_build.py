@@ -97,7 +97,7 @@ def build_one(root: Path, spec: dict, object_id: str, config_hash: str, lock: Ca
     if object_id not in objects:
         raise StoreError(f"{object_id}: not in this worker's catalog (another code revision or mesh directory?)")
     index, obj = objects[object_id]
-    config = BuildConfig(profile=Profile(**spec["profile"]), gripper=Gripper.from_dict(spec["gripper"]))
+    config = BuildConfig.of(Profile(**spec["profile"]), Gripper.from_dict(spec["gripper"]))
     if config.object_hash(obj, _mesh_bytes_sha(obj)[1]) != config_hash:
         raise StoreError(f"{object_id}: this worker's build configuration differs from the build's "
                          "(another code revision, catalog or gripper?); not mixing it in")

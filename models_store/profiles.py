@@ -53,11 +53,10 @@ PROFILES: dict[str, Profile] = {
     # 64 origins a view: enough that thin parts (handles, rims) get a few candidates in every view
     "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=16),
     # 240 objects, the small profile's views: the object count is what seed-000's tables need at
-    # scale; 3 × 3 views would make the forests' training set 2.25× larger (about 2 h of build on
-    # the 2-core reference machine, plus as much again in the evaluations) for views that differ
-    # little from these four.
-    "full": Profile("full", n_objects=240, n_poses=2, views_per_pose=2, points_per_view=64, n_perturbations=12,
-                    prototype_examples=32),
+    # scale. Built so on the 2-core reference machine in 39 min (forests 28 of them, 2 cluster
+    # workers); 3 × 3 views would make the forests' training set 2.25× larger, the build and the
+    # evaluations on it over twice as long, for views that differ little from these four.
+    "full": Profile("full", n_objects=240, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=32),
 }
 
 

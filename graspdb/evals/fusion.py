@@ -50,7 +50,7 @@ from workers.fusion.fusion import fuse
 from workers.fusion.model import FusionModel, load_fusion_model
 from workers.fusion.observation import observe
 from workers.fusion.planner import plan_naive
-from workers.fusion.representations import BUILDERS, PlanInputs
+from workers.fusion.representations import BUILDERS, PlanInputs, default_names
 from workers.geometry import invert, pose_to_matrix
 
 TOP_K = 10
@@ -176,8 +176,15 @@ def summarise(result: dict) -> dict:
     return out
 
 
-def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, views: int) -> str:
-    """The markdown report."""
+def default_variant(confidences: dict) -> str:
+    """The variant a request naming no representation gets (:func:`default_names` of the store)."""
+    names = tuple(n for n in default_names(confidences) if n in FULL)
+    return next(name for name, fused in variants().items() if fused == names)
+
+
+def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, views: int,
+           default: str = "collaborative") -> str:
+    """The markdown report; ``default`` is the variant a request naming no representation gets."""
     head = ["condition", "planner", "scenes", "top grasp succeeds", "grasps returned", f"conf. ≥ {CUTOFF}",
             f"of those, truth > {SUCCESS}", f"all returned, truth > {SUCCESS}", "mean conf.", "mean truth", "ECE"]
     def row(key: str) -> list:
@@ -186,7 +193,7 @@ def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, 
         return [condition, planner, s["scenes"], f"{s['top_success']}/{s['scenes']}", s["grasps"], s["above_cutoff"],
                 common.fmt(s["precision_at_cutoff"]), common.fmt(s["precision_all"]), common.fmt(s["mean_confidence"]),
                 common.fmt(s["mean_truth"]), common.fmt(s["ece"])]
-    main_rows = [row(f"{c}/{p}") for c in CONDITIONS for p in ("naive", "collaborative")]
+    main_rows = [row(f"{c}/{p}") for c in CONDITIONS for p in dict.fromkeys(("naive", "collaborative", default))]
     ablation = [row(f"{c}/{p}") for c in CONDITIONS for p in variants() if p != "collaborative"]
     return "\n".join([
         "# Collaborative vs naive grasp planning (seed-003 §V: Fig. 7–9, Table I)",
@@ -202,6 +209,9 @@ def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, 
         "## Table I / Fig. 9 analogue",
         "",
         common.markdown_table(head, main_rows),
+        "",
+        f"*collaborative* fuses every representation; *{default}* is what a request naming none gets (the "
+        "representations whose store-measured skill reaches `MIN_DEFAULT_SKILL`, docs/fusion.md).",
         "",
         "seed-003 (PR2, 25 objects): top grasp collaborative 22/25 vs naive 18/25 (novel), 22/25 vs 21/25 (database); "
         "Fig. 9: the collaborative planner's grasps above 0.6 confidence mostly exceed 0.8 ground truth in both "
@@ -265,8 +275,9 @@ def run(args: argparse.Namespace) -> int:
     model = load_fusion_model(store)
     result = evaluate(model, seed=args.seed, poses=poses, views=views)
     summary = summarise(result)
+    default = default_variant(model.confidences)
     paths = common.write_outputs(args.out, "fusion", render(result, summary, common.store_line(store), args.seed,
-                                                            poses, views),
+                                                            poses, views, default),
                                  {"fusion_fig7": plot_fig7(result), "fusion_fig8": plot_fig8(result),
                                   "fusion_reliability": plot_reliability(result)})
     doc = {"seed": args.seed, "poses": poses, "views": views, "top_k": TOP_K, "cutoff": CUTOFF, "success": SUCCESS,

@@ -85,3 +85,11 @@ def test_a_bad_user_mesh_is_refused_and_the_existing_store_stays_usable(tiny_sto
     with pytest.raises(MeshImportError, match="open.stl"):
         build_store(copy, "tiny", meshes_dir=meshes, progress=False)
     assert Store.open(copy).object_ids == Store.open(tiny_store).object_ids
+
+
+def test_a_profiles_perturbation_count_reaches_the_labeller():
+    from dataclasses import replace
+
+    config = BuildConfig.of(replace(get_profile("tiny"), n_perturbations=3))
+    assert config.labeller.n_perturbations == 3 and config.to_dict()["labeller"]["n_perturbations"] == 3
+    assert BuildConfig.of(get_profile("small")).labeller == BuildConfig(profile=get_profile("small")).labeller

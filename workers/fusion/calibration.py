@@ -108,3 +108,36 @@ def brier_skill(probability: np.ndarray, outcome: np.ndarray) -> float:
     if not reference > 0:
         return 0.0
     return float(np.clip(1.0 - np.mean((p - y) ** 2) / reference, 0.0, 1.0))
+
+
+def cross_fitted_skill(scores: np.ndarray, outcomes: np.ndarray, groups: np.ndarray, n_folds: int = 4,
+                       random_state: int = 0) -> float:
+    """Out-of-fold :func:`brier_skill` of a :class:`BinnedLogistic` curve, folds by group.
+
+    The groups (objects) are dealt into ``n_folds`` folds in a random order; each fold's samples
+    are predicted by the curve fitted on the other folds. The skill of a curve scored on the
+    samples it was fitted to flatters it (more so the fewer the samples); this is what the curve
+    fitted on all of them can be expected to do on objects it has not seen. A fold whose
+    training samples cannot be fitted (fewer than two distinct scores) predicts their mean.
+
+    Parameters
+    ----------
+    scores, outcomes : (n,) float — raw scores and outcomes in [0, 1]
+    groups : (n,) hashable — the object each sample is of
+    n_folds : int
+    random_state : int — the order the groups are dealt in
+    """
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    y = np.asarray(outcomes, dtype=np.float64).reshape(-1)
+    names, group = np.unique(np.asarray(groups), return_inverse=True)
+    fold_of = np.empty(len(names), dtype=np.int64)
+    fold_of[np.random.default_rng(random_state).permutation(len(names))] = np.arange(len(names)) % n_folds
+    fold = fold_of[group.reshape(-1)]
+    predicted = np.empty_like(y)
+    for f in range(min(n_folds, len(names))):
+        held, train = fold == f, fold != f
+        if len(np.unique(s[train])) >= 2:
+            predicted[held] = BinnedLogistic.fit(s[train], y[train]).predict(s[held])
+        else:
+            predicted[held] = y[train].mean() if train.any() else y.mean()
+    return brier_skill(predicted, y)

@@ -21,8 +21,10 @@ over):
   to stored views of *validation* objects (at most the profile's ``prototype_views``; the
   dictionary was learnt from train objects, whose views would flatter it), each fit's grasp
   labelled on the full mesh like the cluster planner's; 25 bins and a logistic fit.
-  ``confidences.prototypes`` is the calibrated curve's Brier skill on those samples (a
-  two-parameter curve: in-sample, named simplification).
+  ``confidences.prototypes`` is the curve's Brier skill cross-fitted by object (4 folds,
+  :func:`~workers.fusion.calibration.cross_fitted_skill`): each object's fits are predicted by
+  the curve fitted on the others, as the classifier's confidence is measured on objects its
+  forests have not seen.
 * ``confidences.classify`` — the template classifier's C(r|o): the Brier skill
   (:func:`~workers.fusion.calibration.brier_skill`) of forests fitted on the train objects'
   exemplars, on the exemplars of the other objects (the served forests have seen every
@@ -44,7 +46,7 @@ from models_store.errors import InputError, StoreError
 from models_store.labeller import GraspLabeller, LabelParams
 from models_store.profiles import FUSION_SIZES
 from models_store.store import Store
-from workers.fusion.calibration import BinnedLogistic, brier_skill
+from workers.fusion.calibration import BinnedLogistic, brier_skill, cross_fitted_skill
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
 from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, STAGE, _label_params
 from workers.fusion.observation import observe
@@ -119,7 +121,7 @@ def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> di
     params = LabelParams(**_label_params(store.manifest["labeller"]))
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
     rng = np.random.default_rng([seed, 15])
-    score, success = [], []
+    score, success, objects = [], [], []
     views = list(stored_views(store, validation, limit))
     for object_id, points, viewpoint, T_table_object in tqdm(views, desc="store: prototype calibration", unit="view",
                                                             disable=not progress):
@@ -132,8 +134,10 @@ def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> di
             continue
         score.append(fitted[1])
         success.append(label_on_mesh(store, object_id, T_table_object, obs.to_cloud(fitted[0]), gripper, params, rng))
+        objects += [object_id] * len(fitted[1])
     return {"score": np.concatenate(score) if score else np.zeros(0),
-            "success": np.concatenate(success) if success else np.zeros(0), "views": len(views)}
+            "success": np.concatenate(success) if success else np.zeros(0), "object": np.array(objects),
+            "views": len(views)}
 
 
 def classify_confidence(store: Store, seed: int, max_rows: int) -> float:
@@ -208,7 +212,8 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     cluster = BinnedLogistic.fit(samples["cluster_raw"], samples["cluster_success"])
     prototypes = BinnedLogistic.fit(fits["score"], fits["success"])
     confidences = {"classify": classify_confidence(store, config.seed, sizes["classify_rows"]),
-                   "prototypes": brier_skill(prototypes.predict(fits["score"]), fits["success"]),
+                   "prototypes": cross_fitted_skill(fits["score"], fits["success"], fits["object"],
+                                                    random_state=config.seed),
                    "history": history_confidences(root, config.seed)}
     doc = {"recognition": recognition.to_dict(), "cluster": cluster.to_dict(), "prototypes": prototypes.to_dict(),
            "confidences": confidences}

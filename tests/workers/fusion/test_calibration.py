@@ -34,3 +34,17 @@ def test_brier_skill_is_one_for_a_perfect_and_zero_for_the_base_rate_predictor()
     assert brier_skill(y, y) == 1.0
     assert brier_skill(np.full(5, y.mean()), y) == pytest.approx(0.0)
     assert brier_skill(1 - y, y) == 0.0  # worse than the rate: clipped
+
+
+def test_cross_fitted_skill_is_that_of_curves_fitted_on_the_other_objects():
+    from workers.fusion.calibration import BinnedLogistic, brier_skill, cross_fitted_skill
+
+    rng = np.random.default_rng(0)
+    groups = np.repeat(np.arange(8), 50)
+    scores = rng.uniform(size=400)
+    outcomes = (rng.uniform(size=400) < scores).astype(float)  # P(success | s) = s: a curve to find
+    skill = cross_fitted_skill(scores, outcomes, groups, n_folds=4, random_state=0)
+    in_sample = brier_skill(BinnedLogistic.fit(scores, outcomes).predict(scores), outcomes)
+    assert 0.1 < skill <= in_sample  # real skill, no more than the curve shows on its own samples
+    noise = rng.uniform(size=400) < 0.3  # outcomes unrelated to the score: no skill out of fold
+    assert cross_fitted_skill(scores, noise.astype(float), groups) < 0.02

@@ -75,6 +75,10 @@ def main() -> None:
                             "prototypes", "fusion", "candidates",
                             "regression_s", "explicit_s", "grasps")}
     agree_reg, agree_lab = [], []
+    # A worker's first plan also loads the classifier and fills numba's caches: not a plan's cost.
+    warm = next(rendered_scenes(store, ids[0], np.random.default_rng([args.seed, 23, len(ids)]), 1, 1, margin=0.08))
+    plan_cloud(model, warm.view.points.astype(np.float64), np.asarray(warm.view.viewpoint, dtype=np.float64),
+               representations=NAMES, seed=args.seed)
     for index, object_id in enumerate(tqdm(ids, desc="bench fusion", unit="obj")):
         rng = np.random.default_rng([args.seed, 23, index])
         scene = next(rendered_scenes(store, object_id, rng, 1, 1, margin=0.08))
@@ -128,8 +132,10 @@ def main() -> None:
         "",
         f"Store `{args.store}` (profile `{result['profile']}`): {result['models']} models, {pairs} (model, resting pose) "
         f"pairs. {n} objects, one new rendered view each; {result['machine']}; 1-min load average at the end "
-        f"{result['load_average']:.1f} (the machine is shared: absolute times are inflated by it, ratios are "
-        "measured in the same run). Command: `python bench/fusion.py`.",
+        f"{result['load_average']:.1f} (the run's own process included; any other load inflates absolute times, "
+        "ratios are measured in the same run). Plans are timed after one untimed warm-up plan (a worker's first "
+        "also loads the classifier and fills numba's caches); each of the 20 is on a new object, between the "
+        "other measurements of the loop. Command: `python bench/fusion.py`.",
         "",
         "| phase | mean seconds a plan |",
         "|---|---|",

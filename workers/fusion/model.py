@@ -103,11 +103,13 @@ class FusionModel:
 
 
 def load_fusion_model(store: Store) -> FusionModel:
-    """The planner of ``store`` (its ``fusion`` stage must exist)."""
+    """The planner of ``store`` (its ``fusion`` stage must exist), every model's grasps and
+    regressors built: a plan then pays for none of them (on the small store 0.3 s once, ~36 MB;
+    built on a hypothesis's first use they cost a cold plan 2–3 ms each)."""
     if STAGE not in store.manifest.get("models", {}):
         raise StoreError(f"{store.path}: no fusion calibration (rebuild the store with `graspdb store build`)")
     doc = json.loads((store.path / STAGE / CALIBRATION_FILE).read_text())
-    return FusionModel(
+    model = FusionModel(
         store=store,
         gripper=Gripper.from_dict(store.manifest["gripper"]),
         clearance=float(LabelParams(**_label_params(store.manifest["labeller"])).table_clearance),
@@ -118,6 +120,11 @@ def load_fusion_model(store: Store) -> FusionModel:
         prototype_calibration=BinnedLogistic.from_dict(doc["prototypes"]),
         confidences=doc["confidences"],
     )
+    for object_id in model.object_ids:
+        grasps = model.grasps(object_id)
+        for pose_index in (*np.unique(grasps.pose_index).tolist(), -1):  # -1: a pose the store did not render
+            grasps.regressor(int(pose_index))
+    return model
 
 
 def load_resting(store: Store) -> dict[str, np.ndarray]:

@@ -303,8 +303,9 @@ BUILDERS: dict[str, Callable[[object, PlanInputs], list[Representation]]] = {
 }
 #: A representation whose skill the ``fusion`` stage measured on store data (``confidences``) is
 #: below this is left out of a request that names none: after the normalisation of eq. 1 its
-#: weight is negligible, its cost is not (the prototype fit on the small store: skill 0.03,
-#: about twice the rest of the plan's time, bench_fusion.md; docs/results/fusion.md's ablation).
+#: weight is negligible, its cost is not (the prototype fit on the small store: skill 0.00 out
+#: of fold, about twice the rest of the plan's time, bench_fusion.md; docs/results/fusion.md's
+#: ablation).
 MIN_DEFAULT_SKILL = 0.05
 
 

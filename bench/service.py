@@ -542,8 +542,9 @@ def write_report(result: dict) -> None:
     text = f"""# Service: fault and load test
 
 `python bench/service.py` ({result['date']}, {result['machine']}; load average {result['loadavg']} before
-the run: **the machine was shared with other jobs**, so absolute latencies are indicative; the
-overhead is measured on interleaved pairs so both sides see the same load). Real parts on
+the run; this VM's speed also varies with its host, by up to 2× between runs an hour apart, so
+absolute latencies are indicative; the overhead is measured on interleaved pairs so both sides
+see the same machine). Real parts on
 loopback only: Redis {result['redis']} (AOF, `appendfsync always` — the default — unless a row
 says `everysec`), `graspdb worker` processes
 (prefork, one pool process each), one uvicorn API process, the `tiny` store. Bounded: at most

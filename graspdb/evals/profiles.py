@@ -59,7 +59,7 @@ def _mean(values: list[float]) -> float | None:
 
 
 def classify_rows(doc: dict) -> dict[str, str]:
-    rows = {}
+    rows = {"forest seeds averaged": str(len(doc.get("seeds", [])))}
     for key, cell in doc.get("cells", {}).items():
         name, standoff = key.split("/")
         label = f"{name} s-off {standoff}"
@@ -92,7 +92,7 @@ def calibration_rows(doc: dict) -> dict[str, str]:
             for r in doc.get("rows", [])}
 
 
-SECTIONS = [("Store", "store", store_rows), ("Classification, Fig. 6 (test split, mean over seeds)", "classify",
+SECTIONS = [("Store", "store", store_rows), ("Classification, Fig. 6 (test split, mean over the forest seeds)", "classify",
                                               classify_rows),
             ("Shape retrieval, Fig. 8 (all retrieved)", "shape", shape_rows),
             ("Top grasp on unseen objects", "topgrasp", topgrasp_rows), ("Calibration", "calibration", calibration_rows)]

@@ -13,7 +13,7 @@ def write_reports(directory, mcc: list[float], top1: float) -> None:
         "labels": [{"group": "set: small", "objects": 3, "grasps": 30, "positive_fraction": 0.5},
                    {"group": "total", "objects": 4, "grasps": 40, "positive_fraction": 0.25}],
         "splits": [{"set": "small", "split": "train", "objects": 3}, {"set": "small", "split": "test", "objects": 1}]}))
-    (directory / "classify.json").write_text(json.dumps({"cells": {"small/0": {
+    (directory / "classify.json").write_text(json.dumps({"seeds": list(range(len(mcc))), "cells": {"small/0": {
         "forest": [{"mcc": m, "auc": 0.9} for m in mcc], "test_positives": 7}}}))
     (directory / "topgrasp.json").write_text(json.dumps({"summary": {"every test object": {
         "top1": top1, "any": 1.0, "random": 0.125, "scenes": 8}}}))
@@ -27,6 +27,7 @@ def test_profiles_puts_each_profiles_numbers_in_its_column(tmp_path):
     assert profiles.run(args) == 0
     text = (tmp_path / "out" / "profiles.md").read_text()
     assert "| objects | 4 | — |" in text and "| train objects | 3 | — |" in text
+    assert "| forest seeds averaged | 2 | 1 |" in text
     assert "| small s-off 0: forest MCC / AUC (test positives) | 0.300 / 0.900 (7) | 0.600 / 0.900 (7) |" in text
     assert "| top-grasp success, every test object: top-1 / any / random | 0.500 / 1.000 / 0.125 (8 scenes) " \
            "| 0.750 / 1.000 / 0.125 (8 scenes) |" in text

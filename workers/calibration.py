@@ -95,3 +95,23 @@ def expected_calibration_error(score: np.ndarray, success: np.ndarray, n_bins: i
         return 0.0
     gap = np.abs(r["mean_score"] - r["success_rate"])
     return float(np.nansum(r["count"] * gap) / n)
+
+
+def object_folds(group: np.ndarray, objects: np.ndarray, n_folds: int, random_state: int) -> np.ndarray:
+    """The cross-fitting fold of every row, folds by object.
+
+    Parameters
+    ----------
+    group : (e,) int — the object of each row
+    objects : (k,) int — the objects to deal, in a random order from ``random_state``, into
+        ``n_folds`` folds in turn
+    n_folds : int
+    random_state : int
+
+    Returns
+    -------
+    (e,) int — each row's fold; −1 where its object was not dealt (such rows are never held out)
+    """
+    fold_of = np.full(int(group.max()) + 1, -1)
+    fold_of[np.random.default_rng(random_state).permutation(objects)] = np.arange(len(objects)) % n_folds
+    return fold_of[group]

@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from models_store.store import Store, load_array, save_arrays
-from workers.calibration import Calibration, fit_calibration
+from workers.calibration import Calibration, fit_calibration, object_folds
 from workers.forest import FOREST_PARAMS, exemplar_features, exemplar_table, fit_forest, positive_probability, save_forest
 from workers.leaf_index import build_leaf_index, save_leaf_index
 
@@ -93,10 +93,7 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
         Trees fitted in parallel.
     """
     objects = np.unique(group[calibration_rows])
-    rng = np.random.default_rng(random_state)
-    fold_of = np.full(int(group.max()) + 1, -1)
-    fold_of[rng.permutation(objects)] = np.arange(len(objects)) % n_folds
-    fold = fold_of[group]
+    fold = object_folds(group, objects, n_folds, random_state)
     votes, labels = [], []
     for f in range(min(n_folds, len(objects))):
         train = fit_rows[fold[fit_rows] != f]

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from redis import Redis
 
-from workers.payloads import pack_doc, unpack
+from workers.payloads import pack_doc, unpack_loaded
 
 if TYPE_CHECKING:
     from workers.item_lease import ItemLease
@@ -111,7 +111,8 @@ class StartedItem(NamedTuple):
     has_result : bool
         The item's result is already recorded (a re-delivery).
     request : bytes or None
-        The item's packed request (:func:`workers.payloads.unpack` loads its arrays).
+        The item's packed request (:func:`workers.payloads.unpack_loaded` with ``arrays``
+        loads its arrays).
     leased : bool
         The lease passed in is now held by its caller.
     lease_remaining : float
@@ -376,8 +377,8 @@ class JobStore:
             last_progress_at=_float(raw.get(b"last_progress_at")),
         )
         if len(out) > 2:
-            raw = {int(k): v for k, v in out[2].items()}
-            record.raw_results = [raw.get(i) for i in range(record.total)]
+            stored = {int(k): v for k, v in out[2].items()}
+            record.raw_results = [stored.get(i) for i in range(record.total)]
             record.results = [None if v is None else json.loads(v) for v in record.raw_results]
         return record
 
@@ -395,9 +396,14 @@ class JobStore:
         return int(self.redis.zremrangebyscore(JOBS_INDEX, "-inf", time.time() - self.expiry))
 
     def load_item(self, job_id: str, index: int):
-        """The item's request with its arrays loaded, or None when the job expired."""
-        text = self.redis.hget(items_key(job_id), index)
-        return None if text is None else unpack(self.redis, text)
+        """The item's request with its arrays loaded, or None when the job expired; the arrays
+        are the ones its ``<index>:arrays`` list names, as the worker's start script reads them
+        (:class:`InputError` for one that expired)."""
+        text, names = self.redis.hmget(items_key(job_id), [index, f"{index}:arrays"])
+        if text is None:
+            return None
+        keys = json.loads(names or "[]")
+        return unpack_loaded(text, dict(zip(keys, self.redis.mget(keys))) if keys else {})
 
     def missing(self, job_id: str, total: int) -> list[int]:
         """Indices of items with no result yet."""

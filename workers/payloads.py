@@ -119,31 +119,6 @@ def unpack_loaded(text: str | bytes, blobs: Mapping[str, bytes | None]) -> Any:
     return root["doc"]
 
 
-def referenced_keys(text: str | bytes) -> list[str]:
-    """The array keys packed ``text`` references, in document order."""
-    keys: list[str] = []
-
-    def walk(node: Any) -> None:
-        if isinstance(node, dict):
-            if set(node) == {REF}:
-                keys.append(array_key(node[REF]))
-                return
-            for v in node.values():
-                walk(v)
-        elif isinstance(node, list):
-            for v in node:
-                walk(v)
-
-    walk(json.loads(text))
-    return keys
-
-
-def unpack(redis: Redis, text: str | bytes) -> Any:
-    """The document of packed ``text`` with its arrays loaded from Redis (one round trip)."""
-    keys = referenced_keys(text)
-    return unpack_loaded(text, dict(zip(keys, redis.mget(keys))) if keys else {})
-
-
 class ArrayRef:
     """A reference to an array already in Redis (an uploaded cloud) to put into a document."""
 

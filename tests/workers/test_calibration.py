@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workers.calibration import Calibration, expected_calibration_error, fit_calibration, reliability
+from workers.calibration import Calibration, expected_calibration_error, fit_calibration, object_folds, reliability
 
 
 def test_an_overconfident_score_is_mapped_to_the_observed_success_rate():
@@ -61,3 +61,11 @@ def test_cross_fitted_calibration_learns_from_out_of_fold_votes_only():
     rows = np.arange(len(y))
     calibration = cross_fitted_calibration(X, y, group, rows, rows, random_state=0, n_folds=4)
     np.testing.assert_allclose(calibration(np.array([0.0, 1.0])), [0.0, 1.0])
+
+
+def test_object_folds_keep_an_objects_rows_together_and_leave_undealt_objects_out():
+    group = np.repeat(np.arange(10), 3)
+    fold = object_folds(group, np.arange(8), n_folds=4, random_state=0)
+    assert all(len(set(fold[group == o])) == 1 for o in range(10))  # an object's rows share a fold
+    assert (fold[group >= 8] == -1).all()  # objects 8 and 9 were not dealt
+    assert sorted(np.bincount(fold[group < 8]) // 3) == [2, 2, 2, 2]  # eight objects, two a fold

@@ -15,7 +15,7 @@ from workers.jobstore import (
     ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, job_key, results_key,
 )
 from workers.item_lease import ItemLease, lease_key
-from workers.payloads import unpack, unpack_loaded
+from workers.payloads import unpack_loaded
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +47,8 @@ def test_created_job_is_queued_with_its_items_readable(jobs):
     record = jobs.get(job_id, with_results=True)
     assert (record.state, record.total, record.done, record.results) == ("queued", 2, 0, [None, None])
     started, has_result, packed = jobs.start_item(job_id, 1)[:3]
-    assert started.state == "running" and started.started_at is not None and not has_result
-    item = unpack(jobs.redis, packed)
+    assert started.state == "running" and started.started_at is not None and not has_result and packed
+    item = jobs.load_item(job_id, 1)
     assert item["i"] == 1
     np.testing.assert_array_equal(item["points"], np.ones((2, 3), np.float32))
     assert item["points"].dtype == np.float32
@@ -141,7 +141,7 @@ def test_create_if_absent_writes_once(jobs):
     job_id = uuid.uuid4().hex
     assert jobs.create(job_id, ["a"], [{"v": 1}], if_absent=True)
     assert not jobs.create(job_id, ["a", "b"], [{"v": 2}, {"v": 3}], if_absent=True)
-    assert jobs.get(job_id).total == 1 and unpack(jobs.redis, jobs.start_item(job_id, 0).request) == {"v": 1}
+    assert jobs.get(job_id).total == 1 and jobs.load_item(job_id, 0) == {"v": 1}
 
 
 def test_concurrent_requests_with_one_key_make_one_job(jobs, client):

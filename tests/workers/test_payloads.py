@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from models_store.errors import InputError
-from workers.payloads import ArrayRef, array_key, get_array, pack_doc, put_array, unpack, unpack_loaded
+from workers.payloads import ArrayRef, array_key, get_array, pack_doc, put_array, unpack_loaded
 
 
 def test_pack_moves_arrays_out_and_unpack_restores_them(client):
@@ -21,19 +21,20 @@ def test_pack_moves_arrays_out_and_unpack_restores_them(client):
     np.testing.assert_array_equal(back["history"][0]["f"], [0.0, 0.0, -2.0])
     assert (back["frame_id"], back["k"]) == ("camera", 3)
     client.mset(new_arrays)
-    np.testing.assert_array_equal(unpack(client, text)["object"], cloud)  # the same, read from Redis
+    from_redis = dict(zip(keys, client.mget(keys)))
+    np.testing.assert_array_equal(unpack_loaded(text, from_redis)["object"], cloud)  # the same, read from Redis
 
 
 def test_an_uploaded_array_is_referenced_not_copied(client):
     array_id = put_array(client, np.eye(3), expiry=30)
     text, new_arrays, keys = pack_doc({"object": ArrayRef(array_id)})
     assert json.loads(text) == {"object": {"$array": array_id}} and keys == [array_key(array_id)] and not new_arrays
-    np.testing.assert_array_equal(unpack(client, text)["object"], np.eye(3))
+    np.testing.assert_array_equal(unpack_loaded(text, {keys[0]: client.get(keys[0])})["object"], np.eye(3))
 
 
 def test_expired_array_is_an_input_error(client):
     with pytest.raises(InputError, match="expired"):
-        unpack(client, json.dumps({"object": {"$array": "0" * 32}}))
+        unpack_loaded(json.dumps({"object": {"$array": "0" * 32}}), {array_key("0" * 32): None})
     with pytest.raises(InputError, match="unknown or expired") as err:
         get_array(client, "f" * 32, "object.cloud_id")
     assert err.value.field == "object.cloud_id"

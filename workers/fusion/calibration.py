@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from models_store.errors import StoreError
+from workers.calibration import object_folds
 
 N_BINS = 25
 #: Bound on the logistic's coefficients (in standardised score units): keeps a fit on
@@ -130,9 +131,7 @@ def cross_fitted_skill(scores: np.ndarray, outcomes: np.ndarray, groups: np.ndar
     s = np.asarray(scores, dtype=np.float64).reshape(-1)
     y = np.asarray(outcomes, dtype=np.float64).reshape(-1)
     names, group = np.unique(np.asarray(groups), return_inverse=True)
-    fold_of = np.empty(len(names), dtype=np.int64)
-    fold_of[np.random.default_rng(random_state).permutation(len(names))] = np.arange(len(names)) % n_folds
-    fold = fold_of[group.reshape(-1)]
+    fold = object_folds(group.reshape(-1), np.arange(len(names)), n_folds, random_state)
     predicted = np.empty_like(y)
     for f in range(min(n_folds, len(names))):
         held, train = fold == f, fold != f

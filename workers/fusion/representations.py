@@ -246,11 +246,7 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
-    try:
-        segmentation = inputs.segmentation()
-    except InputError:
-        return []  # the prototype fit cannot speak; the other representations still plan
-    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed, segmentation)
+    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed, inputs.segmentation())
     if fitted is None:
         return []
     poses, score, depth, ids = fitted
@@ -259,10 +255,11 @@ def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
                                     [{"prototype_id": i} for i in ids], len(ids))]
 
 
-def prototype_fits(prototypes, obs: Observation, seed: int, segmentation=None):
+def prototype_fits(prototypes, obs: Observation, seed: int, segmentation):
     """Every prototype fitted to the observation (seed-002 eq. 7), its grasps in the table frame.
 
-    ``segmentation`` : the cloud's :class:`workers.scene.Segmentation`, if the caller has it.
+    ``segmentation`` : :meth:`workers.fusion.observation.Observation.cloud_segmentation`, which
+    a plan shares with the classifier and the ``fusion`` stage calibrates on.
 
     Returns
     -------

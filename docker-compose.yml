@@ -22,9 +22,10 @@ x-graspdb: &graspdb
 services:
   redis:
     image: redis:7
-    # AOF with fsync on every write: a job the API accepted survives a Redis crash.
+    # AOF, fsync once a second: a crash of Redis loses no accepted job, one of the machine at most
+    # the last second ("always": not even that, for one fsync per write on every request's path).
     # noeviction: a full Redis refuses new jobs (503) instead of silently dropping queued ones.
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "always",
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec",
               "--maxmemory-policy", "noeviction", "--save", ""]
     volumes:
       - redis-data:/data

@@ -10,7 +10,6 @@ from __future__ import annotations
 import importlib
 from contextlib import asynccontextmanager
 
-import anyio.to_thread
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
@@ -19,15 +18,12 @@ from api.context import Context, StoreHolder
 from api.kinds import Kind
 from api.waiter import CompletionWaiter
 from graspdb.settings import Settings, get_settings
-from workers.celery_app import make_celery, redis_client
+from workers.broker import MessageStock
+from workers.celery_app import async_redis_client, make_celery, redis_client
 from workers.jobstore import JobStore
 
 # One module per algorithm kind; each defines KIND and router (see api.kinds).
 KIND_MODULES = ("api.affordance", "api.classify", "api.plan", "api.prototypes", "api.retrieve", "api.segment")
-
-# Algorithm endpoints block a thread while they wait for their answer (up to wait_max).
-THREAD_TOKENS = 200
-
 
 def load_kinds() -> tuple[dict[str, Kind], list]:
     modules = [importlib.import_module(name) for name in KIND_MODULES]
@@ -38,18 +34,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The app for ``settings`` (default: the process's ``GRASPDB_*`` environment)."""
     settings = settings or get_settings()
     redis = redis_client(settings)
+    celery = make_celery(settings)
     ctx = Context(
         settings=settings,
         redis=redis,
         jobs=JobStore(redis, settings.job_expiry),
-        celery=make_celery(settings),
+        celery=celery,
         store=StoreHolder(settings),
-        waiter=CompletionWaiter(redis),
+        waiter=CompletionWaiter(lambda: async_redis_client(settings)),
+        stock=MessageStock(celery, settings),
     )
 
     @asynccontextmanager
     async def lifespan(_: FastAPI):
-        anyio.to_thread.current_default_thread_limiter().total_tokens = THREAD_TOKENS
         yield
         ctx.waiter.close()
 

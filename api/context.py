@@ -1,5 +1,5 @@
 """Per-app shared state: settings, the Redis client, job records, the Celery producer, the store,
-the job-completion waiter.
+the job-completion waiter, the task messages built ahead.
 
 Created once by ``create_app`` and reached from a route with ``Depends(context)``. Nothing here
 connects at creation: Redis is dialled on first use and the store is opened (and verified) on
@@ -17,6 +17,7 @@ from fastapi import Request
 from redis import Redis
 
 from api.waiter import CompletionWaiter
+from workers.broker import MessageStock
 from graspdb.settings import Settings
 from models_store.errors import StoreError
 from models_store.store import Store
@@ -59,6 +60,7 @@ class Context:
     celery: Celery
     store: StoreHolder
     waiter: CompletionWaiter
+    stock: MessageStock
 
 
 async def context(request: Request) -> Context:

@@ -17,18 +17,22 @@ import time
 import uuid
 from dataclasses import dataclass
 from datetime import datetime, timezone
-from typing import Callable, Literal
+from typing import Callable, Literal, NamedTuple
 
 from fastapi import APIRouter, Body, Depends, Header, Query
+from fastapi.concurrency import run_in_threadpool
+from starlette.background import BackgroundTask
 from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
 from api.base import MessageBody, Schema, ValidationErrorBody
 from api.context import Context, context
 from api.errors import error_response, field_loc
+from api.waiter import Watch
 from models_store.errors import InputError
+from workers.broker import task_messages
 from workers.celery_app import QUEUE, enqueue
-from workers.jobstore import JobRecord
+from workers.jobstore import JobRecord, is_error_result
 
 JobState = Literal["queued", "running", "done", "cancelled"]
 
@@ -69,6 +73,9 @@ class JobAccepted(Schema):
 
 
 RETRY_AFTER_SECONDS = 1
+# Answers up to this size are validated in the event loop; a larger one (a retrieval's sampled
+# shapes, MBs) in the thread pool, so it does not hold up the other requests.
+LOOP_ANSWER_BYTES = 256 * 1024
 
 IDEMPOTENCY_HEADER = Header(
     default=None,
@@ -93,17 +100,24 @@ def submit(
     kinds_requests: list[tuple[Kind, Schema]],
     idempotency_key: str | None,
     field_prefix: Callable[[int], str] = lambda i: "",
+    new_id: str | None = None,
+    messages: list[tuple[str, bytes]] | None = None,
 ) -> str:
-    """Decode, record and enqueue a job; returns its id.
+    """Decode, record and enqueue a job; returns its id (``new_id`` if given, when the job is new).
+
+    The job's task messages are pushed by the script that writes it (``workers.broker``), so a
+    job is never written without them; with a broker that cannot hand them over they are
+    published after it. ``messages`` are ones built ahead for job ``new_id``
+    (:class:`workers.broker.MessageStock`), used when the job gets that id.
 
     Raises InputError (field prefixed per item with ``field_prefix(i)``) for a bad cloud,
     IdempotencyConflict when the key was used with another body, and QueueFull (nothing
     written) when the job's items would take the queue past ``max_queued_items``; a batch
     larger than that limit could never be admitted and is an InputError on ``items``. A
     replayed key returns the first job; when the first request died before writing it, this
-    one writes and enqueues it; when it died after writing, before enqueuing (nothing is
-    queued, the job is unfinished), this one enqueues its missing items. Tasks are idempotent, so an item enqueued twice runs
-    once.
+    one writes and enqueues it; when the job is unfinished with nothing queued (its messages
+    were lost, or published separately and the first request died before), this one enqueues
+    its missing items. Tasks are idempotent, so an item enqueued twice runs once.
     """
     limit = ctx.settings.max_queued_items
     if len(kinds_requests) > limit:
@@ -116,51 +130,64 @@ def submit(
         except InputError as exc:
             raise InputError(field_prefix(i) + exc.field, exc.message) from None
     kinds = [k.name for k, _ in kinds_requests]
-    if idempotency_key is None:  # the body's digest only serves to compare a replayed key's body
-        job_id = uuid.uuid4().hex
-        ctx.jobs.create(job_id, kinds, payloads, max_queued=limit)
-        pending = range(len(payloads))
-    else:
-        digest = body_digest(kinds_requests)
-        job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest)
-        if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=True, max_queued=limit):
-            pending = range(len(payloads))
-        else:
-            record = ctx.jobs.get(job_id)
-            if record is None or record.state in ("done", "cancelled") or ctx.redis.llen(QUEUE):
-                return job_id
-            pending = ctx.jobs.missing(job_id, record.total)
+    digest = "" if idempotency_key is None else body_digest(kinds_requests)  # only to compare a replayed key's body
+    job_id = new_id or uuid.uuid4().hex
+    if idempotency_key is not None:
+        job_id, _ = ctx.jobs.reserve_idempotency(idempotency_key, digest, job_id)
+    if messages is None or job_id != new_id:
+        messages = task_messages(ctx.celery, ctx.settings, job_id, kinds, range(len(payloads)))
+    if ctx.jobs.create(job_id, kinds, payloads, digest, if_absent=idempotency_key is not None, max_queued=limit,
+                       messages=messages or ()):
+        pending = range(len(payloads)) if messages is None else ()
+    else:  # a replayed key's job exists
+        record = ctx.jobs.get(job_id)
+        if record is None or record.state in ("done", "cancelled") or ctx.redis.llen(QUEUE):
+            return job_id
+        pending = ctx.jobs.missing(job_id, record.total)
     enqueue(ctx.celery, ctx.settings, job_id, kinds, pending)
     return job_id
 
 
-def wait_for_item(ctx: Context, job_id: str, timeout: float) -> tuple[dict | None, bytes | None] | None:
-    """The result of one-item job ``job_id`` once done, as ``(parsed, stored JSON)``;
-    ``(None, None)`` once cancelled before it ran; None after ``timeout`` seconds.
+class Finished(NamedTuple):
+    """A one-item job that ended: its stored result JSON, or None when it was cancelled before it ran."""
 
-    Registers with the process's job-events subscription (:class:`api.waiter.CompletionWaiter`)
-    before looking, so a result written between the look and the wait still wakes it; the
-    message that wakes it is the result itself. It re-looks at least once a second regardless.
+    raw: bytes | None
+
+
+async def wait_for_item(ctx: Context, job_id: str, timeout: float, watch: Watch | None = None) -> Finished | None:
+    """One-item job ``job_id`` once it has ended; None after ``timeout`` seconds.
+
+    Waits on the process's job-events subscription (:class:`api.waiter.CompletionWaiter`); the
+    message that wakes it is the result itself. Without ``watch`` it registers, then looks at
+    the job, so a result written before the registration is found by the look. A ``watch``
+    registered before the job was written cannot miss its message, so the first look is
+    skipped (it would only compete with the worker for the machine). Either way it re-looks at
+    least once a second.
     """
-    if timeout <= 0:
-        return None
+    if watch is None:
+        with ctx.waiter.watching(job_id) as watch:
+            return await _wait(ctx, job_id, timeout, watch, look=True)
+    return await _wait(ctx, job_id, timeout, watch, look=False)
+
+
+async def _wait(ctx: Context, job_id: str, timeout: float, watch: Watch, look: bool) -> Finished | None:
     deadline = time.monotonic() + timeout
-    with ctx.waiter.watching(job_id) as watch:
-        while True:
-            if watch.message is not None and watch.message.startswith(b"{"):
-                return json.loads(watch.message), watch.message
-            record = ctx.jobs.get(job_id, with_results=True)
+    while True:
+        if watch.message is not None and watch.message.startswith(b"{"):
+            return Finished(watch.message)
+        if look:
+            record = await run_in_threadpool(ctx.jobs.get, job_id, with_results=True)
             if record is None:
                 return None
             if record.state == "done":
-                return record.results[0], record.raw_results[0]
+                return Finished(record.raw_results[0])
             if record.state == "cancelled":
-                return None, None
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return None
-            watch.event.wait(min(remaining, ctx.waiter.recheck_after()))
-            watch.event.clear()
+                return Finished(None)
+        look = True
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return None
+        await watch.wait(min(remaining, ctx.waiter.recheck_after()))
 
 
 def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:
@@ -172,19 +199,18 @@ def accepted(job_id: str, state: JobState = "queued") -> JSONResponse:
     )
 
 
-def item_response(result: dict | None, raw: bytes | None, response_model: type[Schema]):
-    """An item's stored result (parsed, and its stored JSON) as the endpoint's HTTP answer.
+def item_response(raw: bytes | None, response_model: type[Schema]):
+    """An item's stored result JSON (None: cancelled before it ran) as the endpoint's HTTP answer.
 
     An answer is validated against ``response_model`` and written from it by pydantic's own
     JSON parser and serialiser (the contract is kept, as FastAPI's response validation keeps
-    it) and returned as a finished response, so FastAPI does not convert and validate it again
-    in its thread pool.
+    it) and returned as a finished response, so FastAPI does not convert and validate it again.
     """
-    if result is None:
+    if raw is None:
         return error_response(409, "the job was cancelled before this item ran")
-    error = result.get("error")
-    if error is None:
+    if not is_error_result(raw):
         return Response(response_model.model_validate_json(raw).model_dump_json(), media_type="application/json")
+    error = json.loads(raw)["error"]
     if error.get("type") == "input_error":
         return JSONResponse(
             {"detail": [{"loc": field_loc(error["field"]), "msg": error["message"], "type": "value_error"}]},
@@ -225,17 +251,29 @@ def algorithm_router(kind: Kind) -> APIRouter:
     router = APIRouter(tags=[kind.name])
     request_model = kind.request_model
 
-    def endpoint(
+    async def endpoint(
         body: request_model = Body(...),  # type: ignore[valid-type]
         wait: float | None = WAIT_QUERY,
         idempotency_key: str | None = IDEMPOTENCY_HEADER,
         ctx: Context = Depends(context),
     ):
-        job_id = submit(ctx, [(kind, body)], idempotency_key)
-        outcome = wait_for_item(ctx, job_id, wait_query(ctx, wait))
-        if outcome is None:
-            return accepted(job_id)
-        return item_response(*outcome, kind.response_model)
+        timeout = wait_query(ctx, wait)
+        if timeout <= 0:
+            return accepted(await run_in_threadpool(submit, ctx, [(kind, body)], idempotency_key))
+        await ctx.waiter.until_subscribed()
+        new_id, messages = ctx.stock.take(kind.name)
+        with ctx.waiter.watching(new_id) as watch:  # before the job exists: its message cannot slip past
+            job_id = await run_in_threadpool(submit, ctx, [(kind, body)], idempotency_key, new_id=new_id,
+                                             messages=messages)
+            finished = await wait_for_item(ctx, job_id, timeout, watch if job_id == new_id else None)
+        if finished is None:
+            response = accepted(job_id)
+        elif finished.raw is not None and len(finished.raw) > LOOP_ANSWER_BYTES:
+            response = await run_in_threadpool(item_response, finished.raw, kind.response_model)
+        else:
+            response = item_response(finished.raw, kind.response_model)
+        response.background = BackgroundTask(ctx.stock.refill, kind.name)  # the next request's message, once answered
+        return response
 
     router.add_api_route(
         kind.path,

@@ -1,11 +1,15 @@
-"""Waking the requests that wait for their job: one Redis subscription per API process.
+"""Waking the requests that wait for their job: one Redis subscription per API process, read
+by the event loop itself.
 
 A request answered inline waits for its job's completion (or ``cancelled``) message on the
 job's events channel (:func:`workers.jobstore.events_channel`); a one-item job's completion
-message is its result, so the request answers from it without reading the job again. Subscribing per request costs a
-fresh Redis connection each time (redis-py disconnects a closed pub/sub connection), with its
-handshake, on the path of every request; instead one thread per process holds one pattern
-subscription to every job's channel and sets the events of the requests waiting on that job.
+message is its result, so the request answers from it without reading the job again.
+Subscribing per request would cost a fresh Redis connection each time, with its handshake, on
+the path of every request; instead one task in the app's event loop holds one pattern
+subscription to every job's channel (an asyncio Redis connection) and sets the events of the
+requests waiting on that job. The loop is woken by the message's socket directly: a thread
+reading the subscription would hand each message to the loop, one more wake-up between the
+worker's result and the answer.
 
 A waiter still re-reads its job at least once a second, so a message lost while the
 subscription reconnects (Redis restarted) delays an answer by at most that second; until the
@@ -13,12 +17,12 @@ subscription is up the requests re-read every 50 ms.
 """
 from __future__ import annotations
 
+import asyncio
 import logging
-import threading
 from contextlib import contextmanager
-from typing import Iterator
+from typing import Callable, Iterator
 
-from redis import Redis
+from redis.asyncio import Redis
 from redis.exceptions import RedisError
 
 from workers.jobstore import events_channel
@@ -32,14 +36,22 @@ SUBSCRIBE_WAIT = 0.5
 
 
 class Watch:
-    """One waiting request: ``event`` is set when its job publishes, ``message`` is what it
+    """One waiting request: :meth:`wait` returns when its job publishes; ``message`` is what it
     published last (``done``, ``cancelled``, or a one-item job's result JSON)."""
 
     __slots__ = ("event", "message")
 
     def __init__(self):
-        self.event = threading.Event()
+        self.event = asyncio.Event()
         self.message: bytes | None = None
+
+    async def wait(self, timeout: float) -> None:
+        """Until the job publishes or ``timeout`` seconds pass (then the caller re-reads the job)."""
+        try:
+            await asyncio.wait_for(self.event.wait(), timeout)
+        except asyncio.TimeoutError:
+            pass
+        self.event.clear()
 
 
 class CompletionWaiter:
@@ -47,73 +59,88 @@ class CompletionWaiter:
 
     Parameters
     ----------
-    redis : Redis
-        The app's client (its connection pool lends the subscription its connection).
+    connect : callable returning a redis.asyncio.Redis
+        Dials Redis for the subscription. The listening task starts on the first request, in the
+        event loop that serves it, and dials its own client there (asyncio connections belong to
+        one loop); it starts again in another loop if the app is served by a new one (tests).
     """
 
-    def __init__(self, redis: Redis):
-        self.redis = redis
+    def __init__(self, connect: Callable[[], Redis]):
+        self.connect = connect
         self._waiting: dict[str, set[Watch]] = {}
-        self._lock = threading.Lock()
-        self._subscribed = threading.Event()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._subscribed = asyncio.Event()
+        self._task: asyncio.Task | None = None
 
     @property
     def subscribed(self) -> bool:
         return self._subscribed.is_set()
 
     def _start(self) -> None:
-        with self._lock:
-            if self._thread is None or not self._thread.is_alive():
-                self._thread = threading.Thread(target=self._listen, name="graspdb-job-events", daemon=True)
-                self._thread.start()
+        loop = asyncio.get_running_loop()
+        if self._task is None or self._task.done() or self._task.get_loop() is not loop:
+            self._subscribed = asyncio.Event()
+            self._task = loop.create_task(self._listen(), name="graspdb-job-events")
 
-    def _listen(self) -> None:
-        while not self._stopping.is_set():
-            pubsub = self.redis.pubsub(ignore_subscribe_messages=True)
+    async def _listen(self) -> None:
+        while True:
+            redis = self.connect()
+            pubsub = redis.pubsub(ignore_subscribe_messages=True)
             try:
-                pubsub.psubscribe(PATTERN)
-                pubsub.get_message(timeout=1.0)  # the subscription's confirmation
+                await pubsub.psubscribe(PATTERN)
                 self._subscribed.set()
-                while not self._stopping.is_set():
-                    message = pubsub.get_message(timeout=1.0)
+                while True:
+                    message = await pubsub.get_message(timeout=1.0)
                     if message is not None and message["type"] == "pmessage":
                         self._wake(message["channel"].decode()[len(_PREFIX):-len(_SUFFIX) or None], message["data"])
             except (RedisError, OSError) as exc:
                 log.warning("job events subscription lost (%s); waiting requests poll until it is back", exc)
             finally:
                 self._subscribed.clear()
-                pubsub.close()
-            self._stopping.wait(RECONNECT_AFTER)
+                await _quietly_close(pubsub, redis)
+            await asyncio.sleep(RECONNECT_AFTER)
 
     def _wake(self, job_id: str, data: bytes) -> None:
-        with self._lock:
-            for watch in self._waiting.get(job_id, ()):
-                watch.message = data
-                watch.event.set()
+        for watch in self._waiting.get(job_id, ()):
+            watch.message = data
+            watch.event.set()
+
+    async def until_subscribed(self) -> None:
+        """The process's first request waits (at most ``SUBSCRIBE_WAIT``) until the subscription is up."""
+        self._start()
+        if not self._subscribed.is_set():
+            try:
+                await asyncio.wait_for(self._subscribed.wait(), SUBSCRIBE_WAIT)
+            except asyncio.TimeoutError:
+                pass
 
     @contextmanager
-    def watching(self, job_id: str) -> Iterator["Watch"]:
-        """A :class:`Watch` woken when ``job_id`` publishes, registered for the block's duration."""
-        self._start()
-        self._subscribed.wait(SUBSCRIBE_WAIT)  # the process's first request: until the subscription is up
+    def watching(self, job_id: str) -> Iterator[Watch]:
+        """A :class:`Watch` woken when ``job_id`` publishes, registered for the block's duration
+        (call :meth:`until_subscribed` first)."""
         watch = Watch()
-        with self._lock:
-            self._waiting.setdefault(job_id, set()).add(watch)
+        self._waiting.setdefault(job_id, set()).add(watch)
         try:
             yield watch
         finally:
-            with self._lock:
-                waiting = self._waiting.get(job_id)
-                if waiting is not None:
-                    waiting.discard(watch)
-                    if not waiting:
-                        del self._waiting[job_id]
+            waiting = self._waiting.get(job_id)
+            if waiting is not None:
+                waiting.discard(watch)
+                if not waiting:
+                    del self._waiting[job_id]
 
     def recheck_after(self) -> float:
         """Seconds a waiter sleeps at most before re-reading its job."""
         return 1.0 if self.subscribed else 0.05
 
     def close(self) -> None:
-        self._stopping.set()
+        if self._task is not None and not self._task.done():
+            self._task.cancel()
+
+
+async def _quietly_close(pubsub, redis: Redis) -> None:
+    """Close a subscription and its client; a connection Redis already dropped is closed anyway."""
+    try:
+        await pubsub.aclose()
+        await redis.aclose()
+    except (RedisError, OSError):
+        pass

@@ -1,7 +1,7 @@
 """Service fault and load test: ``python bench/service.py`` → ``docs/results/service.md`` +
 ``docs/results/bench_service.json``.
 
-Runs the real parts on loopback only: a Redis server (AOF, ``appendfsync always``), ``graspdb
+Runs the real parts on loopback only: a Redis server (AOF, the default ``appendfsync``), ``graspdb
 worker`` processes (prefork, one pool process each), the API under uvicorn, the tiny store.
 
 1. **Direct call** of each kind, in-process, as the worker runs it (the endpoint's
@@ -14,11 +14,12 @@ worker`` processes (prefork, one pool process each), the API under uvicorn, the 
 3. **Worker crash**: a batch of ``--batch`` items (both kinds, alternating); every worker
    process group SIGKILLed mid-batch, then restarted. Every item must complete exactly once,
    each result the same answer the direct call gives for that item.
-4. **Redis crash**: Redis stopped while clients keep submitting (SIGKILL with ``appendfsync
-   always``; SIGTERM and SIGKILL with ``everysec``) and restarted; the API must answer 503 while
-   it is down, recover by itself once Redis is back, and every job it accepted (202) must finish.
-5. **everysec**: the one-client overhead again with Redis fsyncing once a second instead of on
-   every write, to show what per-write durability costs on this machine's disk.
+4. **Redis crash**: Redis stopped while clients keep submitting (SIGKILL and SIGTERM with the
+   default ``appendfsync``, SIGKILL with the other policy) and restarted; the API must answer 503
+   while it is down, recover by itself once Redis is back, and every job it accepted (202) must
+   finish.
+5. **The other fsync policy** (``always`` when the default is ``everysec``): the one-client
+   overhead again, to show what per-write durability costs on this machine's disk.
 6. **Malformed uploads**: ``--fuzz`` examples each of the fuzz test's three strategies
    (tests/api/test_upload_fuzz.py: generated valid PLY/PCD files, byte- and line-mutated ones,
    generated headers) sent to ``POST /v1/clouds`` over HTTP; statuses counted, every 201's
@@ -69,6 +70,8 @@ RESULTS = REPO / "docs" / "results"
 # Re-delivery of a dead worker's message and the stalled-job sweep: seconds here, minutes in production.
 RECOVERY = {"visibility_timeout": 10, "requeue_after": 10}
 GOAL_ADDED_P50_MS = 10.0
+DEFAULT_FSYNC = Settings.model_fields["redis_appendfsync"].default
+OTHER_FSYNC = "always" if DEFAULT_FSYNC == "everysec" else "everysec"
 
 
 # -- the requests ------------------------------------------------------------------------------
@@ -516,9 +519,10 @@ def write_report(result: dict) -> None:
                              f"{conc['p50_ms']:.1f} | {conc['p95_ms']:.1f} | {conc['p99_ms']:.1f} | {conc['statuses']} |")
             overhead_rows.append(overhead_row(kind, workers, seq))
             phase_rows.append(phase_row(kind, workers, seq))
-    for kind, seq in result["everysec"].items():
-        overhead_rows.append(overhead_row(f"{kind} (everysec)", "1", seq))
-        phase_rows.append(phase_row(f"{kind} (everysec)", "1", seq))
+    default, other = result["fsync"]["default"], result["fsync"]["other"]
+    for kind, seq in result["other_fsync"].items():
+        overhead_rows.append(overhead_row(f"{kind} ({other})", "1", seq))
+        phase_rows.append(phase_row(f"{kind} ({other})", "1", seq))
     crash_rows = []
     for name, rc in result["redis_crash"].items():
         crash_rows.append(
@@ -545,8 +549,8 @@ def write_report(result: dict) -> None:
 the run; this VM's speed also varies with its host, by up to 2× between runs an hour apart, so
 absolute latencies are indicative; the overhead is measured on interleaved pairs so both sides
 see the same machine). Real parts on
-loopback only: Redis {result['redis']} (AOF, `appendfsync always` — the default — unless a row
-says `everysec`), `graspdb worker` processes
+loopback only: Redis {result['redis']} (AOF, `appendfsync {default}` — the default — unless a row
+says `{other}`), `graspdb worker` processes
 (prefork, one pool process each), one uvicorn API process, the `tiny` store. Bounded: at most
 {result['args']['requests']} requests and {result['args']['seconds']:.0f} s per load run. Raw numbers: `bench_service.json`.
 {missing}
@@ -575,17 +579,19 @@ work (the endpoint's `to_payload` decode, the handler, JSON encoding) and the re
 
 Each write a request makes to Redis costs one fsync with `appendfsync always`: a small SET took
 {w['always']['p50_ms']:.2f} ms p50 ({w['always']['p95_ms']:.2f} ms p95) on this machine's disk in this run, against
-{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes six on its path: the job
-record (one script), the Celery publish, the delivery's pop and its unacknowledged-message
-bookkeeping, the worker's start (one script: start stamp, lease, request and arrays), the result
-(one script: result, progress, lease release, the completion message). So with the default the gateway's
-share rises and falls with the disk's fsync latency (it varies between runs on this shared VM);
-`everysec` removes it.
+{w['everysec']['p50_ms']:.2f} ms with `everysec`, and a request makes five on its path: the job
+(one script: record, request, arrays and the Celery task message), the delivery's pop and its
+unacknowledged-message bookkeeping, the worker's start (one script: start stamp, lease, request
+and arrays), the result (one script: result, progress, lease release, the completion message).
+With `always` the gateway's share therefore rises and falls with the disk's fsync latency (it
+varies between runs on this shared VM); `everysec`, the default, removes it (docs/service.md,
+"fsync policy").
 
 Where an HTTP request's time goes (medians, from the job record's timestamps): *gateway in* =
-sent → job record written (HTTP, validation, base64 decode, the job script); *queue* = written →
-a worker started it (Celery publish, delivery to the worker and its pool process, the start
-script); *worker* = started → result written (the handler, the result script); *gateway out* =
+sent → job record written (HTTP, validation, base64 decode, building the task message; the
+record's time is stamped just before the job script, so the script itself counts in the next
+leg); *queue* = written → a worker started it (the job script with the message push, delivery
+to the worker and its pool process, the start script); *worker* = started → result written (the handler, the result script); *gateway out* =
 result written → answer received (the completion message, which carries the result, wakes the
 request; schema validation of the stored JSON; HTTP).
 
@@ -620,7 +626,7 @@ An API with `GRASPDB_MAX_QUEUED_ITEMS={ad['limit']}`; {ad['clients']} clients su
 | {ad['statuses']} | {', '.join(ad['retry_after'])} s | **{ad['max_depth_sampled']}** (limit {ad['limit']}) | {ad['accepted']} | {ad['job_records_written']} | **{ad['completed']}** | {ad['depth_after_drain']} |
 
 A batch is admitted whole or refused whole: the depth check and the job record are one
-WATCH/MULTI transaction, so a refused request writes nothing (records written = accepted).
+Lua script (`JobStore.create`), so a refused request writes nothing (records written = accepted).
 
 ## Time limit
 
@@ -664,12 +670,12 @@ and AOF. *Lost* = accepted with 202, then unknown or never finished.
 
 While Redis is down the API answers 503 with `Retry-After` (nothing is accepted) and `/readyz`
 503; it recovers by itself, without a restart, within a second of Redis being back. With
-`appendfsync always` (the default) an accepted job is on disk before its 202: no crash, not
-even of the whole machine, loses it. With `everysec` Redis still hands each write to the
-kernel before it replies, so a crash of the Redis *process* (SIGKILL above) or a clean restart
-loses nothing either, except for a write that arrives while the once-a-second fsync is still
-running (Redis postpones it and replies anyway); a crash of the *machine* (power, kernel) loses
-up to the last second — the price of the lower latency above (`GRASPDB_REDIS_APPENDFSYNC`).
+`appendfsync always` an accepted job is on disk before its 202: no crash, not even of the whole
+machine, loses it. With `everysec` (the default) Redis still hands each write to the kernel
+before it replies, so a crash of the Redis *process* (SIGKILL above) or a clean restart loses
+nothing either, except for a write that arrives while the once-a-second fsync is still running
+(Redis postpones it and replies anyway); a crash of the *machine* (power, kernel) loses up to
+the last second — the price of the lower latency above (`GRASPDB_REDIS_APPENDFSYNC`).
 """
     (RESULTS / "service.md").write_text(text)
 
@@ -741,7 +747,7 @@ def hardening_only(args: argparse.Namespace) -> None:
     result = json.loads((RESULTS / "bench_service.json").read_text())
     store = tiny_store_path()
     direct = Direct(store)
-    with Stack(Path(tempfile.mkdtemp(prefix="graspdb-bench-")) / "always", store, "always") as stack:
+    with Stack(Path(tempfile.mkdtemp(prefix="graspdb-bench-")) / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
         stack.scale(2)
         result.update(hardening_sections(stack, direct, args))
     result["hardening_run"] = {"date": time.strftime("%Y-%m-%d"),
@@ -794,7 +800,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="graspdb-bench-"))
     result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
     affordance_body = bodies.get("affordance") or affordance_request(LOAD_ARG["affordance"])
-    with Stack(tmp / "always", store, "always") as stack:
+    result["fsync"] = {"default": DEFAULT_FSYNC, "other": OTHER_FSYNC}
+    with Stack(tmp / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
         result["redis"] = stack.version
         load: dict = {k: {} for k in kinds}
         for n_workers in ("1", "2"):
@@ -813,25 +820,26 @@ def main() -> None:
         result["worker_crash"] = worker_crash(stack.api.url, stack.redis.url, stack.workers, batch, expected,
                                               stack.logs)
         print("worker crash:", json.dumps(result["worker_crash"]), flush=True)
-        result["redis_crash"] = {"always, SIGKILL": redis_crash(stack.api.url, stack.redis, affordance_body,
-                                                                args.redis_down, signal.SIGKILL)}
-        stack.wait_for_workers()
-    # The same gateway with fsync once a second: what durability per write costs here.
-    with Stack(tmp / "everysec", store, "everysec") as stack:
-        result["everysec"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
-                                                args.requests, args.seconds) for k in kinds}
-        print("everysec:", json.dumps(result["everysec"]), flush=True)
-        for name, sig in (("everysec, SIGTERM", signal.SIGTERM), ("everysec, SIGKILL", signal.SIGKILL)):
-            result["redis_crash"][name] = redis_crash(stack.api.url, stack.redis, affordance_body,
-                                                      args.redis_down, sig)
+        result["redis_crash"] = {}
+        for sig in (signal.SIGKILL, signal.SIGTERM):
+            result["redis_crash"][f"{DEFAULT_FSYNC}, {sig.name}"] = redis_crash(
+                stack.api.url, stack.redis, affordance_body, args.redis_down, sig)
             stack.wait_for_workers()
+    # The same gateway with the other fsync policy: what durability per write costs here.
+    with Stack(tmp / OTHER_FSYNC, store, OTHER_FSYNC) as stack:
+        result["other_fsync"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
+                                                   args.requests, args.seconds) for k in kinds}
+        print(f"{OTHER_FSYNC}:", json.dumps(result["other_fsync"]), flush=True)
+        result["redis_crash"][f"{OTHER_FSYNC}, SIGKILL"] = redis_crash(stack.api.url, stack.redis, affordance_body,
+                                                                       args.redis_down, signal.SIGKILL)
+        stack.wait_for_workers()
         print("redis crashes:", json.dumps(result["redis_crash"]), flush=True)
     write_report(result)
     print((RESULTS / "service.md").read_text())
 
 
 def overhead_only(args: argparse.Namespace) -> None:
-    """The interleaved pairs alone (1 and 2 workers; ``everysec``), merged into the last full run's numbers."""
+    """The interleaved pairs alone (1 and 2 workers; the other fsync policy), merged into the last full run's numbers."""
     result = json.loads((RESULTS / "bench_service.json").read_text())
     store = tiny_store_path()
     direct = Direct(store)
@@ -841,21 +849,22 @@ def overhead_only(args: argparse.Namespace) -> None:
     result["overhead_run"] = {"date": time.strftime("%Y-%m-%d"), "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
                               "args": vars(args)}
     result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
-    with Stack(tmp / "always", store, "always") as stack:
+    result["fsync"] = {"default": DEFAULT_FSYNC, "other": OTHER_FSYNC}
+    with Stack(tmp / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
         for n_workers in ("1", "2"):
             stack.scale(int(n_workers))
             for kind in kinds:
                 result["load"][kind][n_workers]["sequential"] = paired_latency(
                     stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests, args.seconds)
                 print(kind, n_workers, json.dumps(result["load"][kind][n_workers]["sequential"]), flush=True)
-    with Stack(tmp / "everysec", store, "everysec") as stack:
-        result["everysec"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
-                                                args.requests, args.seconds) for k in kinds}
+    with Stack(tmp / OTHER_FSYNC, store, OTHER_FSYNC) as stack:
+        result["other_fsync"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
+                                                   args.requests, args.seconds) for k in kinds}
     (RESULTS / "bench_service.json").write_text(json.dumps(result, indent=1) + "\n")
     rows = [overhead_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
-    rows += [overhead_row(f"{k} (everysec)", "1", result["everysec"][k]) for k in kinds]
+    rows += [overhead_row(f"{k} ({OTHER_FSYNC})", "1", result["other_fsync"][k]) for k in kinds]
     phases = [phase_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
-    phases += [phase_row(f"{k} (everysec)", "1", result["everysec"][k]) for k in kinds]
+    phases += [phase_row(f"{k} ({OTHER_FSYNC})", "1", result["other_fsync"][k]) for k in kinds]
     note = (f"These pairs were re-measured on {result['overhead_run']['date']} by `python bench/service.py "
             f"--overhead-only` (load average {result['overhead_run']['loadavg']} before it); the rest of this page "
             "is from the last full run.")

@@ -44,6 +44,7 @@ import redis as redis_lib  # noqa: E402
 
 from bench.service import affordance_request, classify_request  # noqa: E402
 from graspdb.embedded_redis import free_port  # noqa: E402
+from graspdb.settings import Settings  # noqa: E402
 from graspdb.wire import encode_b64_points  # noqa: E402
 from tests.integration.servers import tiny_store_path  # noqa: E402
 from tests.scenes import box_view  # noqa: E402
@@ -384,7 +385,7 @@ def write_report(result: dict, out: Path) -> None:
 
 `python bench/soak.py --seconds {a['seconds']:.0f}` ({result['date']}, {result['machine']}; load average
 {result['loadavg']} before the run, **the machine shared with other jobs**). `graspdb serve --workers 2`
-(supervisor, embedded Redis with AOF `appendfsync always`, two prefork workers, uvicorn), the
+(supervisor, embedded Redis with AOF `appendfsync {result.get('appendfsync', 'always')}`, two prefork workers, uvicorn), the
 `tiny` store, loopback only. Load: {a['clients']} closed-loop clients cycling classify → retrieve →
 affordance inline (`?wait=30`, {a['think']} s between requests) and one client submitting a
 6-item batch (two of each kind) every 2 s after the previous one finished. Jobs expire after
@@ -453,6 +454,7 @@ def main(argv: list[str] | None = None) -> dict:
     result: dict = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                     "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                     "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+                    "appendfsync": Settings.model_fields["redis_appendfsync"].default,  # serve's, from no GRASPDB_*
                     "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}}
     if args.note:
         result["note"] = args.note

@@ -38,9 +38,10 @@ class Settings(BaseSettings):
         description="Data directory (AOF) of the embedded Redis.",
     )
     redis_appendfsync: Literal["always", "everysec"] = Field(
-        default="always",
-        description="fsync policy of the embedded Redis's AOF: `always` (an accepted job survives a "
-                    "Redis crash; one fsync per write) or `everysec` (faster; a crash may lose the last second).",
+        default="everysec",
+        description="fsync policy of the embedded Redis's AOF: `everysec` (a crash of the Redis process loses "
+                    "nothing; a crash of the machine may lose the last second) or `always` (an accepted job "
+                    "survives a machine crash too, for one fsync per write: 2-3 ms a request, more on a busy disk).",
     )
     host: str = Field(default="127.0.0.1", description="Address the API binds to.")
     port: int = Field(default=8000, ge=0, le=65535, description="Port the API binds to.")

@@ -35,10 +35,14 @@ import socket
 import threading
 import time
 
+from urllib.parse import urlsplit
+
 import redis as redis_lib
+import redis.asyncio as redis_asyncio
 from celery import Celery, signals
 
 from graspdb.settings import Settings, get_settings
+from workers.broker import CAPTURE_SCHEMES, TRANSPORT
 
 log = logging.getLogger("graspdb.worker")
 
@@ -61,6 +65,8 @@ def make_celery(settings: Settings) -> Celery:
     """A Celery app configured from ``settings``."""
     url = redis_url(settings)
     app = Celery("graspdb", broker=url, include=["workers.tasks", "models_store.cluster_build"])
+    if urlsplit(url).scheme in CAPTURE_SCHEMES:  # kombu's Redis transport, able to hand a job script its messages
+        app.conf.broker_transport = TRANSPORT
     app.conf.update(
         task_serializer="json",
         accept_content=["json"],
@@ -91,15 +97,18 @@ def make_celery(settings: Settings) -> Celery:
 app = make_celery(get_settings())
 
 
+# A dead Redis must not hang anyone.
+REDIS_OPTIONS = dict(socket_connect_timeout=2, socket_timeout=10, health_check_interval=15, retry_on_timeout=False)
+
+
 def redis_client(settings: Settings) -> redis_lib.Redis:
-    """A sync Redis client with short timeouts (a dead Redis must not hang anyone)."""
-    return redis_lib.Redis.from_url(
-        redis_url(settings),
-        socket_connect_timeout=2,
-        socket_timeout=10,
-        health_check_interval=15,
-        retry_on_timeout=False,
-    )
+    """A sync Redis client with short timeouts."""
+    return redis_lib.Redis.from_url(redis_url(settings), **REDIS_OPTIONS)
+
+
+def async_redis_client(settings: Settings) -> redis_asyncio.Redis:
+    """An asyncio Redis client with the same timeouts (the API's job-events subscription)."""
+    return redis_asyncio.Redis.from_url(redis_url(settings), **REDIS_OPTIONS)
 
 
 def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]:
@@ -111,14 +120,21 @@ def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]
     return [name.decode() for name in pipe.execute()[1]]
 
 
+def send_item(celery: Celery, settings: Settings, job_id: str, kinds: list[str], index: int,
+              countdown: float | None = None, producer=None) -> None:
+    """Publish item ``index``'s task (by name: the API never imports the algorithms) with its
+    kind's soft and hard time limits (``Settings.time_limits``)."""
+    soft, hard = settings.time_limits(kinds[int(index)])
+    celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
+                     time_limit=hard, countdown=countdown, producer=producer)
+
+
 def enqueue(celery: Celery, settings: Settings, job_id: str, kinds: list[str], indices,
             countdown: float | None = None) -> None:
-    """Publish one task per item index (by name: the API never imports the algorithms), each
-    with its kind's soft and hard time limits (``Settings.time_limits``)."""
+    """Publish one task per item index (:func:`send_item`). A new job's messages are written by
+    its job script instead (``workers.broker.task_messages``)."""
     for index in indices:
-        soft, hard = settings.time_limits(kinds[int(index)])
-        celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
-                         time_limit=hard, countdown=countdown)
+        send_item(celery, settings, job_id, kinds, index, countdown)
 
 
 class Housekeeper(threading.Thread):
@@ -157,6 +173,17 @@ class Housekeeper(threading.Thread):
 
 
 _housekeeper: Housekeeper | None = None
+
+
+# Celery's per-task lines ("received", "succeeded in"), one pair per request, are formatted and
+# written on a request's path; the job record has the same facts (created, started, finished).
+PER_TASK_LOGGERS = ("celery.worker.strategy", "celery.app.trace")
+
+
+@signals.after_setup_logger.connect
+def _quiet_per_task_lines(**_) -> None:
+    for name in PER_TASK_LOGGERS:
+        logging.getLogger(name).setLevel(max(logging.WARNING, logging.getLogger().getEffectiveLevel()))
 
 
 @signals.worker_init.connect

@@ -39,7 +39,7 @@ import json
 import time
 import uuid
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, Sequence
 
 from redis import Redis
 
@@ -67,6 +67,13 @@ def results_key(job_id: str) -> str:
 
 def events_channel(job_id: str) -> str:
     return f"graspdb:job:{job_id}:events"
+
+
+def is_error_result(raw: bytes) -> bool:
+    """Whether a stored result JSON is a failed item's ``{"error": {...}}`` (told from its first
+    bytes, so an answer is not parsed to find out: results are written by ``json.dumps`` with
+    its default separators, and a failure document has that one key)."""
+    return raw.startswith(b'{"error": ')
 
 
 def idempotency_key(key: str) -> str:
@@ -143,31 +150,37 @@ class QueueFull(Exception):
 
 
 # KEYS: queue depth, job hash, items hash, jobs index, active set, then each array key the
-# items reference; ARGV: if_absent (0/1), max queued (-1: no limit), n items, expiry, now, id,
-# kinds JSON, digest, the n packed requests, the n requests' array-key lists (JSON), then per
-# array key its .npy bytes, or '' for a pre-existing one (an upload: its life is extended).
+# items reference, then the list key of each task message; ARGV: if_absent (0/1), max queued
+# (-1: no limit), n items, expiry, now, id, kinds JSON, digest, m messages, the n packed
+# requests, the n requests' array-key lists (JSON), then per array key its .npy bytes, or '' for
+# a pre-existing one (an upload: its life is extended), then the m messages.
 # Returns {1, depth} when written, {0, depth} when the job exists (if_absent), {-1, depth} when
-# the queue is too full; nothing is written in the last two cases.
+# the queue is too full; nothing is written (or pushed) in the last two cases.
 _CREATE = """
 if ARGV[1] == '1' and redis.call('EXISTS', KEYS[2]) == 1 then return {0, 0} end
 local n = tonumber(ARGV[3])
+local m = tonumber(ARGV[9])
 local depth = tonumber(redis.call('GET', KEYS[1]) or '0')
 local limit = tonumber(ARGV[2])
 if limit >= 0 and depth + n > limit then return {-1, depth} end
 local expiry = ARGV[4]
 for i = 1, n do
-  redis.call('HSET', KEYS[3], i - 1, ARGV[8 + i], (i - 1) .. ':arrays', ARGV[8 + n + i])
+  redis.call('HSET', KEYS[3], i - 1, ARGV[9 + i], (i - 1) .. ':arrays', ARGV[9 + n + i])
 end
 redis.call('HSET', KEYS[2], 'total', n, 'kinds', ARGV[7], 'created_at', ARGV[5], 'cancelled', 0, 'digest', ARGV[8])
 redis.call('EXPIRE', KEYS[2], expiry)
 redis.call('EXPIRE', KEYS[3], expiry)
-for j = 6, #KEYS do
-  local blob = ARGV[8 + 2 * n + j - 5]
+local arrays = #KEYS - m
+for j = 6, arrays do
+  local blob = ARGV[9 + 2 * n + j - 5]
   if blob == '' then redis.call('EXPIRE', KEYS[j], expiry) else redis.call('SET', KEYS[j], blob, 'EX', expiry) end
 end
 redis.call('ZADD', KEYS[4], ARGV[5], ARGV[6])
 redis.call('SADD', KEYS[5], ARGV[6])
 redis.call('INCRBY', KEYS[1], n)
+for k = 1, m do
+  redis.call('LPUSH', KEYS[arrays + k], ARGV[#ARGV - m + k])
+end
 return {1, depth}
 """
 
@@ -285,8 +298,9 @@ class JobStore:
         self._create = redis.register_script(_CREATE)
 
     # -- creation ------------------------------------------------------------------------
-    def reserve_idempotency(self, key: str, digest: str) -> tuple[str, bool]:
-        """The job id ``key`` names: claimed now for a new job, or the one it already names.
+    def reserve_idempotency(self, key: str, digest: str, job_id: str | None = None) -> tuple[str, bool]:
+        """The job id ``key`` names: claimed now for a new job (``job_id``, or a new id), or the
+        one it already names.
 
         Returns ``(job_id, new)``; raises :class:`IdempotencyConflict` when the key was used
         with another body. The job itself may not exist yet (the first request is still writing
@@ -294,8 +308,8 @@ class JobStore:
         concurrent requests with one key and one body end up with one job.
         """
         rkey = idempotency_key(key)
+        job_id = job_id or uuid.uuid4().hex
         while True:
-            job_id = uuid.uuid4().hex
             if self.redis.set(rkey, f"{job_id} {digest}", nx=True, ex=self.expiry):
                 return job_id, True
             existing = self.redis.get(rkey)
@@ -307,22 +321,26 @@ class JobStore:
             return other_id, False
 
     def create(self, job_id: str, kinds: list[str], requests: list, digest: str = "",
-               if_absent: bool = False, max_queued: int | None = None) -> bool:
+               if_absent: bool = False, max_queued: int | None = None,
+               messages: Sequence[tuple[str, bytes]] = ()) -> bool:
         """Write the job record and its packed item requests in one atomic script, adding its
-        items to the queue depth.
+        items to the queue depth, then push ``messages`` (``(list key, task message)``, from
+        ``workers.broker.task_messages``) onto their lists.
 
         With ``if_absent`` nothing is written when the job exists already, and the return value
         says whether this call created it. With ``max_queued``, :class:`QueueFull` is raised
-        (nothing written) when the depth plus this job's items would pass it. Both checks and
-        the writes are one Lua script, so they hold at the moment of writing; it is one round
-        trip (a WATCH/MULTI transaction took four).
+        (nothing written) when the depth plus this job's items would pass it. Both checks, the
+        writes and the pushes are one Lua script, so they hold at the moment of writing and a
+        worker can never see a message before its job; it is one round trip (a WATCH/MULTI
+        transaction and a separate publish took five).
         """
         packed = [pack_doc(request) for request in requests]
         blobs = {key: p.new_arrays.get(key, b"") for p in packed for key in p.keys}
-        keys = [QUEUE_DEPTH, job_key(job_id), items_key(job_id), JOBS_INDEX, ACTIVE, *blobs]
+        keys = [QUEUE_DEPTH, job_key(job_id), items_key(job_id), JOBS_INDEX, ACTIVE, *blobs,
+                *(key for key, _ in messages)]
         args = [int(if_absent), -1 if max_queued is None else max_queued, len(kinds), self.expiry, time.time(),
-                job_id, json.dumps(kinds), digest, *(p.text for p in packed),
-                *(json.dumps(p.keys) for p in packed), *blobs.values()]
+                job_id, json.dumps(kinds), digest, len(messages), *(p.text for p in packed),
+                *(json.dumps(p.keys) for p in packed), *blobs.values(), *(body for _, body in messages)]
         status, depth = self._create(keys=keys, args=args)
         if status < 0:
             raise QueueFull(len(kinds), int(depth), int(max_queued))

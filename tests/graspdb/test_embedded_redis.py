@@ -9,7 +9,8 @@ from graspdb.embedded_redis import EmbeddedRedis
 
 
 def test_data_survives_a_crash_and_restart(tmp_path):
-    server = EmbeddedRedis(tmp_path).start()
+    # everysec would keep it too, except for a write that lands while a background fsync runs
+    server = EmbeddedRedis(tmp_path, fsync="always").start()
     try:
         client = redis.Redis.from_url(server.url)
         client.set("accepted-job", "42")

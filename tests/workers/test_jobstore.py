@@ -12,7 +12,8 @@ import redis
 
 from graspdb.embedded_redis import EmbeddedRedis
 from workers.jobstore import (
-    ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, job_key, results_key,
+    ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, is_error_result, job_key,
+    results_key,
 )
 from workers.item_lease import ItemLease, lease_key
 from workers.payloads import unpack_loaded
@@ -263,3 +264,21 @@ def test_prune_index_drops_only_expired_ids(client):
     client.zadd("graspdb:jobs", {old: time.time() - 5, new: time.time()})
     assert short.prune_index() >= 1
     assert client.zscore("graspdb:jobs", old) is None and client.zscore("graspdb:jobs", new) is not None
+
+
+def test_a_jobs_task_messages_are_pushed_only_with_the_job(jobs, empty_queue):
+    messages = [("test-queue", b'{"item": 0}'), ("test-queue", b'{"item": 1}')]
+    job_id = uuid.uuid4().hex
+    assert jobs.create(job_id, ["affordance"] * 2, [{"i": 0}, {"i": 1}], max_queued=10, messages=messages)
+    assert empty_queue.lrange("test-queue", 0, -1) == [b'{"item": 1}', b'{"item": 0}']  # LPUSH: the first pops first
+    assert jobs.get(job_id).total == 2
+    assert not jobs.create(job_id, ["affordance"] * 2, [{}, {}], if_absent=True, messages=messages)
+    with pytest.raises(QueueFull):
+        jobs.create(uuid.uuid4().hex, ["affordance"] * 9, [{}] * 9, max_queued=10, messages=messages)
+    assert empty_queue.llen("test-queue") == 2  # neither the existing job nor the refused one pushed
+
+
+def test_a_failure_document_is_told_from_an_answer_by_its_first_bytes():
+    assert is_error_result(json.dumps({"error": {"type": "timeout", "limit_s": 1.0}}).encode())
+    assert not is_error_result(json.dumps({"grasps": [], "error_bars": [0.1]}).encode())
+    assert not is_error_result(json.dumps({"grasps": [{"error": 0.0}]}).encode())

@@ -9,8 +9,9 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from graspdb.evals import _common as common
-from graspdb.evals import calibration, classify, grid, shape, topgrasp
+from graspdb.evals import calibration, classify, coverage, grid, shape, topgrasp
 from models_store.store import Store
+from workers.classify import score_scene
 from workers.forest import fit_forest, positive_probability
 from workers.geometry import frames_from_normals, grasp_poses
 from workers.leaf_index import build_leaf_index
@@ -207,6 +208,31 @@ def test_top_grasp_pipeline_ranks_labeller_successes_first_on_a_test_object(data
     assert summary["top5"] > summary["random"]
 
 
+# -- coverage ---------------------------------------------------------------------------
+
+def test_vertical_frames_approach_straight_down_with_a_horizontal_closing_axis():
+    tilted = np.array([0.0, np.sin(0.1), np.cos(0.1)])  # a RANSAC table normal 0.1 rad off +z
+    frames = coverage.vertical_frames(3, tilted)
+    assert np.allclose(frames[:, :, 2], -tilted)  # approach
+    assert np.allclose(frames[:, :, 0] @ tilted, 0.0)  # closing axis parallel to the table
+    assert np.allclose(frames @ frames.transpose(0, 2, 1), np.eye(3))
+
+
+def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_candidate_set(data):
+    model = topgrasp.train_classifier(data, seed=0)
+    bottle = next(i for i in np.flatnonzero(data.table.object_split == "test") if data.table.object_set[i] == "bottles")
+    rng = topgrasp.scene_object_rng(0, int(bottle))
+    scene = next(topgrasp.rendered_scenes(data.store, data.table, model.spec, int(bottle), rng, poses=1, views=1))
+    seed = int(np.random.default_rng(5).integers(2**31))
+    cells = coverage.cell_labels(model, scene, np.random.default_rng(0), 30, seed)
+    assert set(cells) == set(coverage.CELLS)
+    stop_free = 30 * model.n_rolls
+    assert len(cells[("vertical", "fingertip")]) <= stop_free and len(cells[("normal", "store")]) <= 2 * stop_free
+    served = score_scene(model, scene.view.points, scene.view.viewpoint, max_candidates=30, seed=seed)
+    assert len(cells[("normal", "store")]) == len(served.poses)  # the same origins, stop and reachability
+    assert cells[("normal", "store")].any()  # a bottle standing upright is graspable from its side
+
+
 # -- calibration ------------------------------------------------------------------------
 
 def test_calibration_on_the_tiny_store_maps_test_votes_monotonically_and_reports_both_eces(data):
@@ -228,6 +254,6 @@ def test_eval_commands_are_registered():
     from graspdb.cli import build_parser
 
     parser = build_parser()
-    for name in ("grid", "classify", "shape", "topgrasp", "calibration"):
+    for name in ("grid", "classify", "shape", "topgrasp", "calibration", "coverage"):
         args = parser.parse_args(["eval", name, "--quick"])
         assert isinstance(args, argparse.Namespace) and args.quick and callable(args.func)

@@ -10,6 +10,7 @@ samplers' seeds; nothing draws from an unseeded generator.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -227,6 +228,30 @@ def write_outputs(out: Path, name: str, markdown: str, figures: dict[str, object
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def write_json(out: Path, name: str, doc: dict, indent: int | None = 1) -> Path:
+    """Write ``doc`` as strict JSON to ``<out>/<name>.json`` (:func:`jsonable` first); returns the path."""
+    path = Path(out) / f"{name}.json"
+    path.write_text(json.dumps(jsonable(doc), indent=indent, allow_nan=False) + "\n")
+    return path
+
+
+def printed(paths: Sequence[Path]) -> int:
+    """Print the paths an evaluation wrote, one a line; its command's exit status (0)."""
+    for path in paths:
+        print(path)
+    return 0
+
+
+def scene_counts(args: argparse.Namespace) -> tuple[int, int]:
+    """``(poses, views)`` of an evaluation on rendered scenes: one of each with ``--quick``."""
+    return (1, 1) if args.quick else (args.poses, args.views)
+
+
+def candidate_count(args: argparse.Namespace, quick: int = 30) -> int:
+    """``--candidates``, at most ``quick`` with ``--quick``."""
+    return min(args.candidates, quick) if args.quick else args.candidates
 
 
 def jsonable(value):

@@ -14,8 +14,6 @@ Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_r
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import numpy as np
 
@@ -134,8 +132,4 @@ def run(args: argparse.Namespace) -> int:
                               "Test-split grasps, both stand-offs")
     paths = common.write_outputs(args.out, "calibration", render(rows, data, args.seed),
                                  {"calibration_reliability": figure})
-    json_path = Path(args.out) / "calibration.json"
-    json_path.write_text(json.dumps(common.jsonable({"seed": args.seed, "rows": rows}), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "calibration", {"seed": args.seed, "rows": rows})])

@@ -21,9 +21,7 @@ Writes ``docs/results/classify.md``, ``classify.json`` and ``classify_roc.png``.
 from __future__ import annotations
 
 import argparse
-import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 from sklearn.ensemble import HistGradientBoostingClassifier
@@ -247,8 +245,4 @@ def run(args: argparse.Namespace) -> int:
                                  {"classify_roc": plot_roc(cells)})
     doc = {"seeds": list(args.seeds), "forest_params": FOREST_PARAMS, "booster_params": booster_params,
            "cells": {f"{n}/{s}": {k: v for k, v in c.items() if k != "roc"} for (n, s), c in cells.items()}}
-    json_path = Path(args.out) / "classify.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "classify", doc)])

@@ -25,8 +25,6 @@ Writes ``docs/results/coverage.md``, ``coverage.json`` and ``coverage.png``.
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -211,8 +209,8 @@ def plot(result: dict):
 
 
 def run(args: argparse.Namespace) -> int:
-    poses, views = (1, 1) if args.quick else (args.poses, args.views)
-    candidates = min(args.candidates, 30) if args.quick else args.candidates
+    poses, views = common.scene_counts(args)
+    candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
     paths = common.write_outputs(args.out, "coverage", render(result, data, args.seed, poses, views, candidates),
@@ -224,8 +222,4 @@ def run(args: argparse.Namespace) -> int:
                        "holding": {f"{a} × {b}": int(lab.sum()) for (a, b), lab in s["cells"].items()},
                        "candidates": {f"{a} × {b}": int(len(lab)) for (a, b), lab in s["cells"].items()}}
                       for s in result["scenes"]]}
-    json_path = Path(args.out) / "coverage.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "coverage", doc)])

@@ -35,9 +35,7 @@ are built once and fused in subsets). Writes ``docs/results/fusion.md``, ``fusio
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -270,7 +268,7 @@ def plot_reliability(result: dict):
 
 
 def run(args: argparse.Namespace) -> int:
-    poses, views = (1, 1) if args.quick else (args.poses, args.views)
+    poses, views = common.scene_counts(args)
     store = common.open_store(args.store)
     model = load_fusion_model(store)
     result = evaluate(model, seed=args.seed, poses=poses, views=views)
@@ -287,8 +285,4 @@ def run(args: argparse.Namespace) -> int:
                            for c in CONDITIONS},
            "returned": [{"object_id": r.object_id, "condition": r.condition, "planner": r.planner,
                          "confidence": r.confidence.tolist(), "truth": r.truth.tolist()} for r in result["returned"]]}
-    json_path = Path(args.out) / "fusion.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "fusion", doc)])

@@ -22,8 +22,6 @@ from __future__ import annotations
 import argparse
 import copy
 import itertools
-import json
-from pathlib import Path
 
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
@@ -234,8 +232,4 @@ def run(args: argparse.Namespace) -> int:
     doc = {"seed": args.seed, "grid": grid, "median_of_best": result["median_of_best"],
            "best_mean_mcc": result["mean_mcc"][0], "paper": result["paper"],
            "cells": {f"{n}/{s}": entries for (n, s), entries in result["cells"].items()}}
-    json_path = Path(args.out) / "grid.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "grid", doc)])

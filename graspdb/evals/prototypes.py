@@ -27,9 +27,7 @@ Writes ``docs/results/prototypes.md``, ``prototypes.json`` and the PNGs.
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -247,8 +245,8 @@ def plot_gallery(model: PrototypeModel):
 
 
 def run(args: argparse.Namespace) -> int:
-    poses, views = (1, 1) if args.quick else (args.poses, args.views)
-    candidates = min(args.candidates, 30) if args.quick else args.candidates
+    poses, views = common.scene_counts(args)
+    candidates = common.candidate_count(args)
     store = common.open_store(args.store)
     data = common.load_data(store)
     model = load_prototype_model(store)
@@ -263,8 +261,4 @@ def run(args: argparse.Namespace) -> int:
            "summary": by_set(result["trials"]),
            "trials": [{"object_id": t.object_id, "set": t.object_set, **t.outcome, "prototype_ids": t.prototype_ids}
                       for t in result["trials"]]}
-    json_path = Path(args.out) / "prototypes.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "prototypes", doc)])

@@ -33,9 +33,7 @@ Writes ``docs/results/shape.md``, ``shape.json``, ``shape_fig8.png`` and ``shape
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -455,8 +453,4 @@ def run(args: argparse.Namespace) -> int:
     result = evaluate(data, seed=args.seed, n_queries=n_queries, model_points=model_points)
     paths = common.write_outputs(args.out, "shape", render(result, data, args.seed, n_queries, model_points),
                                  {"shape_fig8": plot(result, False), "shape_fig9": plot(result, True)})
-    json_path = Path(args.out) / "shape.json"
-    json_path.write_text(json.dumps(common.jsonable({"seed": args.seed} | to_json(result)), allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "shape", {"seed": args.seed} | to_json(result), indent=None)])

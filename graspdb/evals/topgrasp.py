@@ -28,9 +28,7 @@ Scenes whose segmentation finds no object are counted and skipped. Writes
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -303,8 +301,8 @@ def plot(result: dict):
 
 
 def run(args: argparse.Namespace) -> int:
-    poses, views = (1, 1) if args.quick else (args.poses, args.views)
-    candidates = min(args.candidates, 30) if args.quick else args.candidates
+    poses, views = common.scene_counts(args)
+    candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
     paths = common.write_outputs(args.out, "topgrasp", render(result, data, args.seed, poses, views, candidates),
@@ -317,8 +315,4 @@ def run(args: argparse.Namespace) -> int:
            "skipped": result["skipped"], "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),
                        "random": s.random, "candidates": int(len(s.label))} for s in result["scenes"]]}
-    json_path = Path(args.out) / "topgrasp.json"
-    json_path.write_text(json.dumps(common.jsonable(doc), indent=1, allow_nan=False) + "\n")
-    for path in [*paths, json_path]:
-        print(path)
-    return 0
+    return common.printed([*paths, common.write_json(args.out, "topgrasp", doc)])

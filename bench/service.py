@@ -123,11 +123,11 @@ class Direct:
         self.ctx = SimpleNamespace(settings=Settings(), redis=None)
 
     def __call__(self, kind: str, body: dict) -> dict:
-        from workers.tasks import run_handler, to_jsonable
+        from workers.tasks import run_handler
 
         spec = self.kinds[kind]
         payload = spec.to_payload(spec.request_model.model_validate(body), self.ctx)
-        return json.loads(json.dumps(to_jsonable(run_handler(kind, self.resources, payload)), allow_nan=False))
+        return json.loads(run_handler(kind, self.resources, payload))
 
 
 def percentiles(ms: list[float]) -> dict:

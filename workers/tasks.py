@@ -87,22 +87,22 @@ def timeout_error(limit: float, killed: bool = False) -> dict:
                                  "GRASPDB_ITEM_TIME_LIMIT(S)"}}
 
 
-def run_handler(kind_name: str, resources: Resources, request: dict) -> dict:
-    """The item's result document (never raises for input or algorithm errors)."""
+def run_handler(kind_name: str, resources: Resources, request: dict) -> str:
+    """The item's result document as the JSON it is stored as (never raises for input or
+    algorithm errors). An answer with NaN or infinity is refused here, by the one
+    serialisation it gets, as an internal error."""
     try:
-        answer = to_jsonable(HANDLERS[kind_name](resources, request))
-        json.dumps(answer, allow_nan=False)  # refuse NaN/inf before it is stored
-        return answer
+        return json.dumps(to_jsonable(HANDLERS[kind_name](resources, request)), allow_nan=False)
     except InputError as exc:
-        return input_error(exc)
+        return json.dumps(input_error(exc))
     except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
         log.error("%s item: %s", kind_name, exc)
-        return {"error": {"type": "store_error", "message": str(exc)}}
+        return json.dumps({"error": {"type": "store_error", "message": str(exc)}})
     except (*TRANSIENT, SoftTimeLimitExceeded):  # retried / recorded as a timeout by run_item
         raise
     except Exception as exc:  # a bug: record it so the job finishes, keep the traceback in the log
         log.exception("%s item failed", kind_name)
-        return {"error": {"type": "internal_error", "message": f"{type(exc).__name__}: {exc}"}}
+        return json.dumps({"error": {"type": "internal_error", "message": f"{type(exc).__name__}: {exc}"}})
 
 
 _jobs: JobStore | None = None
@@ -159,13 +159,13 @@ def run_item(self, job_id: str, index: int) -> None:
             request = unpack_loaded(packed, arrays)
             result = run_handler(record.kinds[index], get_resources(get_settings()), request)
         except InputError as exc:  # an uploaded cloud it names expired
-            result = input_error(exc)
+            result = json.dumps(input_error(exc))
         except StoreError as exc:  # the worker started before the store was built, and it still is not
-            result = {"error": {"type": "store_error", "message": str(exc)}}
+            result = json.dumps({"error": {"type": "store_error", "message": str(exc)}})
         except SoftTimeLimitExceeded:
             log.warning("job %s item %d (%s): past its time limit of %s s", job_id, index, record.kinds[index], soft)
-            result = timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0])
-        if not jobs.put_result(job_id, index, json.dumps(result, allow_nan=False), lease):
+            result = json.dumps(timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0]))
+        if not jobs.put_result(job_id, index, result, lease):
             log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
 
 

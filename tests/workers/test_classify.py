@@ -106,7 +106,7 @@ def test_same_request_same_answer_and_the_worker_handler_agrees(model, tiny_stor
     points, eye = view
     direct = classify_cloud(model, points, eye, top_k=5, max_candidates=10, frame_id="cam")
     request = {"points": points, "viewpoint": eye, "top_k": 5, "max_candidates": 10, "grasps": None, "frame_id": "cam"}
-    via_worker = run_handler("classify", Resources(Store.open(tiny_store)), request)
+    via_worker = json.loads(run_handler("classify", Resources(Store.open(tiny_store)), request))
     assert json.loads(json.dumps(direct)) == via_worker
     assert classify_cloud(model, points, eye, top_k=5, max_candidates=10, frame_id="cam") == direct
 
@@ -130,7 +130,7 @@ def test_worker_reports_input_errors_as_results(tiny_store, view):
     points, _ = view
     request = {"points": points[:5], "viewpoint": [1.0, 0, 1.0], "top_k": 5, "max_candidates": 10, "grasps": None,
                "frame_id": ""}
-    result = run_handler("classify", Resources(Store.open(tiny_store)), request)
+    result = json.loads(run_handler("classify", Resources(Store.open(tiny_store)), request))
     assert result["error"]["type"] == "input_error" and result["error"]["field"] == "cloud"
 
 

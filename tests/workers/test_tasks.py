@@ -163,6 +163,6 @@ def test_an_item_running_elsewhere_is_re_enqueued_not_run(jobs, calls, monkeypat
 
 def test_segment_handler_answers_labels_per_point_and_echoes_the_frame():
     points, eye = box_view(size=0.06)
-    answer = tasks.run_handler("segment", None, {"points": points, "viewpoint": eye, "frame_id": "table"})
+    answer = json.loads(tasks.run_handler("segment", None, {"points": points, "viewpoint": eye, "frame_id": "table"}))
     assert answer["frame_id"] == "table" and len(answer["labels"]) == len(points)
     assert set(answer["labels"]) <= {-1, 0, 1} and len(answer["clusters"]) == 1

@@ -25,6 +25,7 @@ Writes ``docs/results/coverage.md``, ``coverage.json`` and ``coverage.png``.
 from __future__ import annotations
 
 import argparse
+from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
@@ -33,6 +34,7 @@ from graspdb.evals import _common as common
 from graspdb.evals.topgrasp import DEFAULT_POSES, DEFAULT_VIEWS, RenderedScene, rendered_scenes, scene_object_rng
 from models_store.catalog import SETS
 from models_store.errors import InputError
+from models_store.labeller import FAILURES
 from workers.candidates import sample_origins
 from workers.classify import TemplateClassifier, assemble_classifier, normals_at
 from workers.execution import guarded_stop
@@ -68,9 +70,25 @@ def vertical_frames(n: int, table_normal: np.ndarray) -> np.ndarray:
     return frames_from_normals(np.broadcast_to(np.asarray(table_normal, dtype=np.float64), (n, 3)), up=table_normal)
 
 
+class Judged(NamedTuple):
+    """The labeller on one cell's reachable candidates of a scene.
+
+    Attributes
+    ----------
+    label : (m,) uint8
+        Robust label.
+    failure : (m,) int8
+        First failed step of the nominal execution (index into
+        :data:`models_store.labeller.FAILURES`; 0 = ok).
+    """
+
+    label: np.ndarray
+    failure: np.ndarray
+
+
 def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator, candidates: int,
-                seed: int) -> dict[tuple[str, str], np.ndarray]:
-    """The labeller's verdicts ``(m,) uint8`` on the reachable candidates of each cell of one scene.
+                seed: int) -> dict[tuple[str, str], Judged]:
+    """The labeller's verdicts (:class:`Judged`) on the reachable candidates of each cell of one scene.
 
     The origins are the service's (segmentation, stratified sample, normals); each cell gives
     ``origins × n_rolls × its stand-offs`` planned grasps, stopped above the RANSAC table as the
@@ -91,8 +109,11 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
         stop = guarded_stop(poses, np.tile(planned, len(poses) // len(planned)), model.gripper, table.normal,
                             table.offset, model.table_clearance)
         reachable = stop.poses[stop.reachable]
-        out[(approach, which)] = (scene.labeller.label(reachable, rng)[1] if len(reachable)
-                                  else np.zeros(0, dtype=np.uint8))
+        if len(reachable):
+            _, label, nominal = scene.labeller.label(reachable, rng)
+            out[(approach, which)] = Judged(label, nominal.failure)
+        else:
+            out[(approach, which)] = Judged(np.zeros(0, dtype=np.uint8), np.zeros(0, dtype=np.int8))
     return out
 
 
@@ -122,7 +143,7 @@ def summarise(scenes: list[dict]) -> dict:
     if not scenes:
         return out
     for name, cells in {**{f"{a} × {s}": [(a, s)] for a, s in CELLS}, **UNIONS}.items():
-        labels = [np.concatenate([s["cells"][c] for c in cells]) for s in scenes]
+        labels = [np.concatenate([s["cells"][c].label for c in cells]) for s in scenes]
         out[name] = {"any": float(np.mean([lab.any() for lab in labels])),
                      "holding": float(np.concatenate(labels).mean()) if sum(map(len, labels)) else 0.0,
                      "candidates": float(np.mean([len(lab) for lab in labels]))}
@@ -141,14 +162,27 @@ def uncovered(scenes: list[dict]) -> list[tuple[str, int, int]]:
     out: dict[str, list[int]] = {}
     for s in scenes:
         tally = out.setdefault(s["object_id"], [0, 0])
-        tally[0] += not any(lab.any() for lab in s["cells"].values())
+        tally[0] += not any(j.label.any() for j in s["cells"].values())
         tally[1] += 1
     return [(object_id, none, n) for object_id, (none, n) in out.items() if none]
+
+
+def failure_shares(scenes: list[dict]) -> dict[str, float]:
+    """Share of each first failed step (:data:`FAILURES`) over every candidate of ``scenes``, all four cells."""
+    failure = np.concatenate([j.failure for s in scenes for j in s["cells"].values()])
+    counts = np.bincount(failure, minlength=len(FAILURES)) if len(failure) else np.zeros(len(FAILURES))
+    return dict(zip(FAILURES, counts / max(len(failure), 1)))
 
 
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
     summary = by_set(result["scenes"])
     missing = ", ".join(f"{o} ({none} of {n})" for o, none, n in uncovered(result["scenes"])) or "none"
+    covered = [any(j.label.any() for j in s["cells"].values()) for s in result["scenes"]]
+    bare = [s for s, c in zip(result["scenes"], covered) if not c]
+    why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o]).values())]
+           for o, _, _ in uncovered(result["scenes"])]
+    why.append(["every covered scene", *(common.fmt(v) for v in failure_shares(
+        [s for s, c in zip(result["scenes"], covered) if c]).values())])
     names = [f"{a} × {s}" for a, s in CELLS] + list(UNIONS)
     rows = [[set_name, s["objects"], s["scenes"], *(common.fmt(s[n]["any"]) for n in names)]
             for set_name, s in summary.items()]
@@ -180,6 +214,13 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"{common.fmt(every['all four']['any'])} (issue 8 asks for 0.9).",
         "",
         f"Objects with scenes where no candidate of any set holds (scenes): {missing}.",
+        "",
+        "## Why: the nominal execution's first failed step, all four sets",
+        "",
+        "Over every candidate of the scenes where none holds, per object, against the scenes where some do "
+        "(`ok` is a nominal success that failed the robustness test).",
+        "",
+        common.markdown_table(["object (uncovered scenes)", *FAILURES], why),
         "",
         "## Fraction of candidates that hold (candidates per scene)",
         "",
@@ -219,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
            "fingertip_standoff": FINGERTIP_STANDOFF, "skipped": result["skipped"],
            "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s["object_id"], "set": s["set"],
-                       "holding": {f"{a} × {b}": int(lab.sum()) for (a, b), lab in s["cells"].items()},
-                       "candidates": {f"{a} × {b}": int(len(lab)) for (a, b), lab in s["cells"].items()}}
+                       "holding": {f"{a} × {b}": int(j.label.sum()) for (a, b), j in s["cells"].items()},
+                       "candidates": {f"{a} × {b}": int(len(j.label)) for (a, b), j in s["cells"].items()}}
                       for s in result["scenes"]]}
     return common.printed([*paths, common.write_json(args.out, "coverage", doc)])

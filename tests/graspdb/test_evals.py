@@ -227,10 +227,15 @@ def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_cand
     cells = coverage.cell_labels(model, scene, np.random.default_rng(0), 30, seed)
     assert set(cells) == set(coverage.CELLS)
     stop_free = 30 * model.n_rolls
-    assert len(cells[("vertical", "fingertip")]) <= stop_free and len(cells[("normal", "store")]) <= 2 * stop_free
+    assert len(cells[("vertical", "fingertip")].label) <= stop_free and len(cells[("normal", "store")].label) <= 2 * stop_free
     served = score_scene(model, scene.view.points, scene.view.viewpoint, max_candidates=30, seed=seed)
-    assert len(cells[("normal", "store")]) == len(served.poses)  # the same origins, stop and reachability
-    assert cells[("normal", "store")].any()  # a bottle standing upright is graspable from its side
+    assert len(cells[("normal", "store")].label) == len(served.poses)  # the same origins, stop and reachability
+    today = cells[("normal", "store")]
+    assert today.label.any()  # a bottle standing upright is graspable from its side
+    assert today.failure.shape == today.label.shape and 0 <= today.failure.min() <= today.failure.max() <= 5
+    text = coverage.render({"scenes": [{"object_id": scene.object_id, "set": "bottles", "cells": cells}], "skipped": 0,
+                            "objects": 1}, data, 0, 1, 1, 30)
+    assert "| every test object | 1 | 1 |" in text and "| every covered scene |" in text
 
 
 # -- calibration ------------------------------------------------------------------------

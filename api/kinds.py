@@ -21,9 +21,9 @@ from typing import Callable, Literal, NamedTuple
 
 from fastapi import APIRouter, Body, Depends, Header, Query
 from fastapi.concurrency import run_in_threadpool
-from starlette.background import BackgroundTask
 from fastapi.responses import JSONResponse, Response
 from pydantic import Field
+from starlette.background import BackgroundTask
 
 from api.base import MessageBody, Schema, ValidationErrorBody
 from api.context import Context, context

@@ -25,6 +25,7 @@ from workers.jobstore import JobStore
 # One module per algorithm kind; each defines KIND and router (see api.kinds).
 KIND_MODULES = ("api.affordance", "api.classify", "api.plan", "api.prototypes", "api.retrieve", "api.segment")
 
+
 def load_kinds() -> tuple[dict[str, Kind], list]:
     modules = [importlib.import_module(name) for name in KIND_MODULES]
     return {m.KIND.name: m.KIND for m in modules}, [m.router for m in modules]

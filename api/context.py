@@ -17,10 +17,10 @@ from fastapi import Request
 from redis import Redis
 
 from api.waiter import CompletionWaiter
-from workers.broker import MessageStock
 from graspdb.settings import Settings
 from models_store.errors import StoreError
 from models_store.store import Store
+from workers.broker import MessageStock
 from workers.jobstore import JobStore
 
 STORE_RETRY_SECONDS = 10.0

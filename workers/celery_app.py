@@ -34,7 +34,6 @@ import logging
 import socket
 import threading
 import time
-
 from urllib.parse import urlsplit
 
 import redis as redis_lib

@@ -69,10 +69,14 @@ def events_channel(job_id: str) -> str:
     return f"graspdb:job:{job_id}:events"
 
 
+def failure_json(error: dict) -> str:
+    """A failed item's stored result: ``{"error": error}``, the one way failures are written."""
+    return json.dumps({"error": error})
+
+
 def is_error_result(raw: bytes) -> bool:
-    """Whether a stored result JSON is a failed item's ``{"error": {...}}`` (told from its first
-    bytes, so an answer is not parsed to find out: results are written by ``json.dumps`` with
-    its default separators, and a failure document has that one key)."""
+    """Whether a stored result JSON is a failed item's (:func:`failure_json`), told from its first
+    bytes so that an answer is not parsed to find out."""
     return raw.startswith(b'{"error": ')
 
 

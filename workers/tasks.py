@@ -39,7 +39,7 @@ from graspdb.settings import HARD_LIMIT_GRACE, get_settings
 from models_store.errors import InputError, StoreError
 from workers.celery_app import TASK_NAME, app, enqueue, redis_client
 from workers.item_lease import ItemLease, lease_key
-from workers.jobstore import JobStore
+from workers.jobstore import JobStore, failure_json
 from workers.payloads import unpack_loaded
 from workers.resources import Resources, get_resources
 
@@ -73,18 +73,23 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def input_error(exc: InputError) -> dict:
-    """The result document of an item whose request was refused."""
-    return {"error": {"type": "input_error", "field": exc.field, "message": exc.message}}
+def input_error(exc: InputError) -> str:
+    """The stored result of an item whose request was refused."""
+    return failure_json({"type": "input_error", "field": exc.field, "message": exc.message})
 
 
-def timeout_error(limit: float, killed: bool = False) -> dict:
-    """The result document of an item that ran past its time limit."""
+def store_error(exc: StoreError) -> str:
+    """The stored result of an item the store cannot serve (an operator's fix)."""
+    return failure_json({"type": "store_error", "message": str(exc)})
+
+
+def timeout_error(limit: float, killed: bool = False) -> str:
+    """The stored result of an item that ran past its time limit."""
     how = "its process was killed after not stopping" if killed else "it was stopped"
-    return {"error": {"type": "timeout", "limit_s": limit,
-                      "message": f"the item ran past its time limit of {limit:g} s and {how}; "
-                                 "ask for less work (fewer candidates, points, exemplars) or raise "
-                                 "GRASPDB_ITEM_TIME_LIMIT(S)"}}
+    return failure_json({"type": "timeout", "limit_s": limit,
+                         "message": f"the item ran past its time limit of {limit:g} s and {how}; "
+                                    "ask for less work (fewer candidates, points, exemplars) or raise "
+                                    "GRASPDB_ITEM_TIME_LIMIT(S)"})
 
 
 def run_handler(kind_name: str, resources: Resources, request: dict) -> str:
@@ -94,15 +99,15 @@ def run_handler(kind_name: str, resources: Resources, request: dict) -> str:
     try:
         return json.dumps(to_jsonable(HANDLERS[kind_name](resources, request)), allow_nan=False)
     except InputError as exc:
-        return json.dumps(input_error(exc))
+        return input_error(exc)
     except StoreError as exc:  # the store lacks what this kind needs: an operator's fix
         log.error("%s item: %s", kind_name, exc)
-        return json.dumps({"error": {"type": "store_error", "message": str(exc)}})
+        return store_error(exc)
     except (*TRANSIENT, SoftTimeLimitExceeded):  # retried / recorded as a timeout by run_item
         raise
     except Exception as exc:  # a bug: record it so the job finishes, keep the traceback in the log
         log.exception("%s item failed", kind_name)
-        return json.dumps({"error": {"type": "internal_error", "message": f"{type(exc).__name__}: {exc}"}})
+        return failure_json({"type": "internal_error", "message": f"{type(exc).__name__}: {exc}"})
 
 
 _jobs: JobStore | None = None
@@ -126,7 +131,7 @@ class ItemTask(Task):
             job_id, index = args
             jobs = job_store()
             soft = float(exc.args[0]) - HARD_LIMIT_GRACE if exc.args else get_settings().item_time_limit
-            jobs.put_result(job_id, index, json.dumps(timeout_error(soft, killed=True)))
+            jobs.put_result(job_id, index, timeout_error(soft, killed=True))
             jobs.redis.delete(lease_key(job_id, index))
 
 
@@ -159,12 +164,12 @@ def run_item(self, job_id: str, index: int) -> None:
             request = unpack_loaded(packed, arrays)
             result = run_handler(record.kinds[index], get_resources(get_settings()), request)
         except InputError as exc:  # an uploaded cloud it names expired
-            result = json.dumps(input_error(exc))
+            result = input_error(exc)
         except StoreError as exc:  # the worker started before the store was built, and it still is not
-            result = json.dumps({"error": {"type": "store_error", "message": str(exc)}})
+            result = store_error(exc)
         except SoftTimeLimitExceeded:
             log.warning("job %s item %d (%s): past its time limit of %s s", job_id, index, record.kinds[index], soft)
-            result = json.dumps(timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0]))
+            result = timeout_error(float(soft) if soft else get_settings().time_limits(record.kinds[index])[0])
         if not jobs.put_result(job_id, index, result, lease):
             log.info("job %s item %d: already recorded (re-delivered), kept the first", job_id, index)
 

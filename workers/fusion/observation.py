@@ -42,6 +42,8 @@ class Observation:
         The whole request cloud (the template classifier needs the table around the object).
     cloud_viewpoint : (3,) float, cloud frame
     table : Plane, cloud frame — the fitted table plane
+    cloud_table : (n,) bool — the points of ``cloud_points`` on the table (within
+        ``table_threshold`` of it)
     cloud_cluster : (c,) int, ascending — the object at full resolution: the indices into
         ``cloud_points`` of every point in a voxel of the thinned cluster, above ``min_height``
     """
@@ -52,6 +54,7 @@ class Observation:
     cloud_points: np.ndarray
     cloud_viewpoint: np.ndarray
     table: Plane
+    cloud_table: np.ndarray
     cloud_cluster: np.ndarray
 
     def to_cloud(self, poses: np.ndarray) -> np.ndarray:
@@ -67,8 +70,7 @@ class Observation:
         every object of the scene (a full-resolution ``segment_scene`` of its own would give them
         every cluster, and cost a second RANSAC and DBSCAN, the largest single part of a plan).
         """
-        table_mask = np.abs(self.table.height(self.cloud_points)) < SEGMENTATION.table_threshold
-        return Segmentation(table=self.table, table_mask=table_mask, clusters=[self.cloud_cluster])
+        return Segmentation(table=self.table, table_mask=self.cloud_table, clusters=[self.cloud_cluster])
 
 
 def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
@@ -144,8 +146,9 @@ def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observa
     T_table_cloud = invert(T)
     in_cluster = np.zeros(len(keep), dtype=bool)
     in_cluster[scene.clusters[0]] = True
-    full = np.flatnonzero(in_cluster[cell] & (scene.table.height(points) > SEGMENTATION.min_height))
+    height = scene.table.height(points)  # one pass over the full cloud for both of these
+    full = np.flatnonzero(in_cluster[cell] & (height > SEGMENTATION.min_height))
     return Observation(cluster=transform_points(T_table_cloud, cluster),
                        viewpoint=transform_points(T_table_cloud, viewpoint[None])[0],
                        T_cloud_table=T, cloud_points=points, cloud_viewpoint=viewpoint, table=scene.table,
-                       cloud_cluster=full)
+                       cloud_table=np.abs(height) < SEGMENTATION.table_threshold, cloud_cluster=full)

@@ -249,6 +249,12 @@ def scene_counts(args: argparse.Namespace) -> tuple[int, int]:
     return (1, 1) if args.quick else (args.poses, args.views)
 
 
+def add_candidates_argument(parser: argparse.ArgumentParser, default: int,
+                            what: str = "template origins sampled per scene") -> None:
+    """``--candidates`` of the evaluations that sample grasp candidates (:func:`candidate_count` reads it)."""
+    parser.add_argument("--candidates", type=int, default=default, help=f"{what} ({default})")
+
+
 def candidate_count(args: argparse.Namespace, quick: int = 30) -> int:
     """``--candidates``, at most ``quick`` with ``--quick``."""
     return min(args.candidates, quick) if args.quick else args.candidates

@@ -59,8 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
-    parser.add_argument("--candidates", type=int, default=MAX_CANDIDATES,
-                        help=f"template origins sampled per scene ({MAX_CANDIDATES})")
+    common.add_candidates_argument(parser, MAX_CANDIDATES)
     parser.set_defaults(func=run)
 
 
@@ -157,12 +156,17 @@ def by_set(scenes: list[dict]) -> dict[str, dict]:
     return out
 
 
+def covered(scene: dict) -> bool:
+    """Whether some candidate of some cell of ``scene`` holds."""
+    return any(j.label.any() for j in scene["cells"].values())
+
+
 def uncovered(scenes: list[dict]) -> list[tuple[str, int, int]]:
     """``(object id, scenes where no candidate of any cell holds, its scenes)`` of each object with such a scene."""
     out: dict[str, list[int]] = {}
     for s in scenes:
         tally = out.setdefault(s["object_id"], [0, 0])
-        tally[0] += not any(j.label.any() for j in s["cells"].values())
+        tally[0] += not covered(s)
         tally[1] += 1
     return [(object_id, none, n) for object_id, (none, n) in out.items() if none]
 
@@ -176,13 +180,13 @@ def failure_shares(scenes: list[dict]) -> dict[str, float]:
 
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
     summary = by_set(result["scenes"])
-    missing = ", ".join(f"{o} ({none} of {n})" for o, none, n in uncovered(result["scenes"])) or "none"
-    covered = [any(j.label.any() for j in s["cells"].values()) for s in result["scenes"]]
-    bare = [s for s, c in zip(result["scenes"], covered) if not c]
+    bare_objects = uncovered(result["scenes"])
+    missing = ", ".join(f"{o} ({none} of {n})" for o, none, n in bare_objects) or "none"
+    bare = [s for s in result["scenes"] if not covered(s)]
     why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o]).values())]
-           for o, _, _ in uncovered(result["scenes"])]
-    why.append(["every covered scene", *(common.fmt(v) for v in failure_shares(
-        [s for s, c in zip(result["scenes"], covered) if c]).values())])
+           for o, _, _ in bare_objects]
+    why.append(["every covered scene",
+                *(common.fmt(v) for v in failure_shares([s for s in result["scenes"] if covered(s)]).values())])
     names = [f"{a} × {s}" for a, s in CELLS] + list(UNIONS)
     rows = [[set_name, s["objects"], s["scenes"], *(common.fmt(s[n]["any"]) for n in names)]
             for set_name, s in summary.items()]

@@ -51,8 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_arguments(parser)
     parser.add_argument("--poses", type=int, default=topgrasp.DEFAULT_POSES, help="resting poses per object")
     parser.add_argument("--views", type=int, default=topgrasp.DEFAULT_VIEWS, help="viewpoints per pose")
-    parser.add_argument("--candidates", type=int, default=topgrasp.MAX_CANDIDATES,
-                        help="template origins of the classifier per scene")
+    common.add_candidates_argument(parser, topgrasp.MAX_CANDIDATES, "template origins of the classifier per scene")
     parser.set_defaults(func=run)
 
 

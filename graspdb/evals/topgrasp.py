@@ -55,8 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
-    parser.add_argument("--candidates", type=int, default=MAX_CANDIDATES,
-                        help=f"template origins sampled per scene ({MAX_CANDIDATES})")
+    common.add_candidates_argument(parser, MAX_CANDIDATES)
     parser.set_defaults(func=run)
 
 

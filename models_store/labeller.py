@@ -53,6 +53,21 @@ Step 2 — closing contacts
     ``patch_radius_range`` (a single-ray patch still has the compliant pad's minimum area).
     Width = a − t_left − t_right. No hit on either finger -> ``no_contact``.
 
+    *Compliant pads* (``pad_compliance`` δ > 0; 0, rigid pads, is what stores are labelled
+    with): the pads' elastic layer conforms to the surface within δ of each finger's first
+    contact, so the patch is the rays hitting within δ (instead of ``patch_tolerance``). Where
+    the two fingers' patches face each other — their extents over the pad grid's cell centres
+    overlap in both y and z — the object seats between the opposing pressure regions: both
+    contacts are placed at the centre of the overlap, on the planes where the pads stopped
+    (x = ∓a/2 ± t_f), so the closing line is the pads' normal and steps 3 and 4 test each
+    patch's mean surface normal and the weight against it. Without an overlap the contacts are
+    the patch centroids, as for rigid pads. Why: rigid point contacts pinch a thin flared wall
+    (a bowl's or a jug's rim) between the inner pad's lower edge and the outer pad's upper
+    edge, a closing line almost along the wall that no friction holds, where a real gripper's
+    rubber pads seat the wall flat (measured by ``graspdb eval coverage``). Simplification: the
+    small rotation that seats the object is not modelled, and the overlap is decided on the
+    pad grid (``pad_rays``).
+
 Step 3 — antipodal friction cones (μ = ``friction``)
     With a = (c2 − c1)/|c2 − c1| the closing line (contact 1 on the −x finger), both
     ``a · (−n1) ≥ cos(atan μ)`` and ``(−a) · (−n2) ≥ cos(atan μ)``: the line lies inside
@@ -89,6 +104,7 @@ Step 5 — robustness
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -140,6 +156,8 @@ class LabelParams:
         Pad rays hitting within this of the first contact form the contact patch, metres.
     patch_radius_range : (float, float)
         Clip range of the soft-finger patch radius, metres.
+    pad_compliance : float
+        Depth of the finger pads' elastic layer, metres (Step 2, compliant pads); 0: rigid pads.
     """
 
     friction: float = 0.5
@@ -153,6 +171,7 @@ class LabelParams:
     pad_rays: tuple[int, int] = (3, 5)
     patch_tolerance: float = 0.001
     patch_radius_range: tuple[float, float] = (0.002, 0.010)
+    pad_compliance: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("friction", "density", "collision_spacing", "patch_tolerance")
@@ -166,8 +185,9 @@ class LabelParams:
             raise InputError("n_perturbations", f"must be an integer >= 0, got {self.n_perturbations!r}")
         if not 0.0 < self.success_threshold <= 1.0:
             raise InputError("success_threshold", f"must be in (0, 1], got {self.success_threshold!r}")
-        if not np.isfinite(self.table_clearance) or self.table_clearance < 0:
-            raise InputError("table_clearance", f"must be a finite number >= 0, got {self.table_clearance!r}")
+        for name in ("table_clearance", "pad_compliance"):
+            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
+                raise InputError(name, f"must be a finite number >= 0, got {getattr(self, name)!r}")
         if len(self.pad_rays) != 2 or min(self.pad_rays) < 1:
             raise InputError("pad_rays", f"must be two integers >= 1, got {self.pad_rays!r}")
         lo, hi = self.patch_radius_range
@@ -223,6 +243,7 @@ class GraspLabeller:
 
     Attributes
     ----------
+    volume : float, m³
     mass : float, kg
     com : (3,) float, metres, table frame
     """
@@ -247,7 +268,8 @@ class GraspLabeller:
         self.params = params
         self.table = table
         self.nthreads = int(nthreads)
-        self.mass = float(params.density * mesh_table.volume)
+        self.volume = float(mesh_table.volume)
+        self.mass = float(params.density * self.volume)
         self.com = np.asarray(mesh_table.center_mass, dtype=np.float64)
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
@@ -255,6 +277,14 @@ class GraspLabeller:
             o3d.core.Tensor(np.asarray(mesh_table.faces, dtype=np.uint32)),
         )
         self._pad_yz, self._pad_rays = _pad_grid(gripper, params.pad_rays)
+
+    def with_params(self, params: LabelParams) -> "GraspLabeller":
+        """This object's labeller with other labelling parameters (the mesh's ray-casting scene is shared)."""
+        other = copy.copy(self)
+        other.params = params
+        other.mass = float(params.density * self.volume)
+        other._pad_yz, other._pad_rays = _pad_grid(self.gripper, params.pad_rays)
+        return other
 
     def evaluate(self, poses: np.ndarray, *, approach: float = 0.0) -> GraspOutcome:
         """Evaluate grasps at their nominal poses (steps 1–4).
@@ -413,13 +443,16 @@ class GraspLabeller:
         first = t_hit.min(axis=2)  # (G, 2)
         width = a - first.sum(axis=1)
         touching = np.isfinite(first).all(axis=1) & (width > 0)
-        patch = t_hit <= first[..., None] + p.patch_tolerance  # empty where a finger meets nothing
+        depth = p.pad_compliance if p.pad_compliance > 0 else p.patch_tolerance
+        patch = t_hit <= first[..., None] + depth  # empty where a finger meets nothing
         count = patch.sum(axis=2)
         safe = np.maximum(count, 1)[..., None]
         mean_t = np.where(patch, t_hit, 0.0).sum(axis=2) / safe[..., 0]
         mean_yz = np.einsum("gfn,nk->gfk", patch.astype(np.float64), self._pad_yz) / safe
         x_hand = np.stack([-a / 2 + mean_t[:, 0], a / 2 - mean_t[:, 1]], axis=1)
         local = np.concatenate([x_hand[..., None], mean_yz], axis=-1)  # (G, 2, 3), hand frame
+        if p.pad_compliance > 0:
+            local = _seated(local, patch, self._pad_yz, np.stack([-a / 2 + first[:, 0], a / 2 - first[:, 1]], axis=1))
         contacts = np.einsum("gij,gfj->gfi", poses[:, :3, :3], local) + poses[:, None, :3, 3]
         normals = normalize(np.where(patch[..., None], n_hit, 0.0).sum(axis=2))
         spread = np.linalg.norm(self._pad_yz[None, None] - mean_yz[:, :, None, :], axis=-1)
@@ -488,6 +521,35 @@ def _pad_grid(gripper: Gripper, pad_rays: tuple[int, int]) -> tuple[np.ndarray, 
     half, n = gripper.max_aperture / 2, len(yz)
     rows = [np.column_stack([np.full(n, -s * half), yz, np.full(n, s), np.zeros((n, 2))]) for s in (1.0, -1.0)]
     return yz, np.concatenate(rows).astype(np.float32)
+
+
+def _seated(local: np.ndarray, patch: np.ndarray, yz: np.ndarray, pad_x: np.ndarray) -> np.ndarray:
+    """Contacts of compliant pads (Step 2): where the two fingers' patches overlap in the pad
+    plane, both at the overlap's centre on the plane each pad stopped at; elsewhere ``local``.
+
+    Parameters
+    ----------
+    local : (G, 2, 3) float, hand frame
+        The patch centroids.
+    patch : (G, 2, n) bool
+        Each finger's patch rays.
+    yz : (n, 2) float, hand frame
+        The pad rays' cell centres.
+    pad_x : (G, 2) float, hand frame
+        x of each pad's face where it stopped (inf for a finger that met nothing).
+
+    Returns
+    -------
+    (G, 2, 3) float, hand frame
+    """
+    inside = patch[..., None]
+    start = np.where(inside, yz, np.inf).min(axis=2).max(axis=1)  # (G, 2): the overlap's y, z intervals
+    stop = np.where(inside, yz, -np.inf).max(axis=2).min(axis=1)
+    overlap = (start <= stop).all(axis=1)
+    with np.errstate(invalid="ignore"):  # inf − inf where a finger met nothing: no overlap there
+        centre = np.repeat(((start + stop) / 2)[:, None], 2, axis=1)
+        seated = np.concatenate([pad_x[..., None], centre], axis=-1)
+    return np.where(overlap[:, None, None], seated, local)
 
 
 def _block_rotations(poses: np.ndarray) -> np.ndarray:

@@ -94,11 +94,13 @@ class Scene:
     T_table_object : (4, 4) float — the resting pose it was rendered in
     labeller : GraspLabeller — the store's labeller on the full mesh in that pose
     view : models_store.sensor.View — the rendered cloud (table frame) and its viewpoint
+    pose : int — rank of that resting pose (0: the object's most probable)
     """
 
     T_table_object: np.ndarray
     labeller: object
     view: object
+    pose: int
 
 
 def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, poses: int, views: int,
@@ -118,7 +120,7 @@ def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, pose
     noise = NoiseModel(**store.manifest["sensor"])
     params = LabelParams(**store.manifest["labeller"])
     gripper = Gripper.from_dict(store.manifest["gripper"])
-    for T_table_object, _ in stable_poses(mesh, poses, rng):
+    for pose, (T_table_object, _) in enumerate(stable_poses(mesh, poses, rng)):
         placed = mesh.copy()
         placed.apply_transform(T_table_object)
         labeller = GraspLabeller(placed, gripper, params, nthreads=1)
@@ -126,7 +128,7 @@ def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, pose
         crop = max(0.3, float(np.linalg.norm(placed.extents[:2]) / 2 + margin))
         for viewpoint in sample_viewpoints(views, rng, target=target):
             yield Scene(T_table_object, labeller, render_view(placed, viewpoint, target, rng, noise=noise,
-                                                              crop_radius=crop))
+                                                              crop_radius=crop), pose)
 
 
 def mcc(y: np.ndarray, predicted: np.ndarray) -> float:

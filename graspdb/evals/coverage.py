@@ -13,7 +13,10 @@ of four sets is judged on the full mesh by the store's labeller:
 * approach along the estimated surface normal (the store's templates) or straight down
   (against the table normal: the approach a flat handle or a banana lying on the table takes);
 * the store's stand-offs, or a *fingertip* stand-off (TCP ``FINGERTIP_STANDOFF`` short of the
-  surface point, so the pads pinch a rim or an edge with their tips).
+  surface point, so the pads pinch a rim or an edge with their tips);
+* the store's contact model (rigid pads), or compliant pads of ``PAD_COMPLIANCES`` depth that
+  seat a thin flared wall (``models_store.labeller``, Step 2): the candidates are the same, the
+  labeller's verdict differs, with the same perturbations for every contact model.
 
 Reported per set of objects: the fraction of scenes where some candidate of a set holds (the
 ceiling of top-1 success with that set) and the fraction of candidates that hold, for each set
@@ -25,6 +28,7 @@ Writes ``docs/results/coverage.md``, ``coverage.json`` and ``coverage.png``.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -42,6 +46,7 @@ from workers.geometry import frames_from_normals, grasp_poses
 from workers.scene import check_cloud, segment_scene
 
 MAX_CANDIDATES = 200  # the classify endpoint's default max_candidates: what a robot gets unasked
+PAD_COMPLIANCES = (0.001, 0.002, 0.003)  # m: a rubber pad layer's few millimetres (0: the store's rigid pads)
 FINGERTIP_STANDOFF = -0.012  # m: the TCP 12 mm short of the surface (issue 8 notes: bowls held at −10 … −15 mm)
 APPROACHES = ("normal", "vertical")
 STANDOFF_SETS = ("store", "fingertip")
@@ -52,6 +57,7 @@ UNIONS = {
     "+ vertical": [("normal", "store"), ("vertical", "store")],
     "all four": list(CELLS),
 }
+COMPLIANT_UNIONS = ("today: normal × store", "all four")  # reported per pad compliance
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -86,13 +92,15 @@ class Judged(NamedTuple):
 
 
 def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator, candidates: int,
-                seed: int) -> dict[tuple[str, str], Judged]:
-    """The labeller's verdicts (:class:`Judged`) on the reachable candidates of each cell of one scene.
+                seed: int) -> dict[tuple[str, str, float], Judged]:
+    """The labeller's verdicts (:class:`Judged`) on the reachable candidates of each cell of one
+    scene, keyed ``(approach, stand-offs, pad compliance)``.
 
     The origins are the service's (segmentation, stratified sample, normals); each cell gives
     ``origins × n_rolls × its stand-offs`` planned grasps, stopped above the RANSAC table as the
     service stops them; unreachable ones (the stop leaves the origin outside the pads) are no
-    candidates. InputError when nothing segments.
+    candidates. Each cell's candidates are judged with the store's pads (compliance 0) and with
+    each of ``PAD_COMPLIANCES``, under the same perturbations. InputError when nothing segments.
     """
     points, viewpoint = check_cloud(scene.view.points, scene.view.viewpoint)
     segmentation = segment_scene(points, viewpoint, seed)
@@ -101,6 +109,9 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
     frames = {"normal": frames_from_normals(normals_at(points, index, viewpoint), up=table.normal),
               "vertical": vertical_frames(len(index), table.normal)}
     standoffs = {"store": model.standoffs, "fingertip": np.array([FINGERTIP_STANDOFF])}
+    params = scene.labeller.params
+    labellers = {0.0: scene.labeller, **{c: scene.labeller.with_params(replace(params, pad_compliance=c))
+                                         for c in PAD_COMPLIANCES}}
     out = {}
     for approach, which in CELLS:
         planned = standoffs[which]
@@ -108,17 +119,19 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
         stop = guarded_stop(poses, np.tile(planned, len(poses) // len(planned)), model.gripper, table.normal,
                             table.offset, model.table_clearance)
         reachable = stop.poses[stop.reachable]
-        if len(reachable):
-            _, label, nominal = scene.labeller.label(reachable, rng)
-            out[(approach, which)] = Judged(label, nominal.failure)
-        else:
-            out[(approach, which)] = Judged(np.zeros(0, dtype=np.uint8), np.zeros(0, dtype=np.int8))
+        draws = int(rng.integers(2**31))
+        for compliance, labeller in labellers.items():
+            if len(reachable):
+                _, label, nominal = labeller.label(reachable, np.random.default_rng(draws))
+                out[(approach, which, compliance)] = Judged(label, nominal.failure)
+            else:
+                out[(approach, which, compliance)] = Judged(np.zeros(0, dtype=np.uint8), np.zeros(0, dtype=np.int8))
     return out
 
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
              candidates: int = MAX_CANDIDATES, progress: bool = True) -> dict:
-    """Every test object's scenes: ``{"scenes": [{"object_id", "set", "cells"}], "skipped", "objects"}``."""
+    """Every test object's scenes: ``{"scenes": [{"object_id", "set", "pose", "cells"}], "skipped", "objects"}``."""
     model = assemble_classifier(data.store, [], [])  # the store's parameters; no forest is consulted
     test = np.flatnonzero(data.table.object_split == "test")
     scenes, skipped = [], 0
@@ -131,17 +144,32 @@ def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views:
             except InputError:
                 skipped += 1
                 continue
-            scenes.append({"object_id": scene.object_id, "set": scene.object_set, "cells": cells})
+            scenes.append({"object_id": scene.object_id, "set": scene.object_set, "pose": scene.pose, "cells": cells})
     return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
 
 
+def compliant_name(union: str, compliance: float) -> str:
+    return f"{union}, {1e3 * compliance:g} mm pads"
+
+
+def cell_name(approach: str, standoffs: str, compliance: float) -> str:
+    """``"normal × store"`` for the store's rigid pads, ``"normal × store, 2 mm pads"`` for compliant ones."""
+    name = f"{approach} × {standoffs}"
+    return compliant_name(name, compliance) if compliance else name
+
+
 def summarise(scenes: list[dict]) -> dict:
-    """Per cell and union: scenes where some candidate holds, the fraction of candidates that
-    hold, candidates per scene."""
+    """Per cell and union (the store's rigid pads), and per :data:`COMPLIANT_UNIONS` union and pad
+    compliance: scenes where some candidate holds, the fraction of candidates that hold,
+    candidates per scene."""
     out = {"scenes": len(scenes), "objects": len({s["object_id"] for s in scenes})}
     if not scenes:
         return out
-    for name, cells in {**{f"{a} × {s}": [(a, s)] for a, s in CELLS}, **UNIONS}.items():
+    groups = {**{f"{a} × {s}": [(a, s, 0.0)] for a, s in CELLS},
+              **{name: [(*cell, 0.0) for cell in cells] for name, cells in UNIONS.items()},
+              **{compliant_name(name, c): [(*cell, c) for cell in UNIONS[name]]
+                 for c in PAD_COMPLIANCES for name in COMPLIANT_UNIONS}}
+    for name, cells in groups.items():
         labels = [np.concatenate([s["cells"][c].label for c in cells]) for s in scenes]
         out[name] = {"any": float(np.mean([lab.any() for lab in labels])),
                      "holding": float(np.concatenate(labels).mean()) if sum(map(len, labels)) else 0.0,
@@ -156,24 +184,34 @@ def by_set(scenes: list[dict]) -> dict[str, dict]:
     return out
 
 
-def covered(scene: dict) -> bool:
-    """Whether some candidate of some cell of ``scene`` holds."""
-    return any(j.label.any() for j in scene["cells"].values())
+def covered(scene: dict, compliance: float = 0.0) -> bool:
+    """Whether some candidate of some cell of ``scene`` holds, with pads of ``compliance``."""
+    return any(j.label.any() for (_, _, c), j in scene["cells"].items() if c == compliance)
 
 
-def uncovered(scenes: list[dict]) -> list[tuple[str, int, int]]:
-    """``(object id, scenes where no candidate of any cell holds, its scenes)`` of each object with such a scene."""
-    out: dict[str, list[int]] = {}
+def uncovered(scenes: list[dict], compliance: float = 0.0) -> list[tuple[str, int, int, list[int]]]:
+    """``(object id, scenes where no candidate of any cell holds, its scenes, their resting-pose
+    ranks)`` of each object with such a scene, with pads of ``compliance``."""
+    out: dict[str, list] = {}
     for s in scenes:
-        tally = out.setdefault(s["object_id"], [0, 0])
-        tally[0] += not covered(s)
+        tally = out.setdefault(s["object_id"], [0, 0, set()])
+        if not covered(s, compliance):
+            tally[0] += 1
+            tally[2].add(s["pose"] + 1)
         tally[1] += 1
-    return [(object_id, none, n) for object_id, (none, n) in out.items() if none]
+    return [(object_id, none, n, sorted(ranks)) for object_id, (none, n, ranks) in out.items() if none]
 
 
-def failure_shares(scenes: list[dict]) -> dict[str, float]:
-    """Share of each first failed step (:data:`FAILURES`) over every candidate of ``scenes``, all four cells."""
-    failure = np.concatenate([j.failure for s in scenes for j in s["cells"].values()])
+def listed(bare: list[tuple[str, int, int, list[int]]]) -> str:
+    """``"bowl-0021 (2 of 4; resting pose 2)"`` for each :func:`uncovered` object, or ``"none"``."""
+    return ", ".join(f"{o} ({none} of {n}; resting pose {', '.join(map(str, ranks))})"
+                     for o, none, n, ranks in bare) or "none"
+
+
+def failure_shares(scenes: list[dict], compliance: float = 0.0) -> dict[str, float]:
+    """Share of each first failed step (:data:`FAILURES`) over every candidate of ``scenes``, all
+    four cells, with pads of ``compliance``."""
+    failure = np.concatenate([j.failure for s in scenes for (_, _, c), j in s["cells"].items() if c == compliance])
     counts = np.bincount(failure, minlength=len(FAILURES)) if len(failure) else np.zeros(len(FAILURES))
     return dict(zip(FAILURES, counts / max(len(failure), 1)))
 
@@ -181,10 +219,10 @@ def failure_shares(scenes: list[dict]) -> dict[str, float]:
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
     summary = by_set(result["scenes"])
     bare_objects = uncovered(result["scenes"])
-    missing = ", ".join(f"{o} ({none} of {n})" for o, none, n in bare_objects) or "none"
+    missing = listed(bare_objects)
     bare = [s for s in result["scenes"] if not covered(s)]
     why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o]).values())]
-           for o, _, _ in bare_objects]
+           for o, *_ in bare_objects]
     why.append(["every covered scene",
                 *(common.fmt(v) for v in failure_shares([s for s in result["scenes"] if covered(s)]).values())])
     names = [f"{a} × {s}" for a, s in CELLS] + list(UNIONS)
@@ -193,8 +231,14 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     holding = [[set_name, *(f"{common.fmt(s[n]['holding'])} ({s[n]['candidates']:.0f})" for n in names[:4])]
                for set_name, s in summary.items()]
     every = summary["every test object"]
+    compliant = [compliant_name(n, c) for c in PAD_COMPLIANCES for n in COMPLIANT_UNIONS]
+    compliant_rows = [[set_name, s["scenes"], *(common.fmt(s[n]["any"]) for n in (*COMPLIANT_UNIONS, *compliant))]
+                      for set_name, s in summary.items()]
+    still_bare = {c: listed(uncovered(result["scenes"], c)) for c in PAD_COMPLIANCES}
+    seated_why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o], c).values())]
+                  for o, *_ in bare_objects for c in PAD_COMPLIANCES[1:2]]
     return "\n".join([
-        "# Which candidates hold on unseen objects: approach × stand-off (issue 8)",
+        "# Which candidates hold on unseen objects: approach × stand-off × pads (issue 8)",
         "",
         common.store_line(data.store),
         "",
@@ -217,7 +261,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"vertical approaches {common.fmt(every['+ vertical']['any'])}, all four sets "
         f"{common.fmt(every['all four']['any'])} (issue 8 asks for 0.9).",
         "",
-        f"Objects with scenes where no candidate of any set holds (scenes): {missing}.",
+        f"Objects with scenes where no candidate of any set holds (scenes; resting poses by rank, 1 the most "
+        f"probable): {missing}.",
         "",
         "## Why: the nominal execution's first failed step, all four sets",
         "",
@@ -230,6 +275,24 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "",
         common.markdown_table(["set", *names[:4]], holding),
         "",
+        "## Compliant pads: the labeller's contact model",
+        "",
+        "The same candidates under the same perturbations, judged with compliant finger pads of "
+        f"{', '.join(f'{1e3 * c:g}' for c in PAD_COMPLIANCES)} mm (`LabelParams.pad_compliance`; the store is "
+        "labelled with rigid pads, the first two columns): where the two pads' contact patches face each "
+        "other the object seats between them and the closing line is the pads' normal, where rigid point "
+        "contacts pinch a thin flared wall (a bowl's or a jug's rim) between opposite pad edges "
+        "(`models_store.labeller`, Step 2).",
+        "",
+        common.markdown_table(["set", "scenes", *(f"{n}, rigid pads" for n in COMPLIANT_UNIONS), *compliant],
+                              compliant_rows),
+        "",
+        *(f"Objects with scenes where no candidate holds with {1e3 * c:g} mm pads: {still_bare[c]}." for c in PAD_COMPLIANCES),
+        "",
+        f"First failed step with {1e3 * PAD_COMPLIANCES[1]:g} mm pads on the scenes no candidate covers with rigid pads:",
+        "",
+        common.markdown_table(["object (scenes uncovered with rigid pads)", *FAILURES], seated_why),
+        "",
         "Figure: `coverage.png`.",
         "",
     ])
@@ -239,7 +302,7 @@ def plot(result: dict):
     plt = common.pyplot()
     summary = by_set(result["scenes"])
     fig, ax = plt.subplots(figsize=(7, 4))
-    names = list(UNIONS)
+    names = [*UNIONS, *(compliant_name("all four", c) for c in PAD_COMPLIANCES)]
     width = 0.8 / len(names)
     for k, name in enumerate(names):
         ax.bar(np.arange(len(summary)) + k * width, [s[name]["any"] for s in summary.values()], width, label=name)
@@ -248,7 +311,7 @@ def plot(result: dict):
     ax.set_ylabel("scenes with a candidate that holds")
     ax.set_ylim(0, 1)
     ax.set_title("Candidate coverage on test objects (dotted: issue 8's 0.9)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=6, loc="lower left")
     ax.grid(alpha=0.3, axis="y")
     return fig
 
@@ -261,10 +324,11 @@ def run(args: argparse.Namespace) -> int:
     paths = common.write_outputs(args.out, "coverage", render(result, data, args.seed, poses, views, candidates),
                                  {"coverage": plot(result)})
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
-           "fingertip_standoff": FINGERTIP_STANDOFF, "skipped": result["skipped"],
+           "fingertip_standoff": FINGERTIP_STANDOFF, "pad_compliances": list(PAD_COMPLIANCES),
+           "skipped": result["skipped"],
            "summary": by_set(result["scenes"]),
-           "scenes": [{"object_id": s["object_id"], "set": s["set"],
-                       "holding": {f"{a} × {b}": int(j.label.sum()) for (a, b), j in s["cells"].items()},
-                       "candidates": {f"{a} × {b}": int(len(j.label)) for (a, b), j in s["cells"].items()}}
+           "scenes": [{"object_id": s["object_id"], "set": s["set"], "pose": s["pose"],
+                       "holding": {cell_name(*key): int(j.label.sum()) for key, j in s["cells"].items()},
+                       "candidates": {cell_name(*key): int(len(j.label)) for key, j in s["cells"].items()}}
                       for s in result["scenes"]]}
     return common.printed([*paths, common.write_json(args.out, "coverage", doc)])

@@ -125,12 +125,15 @@ class RenderedScene:
         The noisy cloud (table frame) and its viewpoint.
     labeller : GraspLabeller
         The object's labeller in this resting pose (full mesh, store parameters).
+    pose : int
+        Rank of the resting pose (0: the object's most probable).
     """
 
     object_id: str
     object_set: str
     view: object
     labeller: GraspLabeller
+    pose: int
 
 
 def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np.random.Generator,
@@ -144,7 +147,7 @@ def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np
     """
     object_id = str(table.object_ids[object_index])
     for scene in common.rendered_scenes(store, object_id, rng, poses, views, spec.diameter / 2 + 0.02):
-        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller)
+        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller, scene.pose)
 
 
 def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:

@@ -225,17 +225,35 @@ def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_cand
     scene = next(topgrasp.rendered_scenes(data.store, data.table, model.spec, int(bottle), rng, poses=1, views=1))
     seed = int(np.random.default_rng(5).integers(2**31))
     cells = coverage.cell_labels(model, scene, np.random.default_rng(0), 30, seed)
-    assert set(cells) == set(coverage.CELLS)
+    assert set(cells) == {(*cell, c) for cell in coverage.CELLS for c in (0.0, *coverage.PAD_COMPLIANCES)}
     stop_free = 30 * model.n_rolls
-    assert len(cells[("vertical", "fingertip")].label) <= stop_free and len(cells[("normal", "store")].label) <= 2 * stop_free
+    assert len(cells[("vertical", "fingertip", 0.0)].label) <= stop_free
+    assert len(cells[("normal", "store", 0.0)].label) <= 2 * stop_free
     served = score_scene(model, scene.view.points, scene.view.viewpoint, max_candidates=30, seed=seed)
-    assert len(cells[("normal", "store")].label) == len(served.poses)  # the same origins, stop and reachability
-    today = cells[("normal", "store")]
+    assert len(cells[("normal", "store", 0.0)].label) == len(served.poses)  # the same origins, stop and reachability
+    today = cells[("normal", "store", 0.0)]
     assert today.label.any()  # a bottle standing upright is graspable from its side
     assert today.failure.shape == today.label.shape and 0 <= today.failure.min() <= today.failure.max() <= 5
-    text = coverage.render({"scenes": [{"object_id": scene.object_id, "set": "bottles", "cells": cells}], "skipped": 0,
+    # every contact model judges the same candidates
+    assert all(len(cells[("normal", "store", c)].label) == len(today.label) for c in coverage.PAD_COMPLIANCES)
+    text = coverage.render({"scenes": [{"object_id": scene.object_id, "set": "bottles", "pose": scene.pose,
+                                        "cells": cells}], "skipped": 0,
                             "objects": 1}, data, 0, 1, 1, 30)
     assert "| every test object | 1 | 1 |" in text and "| every covered scene |" in text
+    assert "all four, 2 mm pads" in text
+
+
+def test_uncovered_scenes_are_listed_per_contact_model_with_their_resting_pose_rank():
+    def scene(pose: int, rigid: int, compliant: int) -> dict:
+        cells = {(*cell, c): coverage.Judged(np.array([compliant if c else rigid], np.uint8), np.zeros(1, np.int8))
+                 for cell in coverage.CELLS for c in (0.0, *coverage.PAD_COMPLIANCES)}
+        return {"object_id": "bowl-x", "set": "large", "pose": pose, "cells": cells}
+
+    scenes = [scene(0, 1, 1), scene(1, 0, 1), scene(1, 0, 0)]
+    assert coverage.uncovered(scenes) == [("bowl-x", 2, 3, [2])]
+    assert coverage.uncovered(scenes, coverage.PAD_COMPLIANCES[1]) == [("bowl-x", 1, 3, [2])]
+    assert coverage.listed(coverage.uncovered(scenes)) == "bowl-x (2 of 3; resting pose 2)"
+    assert coverage.listed(coverage.uncovered(scenes[:1])) == "none"
 
 
 # -- calibration ------------------------------------------------------------------------

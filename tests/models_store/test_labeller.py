@@ -118,6 +118,55 @@ def test_a_heavy_object_gripped_far_from_its_centre_of_mass_twists_out():
     assert failure(heavy, pose) == "wrench"
 
 
+def tilted_wall(tilt_deg: float) -> trimesh.Trimesh:
+    """A 5 mm wall, 60 mm long (x) and 71 mm tall, leaning ``tilt_deg`` about x: its faces' normals
+    are (0, ±cos, ±sin) of the tilt, so they diverge from parallel pads closing along y."""
+    wall = trimesh.creation.box(extents=[0.06, 0.005, 0.071])
+    wall.apply_translation([0, 0, 0.0355])
+    wall.apply_transform(trimesh.transformations.rotation_matrix(np.radians(tilt_deg), [1, 0, 0], [0, 0, 0.0355]))
+    return wall
+
+
+# from above, closing across the wall; the pads (z ± 22.5 mm) lie on it, the palm clears its top
+WALL_GRASP = side_grasp([0.0, 0.0, 0.05], approach=(0, 0, -1), closing=(0, 1, 0))
+
+
+def test_rigid_pads_pinch_a_leaning_wall_at_opposite_pad_ends_and_it_slips():
+    # leaning 4 deg, the wall shifts 2.5 mm sideways over the 36 mm between the end pad cells, so
+    # each rigid pad meets it at the opposite end from the other
+    outcome = GraspLabeller(tilted_wall(4.0), GRIPPER, table=False).evaluate(WALL_GRASP)
+    assert FAILURES[outcome.failure[0]] == "friction_cone"
+    rise = np.diff(outcome.contacts[0, :, 2])[0]
+    assert abs(rise) > 0.02  # the closing line climbs more than 20 mm across a 5 mm wall
+
+
+def test_compliant_pads_seat_a_leaning_wall_and_hold_it_across_the_pad_normal():
+    params = LabelParams(pad_compliance=0.002)
+    outcome = GraspLabeller(tilted_wall(4.0), GRIPPER, params, table=False).evaluate(WALL_GRASP)
+    assert FAILURES[outcome.failure[0]] == "ok"
+    c = outcome.contacts[0]
+    np.testing.assert_allclose(c[0, [0, 2]], c[1, [0, 2]], atol=1e-9)  # seated: the closing line is the pad normal (y)
+    assert abs(c[1, 1] - c[0, 1]) == pytest.approx(outcome.width[0], abs=1e-6)
+    tilt = np.degrees(np.arccos(np.abs(outcome.normals[0, :, 1])))
+    np.testing.assert_allclose(tilt, [4.0, 4.0], atol=0.2)
+
+
+def test_a_wall_leaning_past_what_the_pads_absorb_still_slips_with_compliant_pads():
+    # 20 deg: 3.3 mm between neighbouring pad cells, more than the 2 mm layer, so the patches
+    # do not face each other and the contacts stay at opposite pad ends
+    params = LabelParams(pad_compliance=0.002)
+    assert failure(GraspLabeller(tilted_wall(20.0), GRIPPER, params, table=False), WALL_GRASP) == "friction_cone"
+
+
+def test_with_params_relabels_the_same_mesh_with_other_parameters():
+    rigid = GraspLabeller(tilted_wall(4.0), GRIPPER, table=False)
+    compliant = rigid.with_params(LabelParams(pad_compliance=0.002, density=1000.0))
+    assert failure(rigid, WALL_GRASP) == "friction_cone" and failure(compliant, WALL_GRASP) == "ok"
+    assert compliant.mass == pytest.approx(2 * rigid.mass)
+    with pytest.raises(InputError, match="pad_compliance"):
+        LabelParams(pad_compliance=-0.001)
+
+
 def test_labels_are_deterministic_for_a_generator_seed():
     labeller = GraspLabeller(upright_cylinder(0.05), GRIPPER)
     poses = np.concatenate([side_grasp([x, 0, 0.06]) for x in np.linspace(-0.02, 0.02, 5)])

@@ -198,6 +198,12 @@ class LabelParams:
         """JSON-ready dict of every parameter (tuples as lists)."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "LabelParams":
+        """The parameters of a :meth:`to_dict` dict (a store manifest's ``labeller``); a field it
+        lacks (a store built before the field existed) takes its default."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
 
 @dataclass
 class GraspOutcome:

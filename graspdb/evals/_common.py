@@ -12,12 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterator, Sequence
 
 import numpy as np
 from sklearn.metrics import roc_auc_score, roc_curve
+from tqdm import tqdm
 
 from graspdb.settings import REPO_ROOT, get_settings
 from models_store.store import Store
@@ -80,6 +81,53 @@ class Data:
         return np.asarray(self.table.label[rows, standoff])
 
 
+def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = True) -> Data:
+    """``data`` with every executable exemplar grasp labelled again under labeller ``params``.
+
+    Each grasp keeps the store's pose (where its guarded approach stopped) and is judged on its
+    object's mesh in its view's resting pose by :class:`models_store.labeller.GraspLabeller` with
+    ``params`` (robust label, perturbations from ``rng``); unreachable grasps stay failures. The
+    store is not changed: this is how an evaluation asks what other labels (another contact
+    model) would give, seconds for the ``small`` store's 262,144 grasps.
+
+    Parameters
+    ----------
+    data : Data
+    params : LabelParams
+    rng : np.random.Generator
+    progress : bool
+        A progress bar over the objects.
+
+    Returns
+    -------
+    Data
+        The same store, features and rows, with ``table.label`` replaced.
+    """
+    from models_store.labeller import GraspLabeller
+    from workers.gripper import Gripper
+
+    table, store = data.table, data.store
+    gripper = Gripper.from_dict(store.manifest["gripper"])
+    label = np.zeros(np.shape(table.label), dtype=np.uint8)
+    for o, object_id in enumerate(tqdm(table.object_ids, desc="relabel exemplars", unit="obj", disable=not progress)):
+        rows = np.flatnonzero(np.asarray(table.object) == o)
+        view_pose = store.object_array(str(object_id), "view_pose")
+        mesh = store.load_mesh(str(object_id))
+        views = np.asarray(table.view[rows])
+        for v in np.unique(views):
+            T_table_object = np.asarray(view_pose[v], dtype=np.float64)
+            placed = mesh.copy()
+            placed.apply_transform(T_table_object)
+            these = rows[views == v]
+            poses = (T_table_object @ np.asarray(table.grasp_matrix[these], dtype=np.float64)).reshape(-1, 4, 4)
+            go = np.isfinite(np.asarray(table.depth[these])).reshape(-1)
+            judged = np.zeros(len(poses), dtype=np.uint8)
+            if go.any():
+                judged[go] = GraspLabeller(placed, gripper, params).label(poses[go], rng)[1]
+            label[these] = judged.reshape(len(these), -1)
+    return replace(data, table=replace(table, label=label))
+
+
 def load_data(store: Store) -> Data:
     """The exemplar table and every row's features (one pass over the stored templates)."""
     return Data(store=store, table=exemplar_table(store), X=exemplar_features(store))
@@ -118,7 +166,7 @@ def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, pose
 
     mesh = store.load_mesh(object_id)
     noise = NoiseModel(**store.manifest["sensor"])
-    params = LabelParams(**store.manifest["labeller"])
+    params = LabelParams.from_dict(store.manifest["labeller"])
     gripper = Gripper.from_dict(store.manifest["gripper"])
     for pose, (T_table_object, _) in enumerate(stable_poses(mesh, poses, rng)):
         placed = mesh.copy()

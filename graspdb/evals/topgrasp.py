@@ -24,11 +24,17 @@ Reported per scene, averaged per set and overall:
 
 Scenes whose segmentation finds no object are counted and skipped. Writes
 ``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
+
+``--pad-compliance M`` asks what another contact model would give before a store is built with
+it: the exemplars are labelled again in memory with compliant pads of depth ``M`` metres
+(:func:`graspdb.evals._common.relabelled`, :class:`models_store.labeller.LabelParams`
+``pad_compliance``), the forests and calibrations learn from those labels, and the scenes are
+judged with the same pads; the outputs are ``topgrasp_pads<mm>mm.*``, beside the store's own.
 """
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from tqdm import tqdm
@@ -37,7 +43,7 @@ from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from models_store.labeller import GraspLabeller
+from models_store.labeller import GraspLabeller, LabelParams
 from workers.calibration import expected_calibration_error
 from workers.classify import TemplateClassifier, assemble_classifier, score_scene
 from workers.forest import fit_forest
@@ -56,6 +62,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
     common.add_candidates_argument(parser, MAX_CANDIDATES)
+    parser.add_argument("--pad-compliance", type=float, default=None, metavar="M",
+                        help="relabel the exemplars in memory with compliant pads this deep (metres) and judge "
+                             "with them; writes topgrasp_pads<mm>mm.* (default: the store's labels)")
     parser.set_defaults(func=run)
 
 
@@ -167,8 +176,8 @@ def classify_scene(model: TemplateClassifier, scene: RenderedScene, rng: np.rand
 
 
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
-                  candidates: int) -> tuple[list[SceneResult], int]:
-    """Render, classify and judge every scene of one object.
+                  candidates: int, params: LabelParams | None = None) -> tuple[list[SceneResult], int]:
+    """Render, classify and judge every scene of one object (with labeller ``params``, default the store's).
 
     Returns
     -------
@@ -179,6 +188,8 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     rng = scene_object_rng(seed, object_index)
     out, skipped = [], 0
     for scene in rendered_scenes(model.store, model.exemplars, model.spec, object_index, rng, poses=poses, views=views):
+        if params is not None:
+            scene = replace(scene, labeller=scene.labeller.with_params(params))
         try:
             out.append(classify_scene(model, scene, rng, candidates))
         except InputError:
@@ -187,13 +198,14 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
 
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
-             candidates: int = MAX_CANDIDATES, progress: bool = True) -> dict:
-    """Every test object's scenes: ``{"scenes": [SceneResult], "skipped": int, "objects": int}``."""
+             candidates: int = MAX_CANDIDATES, progress: bool = True, params: LabelParams | None = None) -> dict:
+    """Every test object's scenes: ``{"scenes": [SceneResult], "skipped": int, "objects": int}``,
+    judged with labeller ``params`` (default: the store's, which ``data``'s labels should match)."""
     model = train_classifier(data, seed)
     test = np.flatnonzero(data.table.object_split == "test")
     scenes, skipped = [], 0
     for i in tqdm(test, desc="eval topgrasp: test objects", unit="obj", disable=not progress):
-        s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates)
+        s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates, params=params)
         scenes += s
         skipped += k
     return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
@@ -237,8 +249,14 @@ def by_set(scenes: list[SceneResult]) -> dict[str, dict]:
     return out
 
 
-def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
-    """The markdown report."""
+def output_name(compliance: float | None) -> str:
+    """``topgrasp`` on the store's labels, ``topgrasp_pads2mm`` on labels of 2 mm compliant pads."""
+    return "topgrasp" if compliance is None else f"topgrasp_pads{1e3 * compliance:g}mm"
+
+
+def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int,
+           compliance: float | None = None) -> str:
+    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
     summary = by_set(result["scenes"])
     rows = [[name, s["objects"], s["scenes"], s["candidates"], common.fmt(s["top1"]), common.fmt(s["top1_se"]),
              common.fmt(s["top5"]), common.fmt(s["top10"]), common.fmt(s["random"]), common.fmt(s["any"]),
@@ -248,16 +266,26 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
             for name, s in summary.items() if s["scenes"]]
     every = summary["every test object"]
     ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
+    command = "graspdb eval topgrasp" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
+    name = output_name(compliance)
+    relabelled = [] if compliance is None else [
+        f"**Labels: the exemplars relabelled in memory with {1e3 * compliance:g} mm compliant pads** "
+        f"(`--pad-compliance {compliance:g}`, `LabelParams.pad_compliance`; positive fraction "
+        f"{float(np.mean(data.table.label)):.3f} against the store's rigid-pad labels above): the forests and "
+        "calibrations learn from them and every candidate below is judged with the same pads. The store is "
+        "labelled with rigid pads; `topgrasp.md` is the same evaluation on its own labels.", ""]
     return "\n".join([
         "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",
         "",
         common.store_line(data.store),
         "",
+        *relabelled,
         f"Forests trained on the train split of every set (seed {seed}); {result['objects']} test objects × "
         f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
         f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`; "
-        "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters). "
-        f"{result['skipped']} scenes skipped (nothing segmented). Command: `graspdb eval topgrasp`.",
+        "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters"
+        f"{'' if compliance is None else f' but {1e3 * compliance:g} mm pads'}). "
+        f"{result['skipped']} scenes skipped (nothing segmented). Command: `{command}`.",
         "",
         common.markdown_table(
             ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
@@ -274,8 +302,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "scene pooled, for the raw vote share and for the served `score` (isotonic map cross-fitted on the train "
         "and validation objects, `workers.forest_stage.cross_fitted_calibration`).",
         "",
-        "Figures: `topgrasp.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
-        "`topgrasp_reliability.png` (reliability of the top-20 candidates' scores).",
+        f"Figures: `{name}.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
+        f"`{name}_reliability.png` (reliability of the top-20 candidates' scores).",
         "",
     ])
 
@@ -306,15 +334,20 @@ def run(args: argparse.Namespace) -> int:
     poses, views = common.scene_counts(args)
     candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
-    result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
-    paths = common.write_outputs(args.out, "topgrasp", render(result, data, args.seed, poses, views, candidates),
-                                 {"topgrasp": plot(result),
-                                  "topgrasp_reliability": reliability_plot(
+    params, name = None, output_name(args.pad_compliance)
+    if args.pad_compliance is not None:
+        params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), pad_compliance=args.pad_compliance)
+        data = common.relabelled(data, params, np.random.default_rng([args.seed, 13]))
+    result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params)
+    report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance)
+    paths = common.write_outputs(args.out, name, report,
+                                 {name: plot(result),
+                                  f"{name}_reliability": reliability_plot(
                                       {"vote share": top_scores(result["scenes"], "forest_probability"),
                                        "score (calibrated)": top_scores(result["scenes"], "probability")},
                                       "Top-20 candidates of test scenes")})
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
-           "skipped": result["skipped"], "summary": by_set(result["scenes"]),
+           "pad_compliance": args.pad_compliance, "skipped": result["skipped"], "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),
                        "random": s.random, "candidates": int(len(s.label))} for s in result["scenes"]]}
-    return common.printed([*paths, common.write_json(args.out, "topgrasp", doc)])
+    return common.printed([*paths, common.write_json(args.out, name, doc)])

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from graspdb.evals import _common as common
 from graspdb.evals import calibration, classify, coverage, grid, shape, topgrasp
+from models_store.labeller import FAILURES, LabelParams
 from models_store.store import Store
 from workers.classify import score_scene
 from workers.forest import fit_forest, positive_probability
@@ -206,6 +208,22 @@ def test_top_grasp_pipeline_ranks_labeller_successes_first_on_a_test_object(data
     summary = topgrasp.summarise(scenes)
     assert summary["auc"] > 0.8
     assert summary["top5"] > summary["random"]
+
+
+def test_relabelling_with_the_store_s_own_parameters_reproduces_its_nominal_verdicts(data):
+    # no perturbations: a label is the nominal execution's success, which the build stored per object
+    params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), n_perturbations=0)
+    again = common.relabelled(data, params, np.random.default_rng(0), progress=False)
+    table = again.table
+    for o, object_id in enumerate(table.object_ids):
+        failure = np.asarray(data.store.object_array(str(object_id), "grasp_failure"))
+        nominal_ok = (failure.reshape(-1, failure.shape[-1]) == FAILURES.index("ok")).astype(np.uint8)
+        np.testing.assert_array_equal(np.asarray(table.label)[np.asarray(table.object) == o], nominal_ok)
+    assert again.X is data.X and again.store is data.store
+
+
+def test_top_grasp_outputs_on_relabelled_data_are_named_by_the_pads():
+    assert topgrasp.output_name(None) == "topgrasp" and topgrasp.output_name(0.002) == "topgrasp_pads2mm"
 
 
 # -- coverage ---------------------------------------------------------------------------

@@ -112,7 +112,7 @@ def load_fusion_model(store: Store) -> FusionModel:
     model = FusionModel(
         store=store,
         gripper=Gripper.from_dict(store.manifest["gripper"]),
-        clearance=float(LabelParams(**_label_params(store.manifest["labeller"])).table_clearance),
+        clearance=float(LabelParams.from_dict(store.manifest["labeller"]).table_clearance),
         standoffs=np.asarray(store.manifest["standoffs"], dtype=np.float64),
         models=load_models(store, load_resting(store)),
         recognition_calibration=BinnedLogistic.from_dict(doc["recognition"]),
@@ -133,5 +133,3 @@ def load_resting(store: Store) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
-def _label_params(d: dict) -> dict:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

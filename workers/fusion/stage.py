@@ -48,7 +48,7 @@ from models_store.profiles import FUSION_SIZES
 from models_store.store import Store
 from workers.fusion.calibration import BinnedLogistic, brier_skill, cross_fitted_skill
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
-from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, STAGE, _label_params
+from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, STAGE
 from workers.fusion.observation import observe
 from workers.fusion.recognition import load_models, recognise, resting_transforms
 from workers.gripper import Gripper
@@ -75,7 +75,7 @@ def calibration_samples(store: Store, rests: dict[str, np.ndarray], limit: int, 
                         progress: bool) -> dict[str, np.ndarray]:
     """Recognition (score, correct) and cluster (raw score, labelled success) samples (module text)."""
     gripper = Gripper.from_dict(store.manifest["gripper"])
-    params = LabelParams(**_label_params(store.manifest["labeller"]))
+    params = LabelParams.from_dict(store.manifest["labeller"])
     models = load_models(store, rests, seed)
     train = [o["id"] for o in store.manifest["objects"] if o["split"] == "train"]
     rec_score, rec_correct, raw, success = [], [], [], []
@@ -118,7 +118,7 @@ def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> di
 
     prototypes = load_prototype_model(store)
     gripper = Gripper.from_dict(store.manifest["gripper"])
-    params = LabelParams(**_label_params(store.manifest["labeller"]))
+    params = LabelParams.from_dict(store.manifest["labeller"])
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
     rng = np.random.default_rng([seed, 15])
     score, success, objects = [], [], []

@@ -128,6 +128,41 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
     return replace(data, table=replace(table, label=label))
 
 
+def add_pad_compliance_argument(parser: argparse.ArgumentParser, name: str) -> None:
+    """``--pad-compliance M``: evaluate on exemplars relabelled with compliant pads (:func:`with_pads`)."""
+    parser.add_argument("--pad-compliance", type=float, default=None, metavar="M",
+                        help="relabel the exemplars in memory with compliant pads this deep (metres) and evaluate "
+                             f"on those labels; writes {output_name(name, 0.002).replace('2mm', '<mm>mm')}.* "
+                             "(default: the store's labels)")
+
+
+def output_name(name: str, compliance: float | None) -> str:
+    """``name`` on the store's labels, ``name_pads2mm`` on labels of 2 mm compliant pads."""
+    return name if compliance is None else f"{name}_pads{1e3 * compliance:g}mm"
+
+
+def with_pads(data: Data, compliance: float | None, seed: int):
+    """``(data, None)`` without ``compliance``; else ``data`` :func:`relabelled` with the store's
+    labeller parameters but pads ``compliance`` metres deep, and those parameters."""
+    if compliance is None:
+        return data, None
+    from models_store.labeller import LabelParams
+
+    params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), pad_compliance=compliance)
+    return relabelled(data, params, np.random.default_rng([seed, 13])), params
+
+
+def pads_note(data: Data, compliance: float | None, name: str) -> list[str]:
+    """The report lines saying that ``data``'s labels are those of compliant pads (none without)."""
+    if compliance is None:
+        return []
+    return [f"**Labels: the exemplars relabelled in memory with {1e3 * compliance:g} mm compliant pads** "
+            f"(`--pad-compliance {compliance:g}`, `LabelParams.pad_compliance`; positive fraction "
+            f"{float(np.mean(data.table.label)):.3f} against the store's rigid-pad labels above): the forests and "
+            "calibrations learn from them, and whatever is judged below is judged with the same pads. The store is "
+            f"labelled with rigid pads; `{name}.md` is the same evaluation on its own labels.", ""]
+
+
 def load_data(store: Store) -> Data:
     """The exemplar table and every row's features (one pass over the stored templates)."""
     return Data(store=store, table=exemplar_table(store), X=exemplar_features(store))

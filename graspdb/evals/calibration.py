@@ -9,7 +9,9 @@ expected calibration error (10 equal-width bins) of the raw vote share (*before*
 calibrated score (*after*), per stand-off and pooled. ``graspdb eval topgrasp`` measures the
 same on the 20 best-ranked candidates of newly rendered scenes.
 
-Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_reliability.png``.
+Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_reliability.png``;
+with ``--pad-compliance M`` the same on the exemplars relabelled in memory with compliant pads
+(:func:`graspdb.evals._common.with_pads`), as ``calibration_pads<mm>mm.*``.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("calibration", help="reliability diagram and ECE of the scores, test split",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
+    common.add_pad_compliance_argument(parser, "calibration")
     parser.set_defaults(func=run)
 
 
@@ -95,7 +98,10 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
     return rows
 
 
-def render(rows: list[dict], data: common.Data, seed: int) -> str:
+def render(rows: list[dict], data: common.Data, seed: int, compliance: float | None = None) -> str:
+    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
+    name = common.output_name("calibration", compliance)
+    command = "graspdb eval calibration" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
     table = common.markdown_table(
         ["test grasps", "grasps", "positives", "success rate", "mean score", "ECE vote share (before)",
          "ECE score (after)"],
@@ -107,29 +113,32 @@ def render(rows: list[dict], data: common.Data, seed: int) -> str:
         "",
         common.store_line(data.store),
         "",
+        *common.pads_note(data, compliance, "calibration"),
         f"Forests trained on the train split (seed {seed}), isotonic maps fitted on out-of-fold votes "
         "(4 folds by object) over the train and validation objects' executable grasps, measured on every "
         "executable grasp of the test objects' stored views. "
-        "ECE: 10 equal-width bins. Command: `graspdb eval calibration`.",
+        f"ECE: 10 equal-width bins. Command: `{command}`.",
         "",
         table,
         "",
         f"Pooled over both stand-offs the expected calibration error goes from {common.fmt(every['ece_vote'])} "
         f"(raw vote share) to {common.fmt(every['ece_score'])} (served `score`). Goal: ≤ 0.05.",
         "",
-        "Figure: `calibration_reliability.png`.",
+        f"Figure: `{name}_reliability.png`.",
         "",
     ])
 
 
 def run(args: argparse.Namespace) -> int:
-    data = common.load_data(common.open_store(args.store))
+    name = common.output_name("calibration", args.pad_compliance)
+    data, _ = common.with_pads(common.load_data(common.open_store(args.store)), args.pad_compliance, args.seed)
     result = evaluate(data, args.seed)
     rows = summary_rows(result, data.table.standoffs)
     both = pooled(result)
     figure = reliability_plot({"vote share (before)": (both["vote"], both["label"]),
                                "score (after)": (both["score"], both["label"])},
                               "Test-split grasps, both stand-offs")
-    paths = common.write_outputs(args.out, "calibration", render(rows, data, args.seed),
-                                 {"calibration_reliability": figure})
-    return common.printed([*paths, common.write_json(args.out, "calibration", {"seed": args.seed, "rows": rows})])
+    paths = common.write_outputs(args.out, name, render(rows, data, args.seed, args.pad_compliance),
+                                 {f"{name}_reliability": figure})
+    doc = {"seed": args.seed, "pad_compliance": args.pad_compliance, "rows": rows}
+    return common.printed([*paths, common.write_json(args.out, name, doc)])

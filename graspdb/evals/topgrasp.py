@@ -62,9 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
     common.add_candidates_argument(parser, MAX_CANDIDATES)
-    parser.add_argument("--pad-compliance", type=float, default=None, metavar="M",
-                        help="relabel the exemplars in memory with compliant pads this deep (metres) and judge "
-                             "with them; writes topgrasp_pads<mm>mm.* (default: the store's labels)")
+    common.add_pad_compliance_argument(parser, "topgrasp")
     parser.set_defaults(func=run)
 
 
@@ -249,11 +247,6 @@ def by_set(scenes: list[SceneResult]) -> dict[str, dict]:
     return out
 
 
-def output_name(compliance: float | None) -> str:
-    """``topgrasp`` on the store's labels, ``topgrasp_pads2mm`` on labels of 2 mm compliant pads."""
-    return "topgrasp" if compliance is None else f"topgrasp_pads{1e3 * compliance:g}mm"
-
-
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int,
            compliance: float | None = None) -> str:
     """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
@@ -267,19 +260,13 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     every = summary["every test object"]
     ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
     command = "graspdb eval topgrasp" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
-    name = output_name(compliance)
-    relabelled = [] if compliance is None else [
-        f"**Labels: the exemplars relabelled in memory with {1e3 * compliance:g} mm compliant pads** "
-        f"(`--pad-compliance {compliance:g}`, `LabelParams.pad_compliance`; positive fraction "
-        f"{float(np.mean(data.table.label)):.3f} against the store's rigid-pad labels above): the forests and "
-        "calibrations learn from them and every candidate below is judged with the same pads. The store is "
-        "labelled with rigid pads; `topgrasp.md` is the same evaluation on its own labels.", ""]
+    name = common.output_name("topgrasp", compliance)
     return "\n".join([
         "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",
         "",
         common.store_line(data.store),
         "",
-        *relabelled,
+        *common.pads_note(data, compliance, "topgrasp"),
         f"Forests trained on the train split of every set (seed {seed}); {result['objects']} test objects × "
         f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
         f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`; "
@@ -334,10 +321,8 @@ def run(args: argparse.Namespace) -> int:
     poses, views = common.scene_counts(args)
     candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
-    params, name = None, output_name(args.pad_compliance)
-    if args.pad_compliance is not None:
-        params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), pad_compliance=args.pad_compliance)
-        data = common.relabelled(data, params, np.random.default_rng([args.seed, 13]))
+    name = common.output_name("topgrasp", args.pad_compliance)
+    data, params = common.with_pads(data, args.pad_compliance, args.seed)
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params)
     report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance)
     paths = common.write_outputs(args.out, name, report,

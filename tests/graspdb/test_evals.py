@@ -222,8 +222,12 @@ def test_relabelling_with_the_store_s_own_parameters_reproduces_its_nominal_verd
     assert again.X is data.X and again.store is data.store
 
 
-def test_top_grasp_outputs_on_relabelled_data_are_named_by_the_pads():
-    assert topgrasp.output_name(None) == "topgrasp" and topgrasp.output_name(0.002) == "topgrasp_pads2mm"
+def test_evaluations_on_relabelled_data_are_named_by_the_pads_and_say_so(data):
+    assert common.output_name("topgrasp", None) == "topgrasp"
+    assert common.output_name("calibration", 0.002) == "calibration_pads2mm"
+    assert common.with_pads(data, None, 0) == (data, None)
+    assert common.pads_note(data, None, "calibration") == []
+    assert "2 mm compliant pads" in common.pads_note(data, 0.002, "calibration")[0]
 
 
 # -- coverage ---------------------------------------------------------------------------

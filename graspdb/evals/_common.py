@@ -112,18 +112,22 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
     for o, object_id in enumerate(tqdm(table.object_ids, desc="relabel exemplars", unit="obj", disable=not progress)):
         rows = np.flatnonzero(np.asarray(table.object) == o)
         view_pose = store.object_array(str(object_id), "view_pose")
+        pose_of_view = store.object_array(str(object_id), "view_pose_index")
         mesh = store.load_mesh(str(object_id))
+        labellers: dict[int, GraspLabeller] = {}  # one per resting pose: its views share the placed mesh
         views = np.asarray(table.view[rows])
         for v in np.unique(views):
             T_table_object = np.asarray(view_pose[v], dtype=np.float64)
-            placed = mesh.copy()
-            placed.apply_transform(T_table_object)
+            if int(pose_of_view[v]) not in labellers:
+                placed = mesh.copy()
+                placed.apply_transform(T_table_object)
+                labellers[int(pose_of_view[v])] = GraspLabeller(placed, gripper, params)
             these = rows[views == v]
             poses = (T_table_object @ np.asarray(table.grasp_matrix[these], dtype=np.float64)).reshape(-1, 4, 4)
             go = np.isfinite(np.asarray(table.depth[these])).reshape(-1)
             judged = np.zeros(len(poses), dtype=np.uint8)
             if go.any():
-                judged[go] = GraspLabeller(placed, gripper, params).label(poses[go], rng)[1]
+                judged[go] = labellers[int(pose_of_view[v])].label(poses[go], rng)[1]
             label[these] = judged.reshape(len(these), -1)
     return replace(data, table=replace(table, label=label))
 
@@ -132,13 +136,17 @@ def add_pad_compliance_argument(parser: argparse.ArgumentParser, name: str) -> N
     """``--pad-compliance M``: evaluate on exemplars relabelled with compliant pads (:func:`with_pads`)."""
     parser.add_argument("--pad-compliance", type=float, default=None, metavar="M",
                         help="relabel the exemplars in memory with compliant pads this deep (metres) and evaluate "
-                             f"on those labels; writes {output_name(name, 0.002).replace('2mm', '<mm>mm')}.* "
-                             "(default: the store's labels)")
+                             f"on those labels; writes {name}_pads<mm>mm.* (default: the store's labels)")
 
 
 def output_name(name: str, compliance: float | None) -> str:
     """``name`` on the store's labels, ``name_pads2mm`` on labels of 2 mm compliant pads."""
     return name if compliance is None else f"{name}_pads{1e3 * compliance:g}mm"
+
+
+def eval_command(name: str, compliance: float | None) -> str:
+    """The command line that writes ``output_name(name, compliance)``."""
+    return f"graspdb eval {name}" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
 
 
 def with_pads(data: Data, compliance: float | None, seed: int):

@@ -101,7 +101,7 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
 def render(rows: list[dict], data: common.Data, seed: int, compliance: float | None = None) -> str:
     """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
     name = common.output_name("calibration", compliance)
-    command = "graspdb eval calibration" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
+    command = common.eval_command("calibration", compliance)
     table = common.markdown_table(
         ["test grasps", "grasps", "positives", "success rate", "mean score", "ECE vote share (before)",
          "ECE score (after)"],

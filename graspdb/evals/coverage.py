@@ -165,7 +165,7 @@ def summarise(scenes: list[dict]) -> dict:
     out = {"scenes": len(scenes), "objects": len({s["object_id"] for s in scenes})}
     if not scenes:
         return out
-    groups = {**{f"{a} × {s}": [(a, s, 0.0)] for a, s in CELLS},
+    groups = {**{cell_name(a, s, 0.0): [(a, s, 0.0)] for a, s in CELLS},
               **{name: [(*cell, 0.0) for cell in cells] for name, cells in UNIONS.items()},
               **{compliant_name(name, c): [(*cell, c) for cell in UNIONS[name]]
                  for c in PAD_COMPLIANCES for name in COMPLIANT_UNIONS}}
@@ -225,7 +225,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
            for o, *_ in bare_objects]
     why.append(["every covered scene",
                 *(common.fmt(v) for v in failure_shares([s for s in result["scenes"] if covered(s)]).values())])
-    names = [f"{a} × {s}" for a, s in CELLS] + list(UNIONS)
+    names = [cell_name(a, s, 0.0) for a, s in CELLS] + list(UNIONS)
     rows = [[set_name, s["objects"], s["scenes"], *(common.fmt(s[n]["any"]) for n in names)]
             for set_name, s in summary.items()]
     holding = [[set_name, *(f"{common.fmt(s[n]['holding'])} ({s[n]['candidates']:.0f})" for n in names[:4])]
@@ -235,8 +235,9 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     compliant_rows = [[set_name, s["scenes"], *(common.fmt(s[n]["any"]) for n in (*COMPLIANT_UNIONS, *compliant))]
                       for set_name, s in summary.items()]
     still_bare = {c: listed(uncovered(result["scenes"], c)) for c in PAD_COMPLIANCES}
-    seated_why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o], c).values())]
-                  for o, *_ in bare_objects for c in PAD_COMPLIANCES[1:2]]
+    seated = PAD_COMPLIANCES[1]
+    seated_why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o], seated).values())]
+                  for o, *_ in bare_objects]
     return "\n".join([
         "# Which candidates hold on unseen objects: approach × stand-off × pads (issue 8)",
         "",
@@ -289,7 +290,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "",
         *(f"Objects with scenes where no candidate holds with {1e3 * c:g} mm pads: {still_bare[c]}." for c in PAD_COMPLIANCES),
         "",
-        f"First failed step with {1e3 * PAD_COMPLIANCES[1]:g} mm pads on the scenes no candidate covers with rigid pads:",
+        f"First failed step with {1e3 * seated:g} mm pads on the scenes no candidate covers with rigid pads:",
         "",
         common.markdown_table(["object (scenes uncovered with rigid pads)", *FAILURES], seated_why),
         "",

@@ -259,7 +259,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
             for name, s in summary.items() if s["scenes"]]
     every = summary["every test object"]
     ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
-    command = "graspdb eval topgrasp" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
+    command = common.eval_command("topgrasp", compliance)
     name = common.output_name("topgrasp", compliance)
     return "\n".join([
         "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",

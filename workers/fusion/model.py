@@ -131,5 +131,3 @@ def load_resting(store: Store) -> dict[str, np.ndarray]:
     """The stage's resting poses ``{object id: (k, 4, 4)}``."""
     with np.load(store.path / STAGE / RESTING_FILE, allow_pickle=False) as data:
         return {k: data[k] for k in data.files}
-
-

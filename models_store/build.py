@@ -69,13 +69,18 @@ from workers.visibility import Visibility
 #: model stages).
 #: Bump it with any change that alters what a build writes: resume and the test-store cache
 #: compare it, so a store built by older code is rebuilt rather than silently mixed.
-BUILD_REVISION = 7
+BUILD_REVISION = 8
 #: Template depths of the TCP behind the template origin (metres), seed-000's two stand-offs.
 DEFAULT_STANDOFFS = (0.008, 0.020)
 N_ROLLS = 8
 N_PROBE_PAIRS = 300
 #: Voxel edge (m) of the stratified template-origin sampling: about a handle's thickness.
 ORIGIN_VOXEL = 0.015
+#: Depth (m) the finger pads conform to the surface (``LabelParams.pad_compliance``): a parallel
+#: jaw's rubber pads. Rigid point contacts pinch a bowl's or jug's rim between opposite pad edges
+#: and fail it; 1, 2 and 3 mm pads cover the same scenes (docs/results/coverage.md), 2 mm is a
+#: typical pad's give.
+PAD_COMPLIANCE = 0.002
 
 
 @dataclass(frozen=True)
@@ -85,7 +90,7 @@ class BuildConfig:
     profile: Profile
     gripper: Gripper = field(default_factory=Gripper)
     template: TemplateSpec = field(default_factory=TemplateSpec)
-    labeller: LabelParams = field(default_factory=LabelParams)
+    labeller: LabelParams = field(default_factory=lambda: LabelParams(pad_compliance=PAD_COMPLIANCE))
     noise: NoiseModel = field(default_factory=NoiseModel)
     standoffs: tuple[float, ...] = DEFAULT_STANDOFFS
     n_rolls: int = N_ROLLS
@@ -93,9 +98,11 @@ class BuildConfig:
 
     @classmethod
     def of(cls, profile: Profile, gripper: Gripper | None = None) -> "BuildConfig":
-        """The build of ``profile``: its labeller draws the profile's ``n_perturbations``."""
+        """The build of ``profile``: its labeller draws the profile's ``n_perturbations`` and
+        models ``PAD_COMPLIANCE`` pads."""
         return cls(profile=profile, gripper=gripper or Gripper(),
-                   labeller=LabelParams(n_perturbations=profile.n_perturbations))
+                   labeller=LabelParams(n_perturbations=profile.n_perturbations,
+                                        pad_compliance=PAD_COMPLIANCE))
 
     @property
     def seed(self) -> int:

@@ -53,20 +53,20 @@ Step 2 — closing contacts
     ``patch_radius_range`` (a single-ray patch still has the compliant pad's minimum area).
     Width = a − t_left − t_right. No hit on either finger -> ``no_contact``.
 
-    *Compliant pads* (``pad_compliance`` δ > 0; 0, rigid pads, is what stores are labelled
-    with): the pads' elastic layer conforms to the surface within δ of each finger's first
-    contact, so the patch is the rays hitting within δ (instead of ``patch_tolerance``). Where
-    the two fingers' patches face each other — their extents over the pad grid's cell centres
-    overlap in both y and z — the object seats between the opposing pressure regions: both
-    contacts are placed at the centre of the overlap, on the planes where the pads stopped
-    (x = ∓a/2 ± t_f), so the closing line is the pads' normal and steps 3 and 4 test each
-    patch's mean surface normal and the weight against it. Without an overlap the contacts are
-    the patch centroids, as for rigid pads. Why: rigid point contacts pinch a thin flared wall
-    (a bowl's or a jug's rim) between the inner pad's lower edge and the outer pad's upper
-    edge, a closing line almost along the wall that no friction holds, where a real gripper's
-    rubber pads seat the wall flat (measured by ``graspdb eval coverage``). Simplification: the
-    small rotation that seats the object is not modelled, and the overlap is decided on the
-    pad grid (``pad_rays``).
+    *Compliant pads* (``pad_compliance`` δ > 0; 0 is rigid pads; stores are labelled with
+    ``models_store.build.PAD_COMPLIANCE``): the pads' elastic layer conforms to the surface
+    within δ of each finger's first contact, so the patch is the rays hitting within δ (instead
+    of ``patch_tolerance``). Where the two fingers' patches face each other — their extents over
+    the pad grid's cell centres overlap in both y and z — the object seats between the opposing
+    pressure regions: both contacts are placed at the centre of the overlap, on the planes where
+    the pads stopped (x = ∓a/2 ± t_f), so the closing line is the pads' normal and steps 3 and 4
+    test each patch's mean surface normal and the weight against it. Without an overlap the
+    contacts are the patch centroids, as for rigid pads. Why: rigid point contacts pinch a thin
+    flared wall (a bowl's or a jug's rim) between the inner pad's lower edge and the outer pad's
+    upper edge, a closing line almost along the wall that no friction holds, where a real
+    gripper's rubber pads seat the wall flat (measured by ``graspdb eval coverage``).
+    Simplification: the small rotation that seats the object is not modelled, and the overlap is
+    decided on the pad grid (``pad_rays``).
 
 Step 3 — antipodal friction cones (μ = ``friction``)
     With a = (c2 − c1)/|c2 − c1| the closing line (contact 1 on the −x finger), both
@@ -203,6 +203,11 @@ class LabelParams:
         """The parameters of a :meth:`to_dict` dict (a store manifest's ``labeller``); a field it
         lacks (a store built before the field existed) takes its default."""
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def pads_name(compliance: float) -> str:
+    """``"rigid pads"`` for ``compliance`` 0, else ``"2 mm pads"`` (``compliance`` in metres)."""
+    return f"{1e3 * compliance:g} mm pads" if compliance else "rigid pads"
 
 
 @dataclass

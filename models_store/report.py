@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from models_store.labeller import pads_name  # noqa: E402
 from models_store.store import Store  # noqa: E402
 
 
@@ -140,7 +141,8 @@ def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Pa
         "Labels come from the analytic labeller on the full mesh resting on the table "
         f"(μ = {s['labeller']['friction']}, density {s['labeller']['density']} kg/m³, "
         f"{s['labeller']['n_perturbations']} pose perturbations of σ = {s['labeller']['sigma_translation'] * 1000:.0f} mm, "
-        f"{s['labeller']['sigma_rotation_deg']}°; label = robust success probability ≥ {s['labeller']['success_threshold']}).",
+        f"{s['labeller']['sigma_rotation_deg']}°; {pads_name(s['labeller'].get('pad_compliance', 0.0))}; "
+        f"label = robust success probability ≥ {s['labeller']['success_threshold']}).",
         "",
         f"Grasps are executed as the guarded approach stops them {s['table_clearance'] * 1000:.0f} mm above the table "
         "(`workers/execution.py`).",
@@ -176,7 +178,9 @@ def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Pa
     plt.close(fig)
     md = out_dir / "store.md"
     md.write_text("\n".join(lines) + "\n")
-    doc = {"note": f"store.md of build revision {store.manifest['build_revision']}",
-           "build_revision": store.manifest["build_revision"], "labels": rows, "splits": splits, "outcomes": failures}
+    pads = store.manifest["labeller"].get("pad_compliance", 0.0)
+    doc = {"note": f"store.md of build revision {store.manifest['build_revision']} ({pads_name(pads)})",
+           "build_revision": store.manifest["build_revision"], "pad_compliance": pads,
+           "labels": rows, "splits": splits, "outcomes": failures}
     (out_dir / "store.json").write_text(json.dumps(doc, indent=1) + "\n")
     return md

@@ -135,13 +135,17 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
 def add_pad_compliance_argument(parser: argparse.ArgumentParser, name: str) -> None:
     """``--pad-compliance M``: evaluate on exemplars relabelled with compliant pads (:func:`with_pads`)."""
     parser.add_argument("--pad-compliance", type=float, default=None, metavar="M",
-                        help="relabel the exemplars in memory with compliant pads this deep (metres) and evaluate "
-                             f"on those labels; writes {name}_pads<mm>mm.* (default: the store's labels)")
+                        help="relabel the exemplars in memory with compliant pads this deep (metres; 0: rigid "
+                             "pads) and evaluate on those labels; writes "
+                             f"{name}_pads<mm>mm.* ({name}_rigid.* for 0; default: the store's labels)")
 
 
 def output_name(name: str, compliance: float | None) -> str:
-    """``name`` on the store's labels, ``name_pads2mm`` on labels of 2 mm compliant pads."""
-    return name if compliance is None else f"{name}_pads{1e3 * compliance:g}mm"
+    """``name`` on the store's labels, ``name_pads2mm`` on labels of 2 mm compliant pads,
+    ``name_rigid`` on labels of rigid pads."""
+    if compliance is None:
+        return name
+    return f"{name}_pads{1e3 * compliance:g}mm" if compliance else f"{name}_rigid"
 
 
 def eval_command(name: str, compliance: float | None) -> str:
@@ -164,11 +168,13 @@ def pads_note(data: Data, compliance: float | None, name: str) -> list[str]:
     """The report lines saying that ``data``'s labels are those of compliant pads (none without)."""
     if compliance is None:
         return []
-    return [f"**Labels: the exemplars relabelled in memory with {1e3 * compliance:g} mm compliant pads** "
+    from models_store.labeller import pads_name
+
+    return [f"**Labels: the exemplars relabelled in memory with {pads_name(compliance)}** "
             f"(`--pad-compliance {compliance:g}`, `LabelParams.pad_compliance`; positive fraction "
-            f"{float(np.mean(data.table.label)):.3f} against the store's rigid-pad labels above): the forests and "
-            "calibrations learn from them, and whatever is judged below is judged with the same pads. The store is "
-            f"labelled with rigid pads; `{name}.md` is the same evaluation on its own labels.", ""]
+            f"{float(np.mean(data.table.label)):.3f} against the store's own labels above): the forests and "
+            "calibrations learn from them, and whatever is judged below is judged with the same pads. "
+            f"`{name}.md` is the same evaluation on the store's labels.", ""]
 
 
 def load_data(store: Store) -> Data:
@@ -292,10 +298,14 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 
 def store_line(store: Store) -> str:
     """One markdown line naming the store an evaluation ran on."""
+    from models_store.labeller import pads_name
+
     s = store.summary()
-    return (f"Store `{s['path']}` (profile `{s['profile']}`, seed {s['seed']}): {s['objects']} objects "
+    return (f"Store `{s['path']}` (profile `{s['profile']}`, seed {s['seed']}, build revision "
+            f"{store.manifest.get('build_revision', '?')}): {s['objects']} objects "
             f"(sets {s['sets']}; splits {s['splits']}), {s['templates']} exemplars, "
-            f"positive fraction {s['positive_fraction']:.3f}.")
+            f"positive fraction {s['positive_fraction']:.3f} (labelled with "
+            f"{pads_name(s['labeller'].get('pad_compliance', 0.0))}).")
 
 
 def pyplot():

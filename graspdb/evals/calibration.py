@@ -10,8 +10,9 @@ calibrated score (*after*), per stand-off and pooled. ``graspdb eval topgrasp`` 
 same on the 20 best-ranked candidates of newly rendered scenes.
 
 Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_reliability.png``;
-with ``--pad-compliance M`` the same on the exemplars relabelled in memory with compliant pads
-(:func:`graspdb.evals._common.with_pads`), as ``calibration_pads<mm>mm.*``.
+with ``--pad-compliance M`` the same on the exemplars relabelled in memory with pads of that
+compliance, 0 for rigid ones (:func:`graspdb.evals._common.with_pads`), as
+``calibration_pads<mm>mm.*`` (``calibration_rigid.*``).
 """
 from __future__ import annotations
 

@@ -14,9 +14,10 @@ of four sets is judged on the full mesh by the store's labeller:
   (against the table normal: the approach a flat handle or a banana lying on the table takes);
 * the store's stand-offs, or a *fingertip* stand-off (TCP ``FINGERTIP_STANDOFF`` short of the
   surface point, so the pads pinch a rim or an edge with their tips);
-* the store's contact model (rigid pads), or compliant pads of ``PAD_COMPLIANCES`` depth that
-  seat a thin flared wall (``models_store.labeller``, Step 2): the candidates are the same, the
-  labeller's verdict differs, with the same perturbations for every contact model.
+* the store's contact model (its labeller's ``pad_compliance``), or each other pad model of
+  ``PAD_MODELS``: rigid point contacts, or compliant pads of 1–3 mm that seat a thin flared wall
+  (``models_store.labeller``, Step 2). The candidates are the same, the labeller's verdict
+  differs, with the same perturbations for every contact model.
 
 Reported per set of objects: the fraction of scenes where some candidate of a set holds (the
 ceiling of top-1 success with that set) and the fraction of candidates that hold, for each set
@@ -38,7 +39,7 @@ from graspdb.evals import _common as common
 from graspdb.evals.topgrasp import DEFAULT_POSES, DEFAULT_VIEWS, RenderedScene, rendered_scenes, scene_object_rng
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from models_store.labeller import FAILURES
+from models_store.labeller import FAILURES, LabelParams, pads_name
 from workers.candidates import sample_origins
 from workers.classify import TemplateClassifier, assemble_classifier, normals_at
 from workers.execution import guarded_stop
@@ -46,7 +47,7 @@ from workers.geometry import frames_from_normals, grasp_poses
 from workers.scene import check_cloud, segment_scene
 
 MAX_CANDIDATES = 200  # the classify endpoint's default max_candidates: what a robot gets unasked
-PAD_COMPLIANCES = (0.001, 0.002, 0.003)  # m: a rubber pad layer's few millimetres (0: the store's rigid pads)
+PAD_MODELS = (0.0, 0.001, 0.002, 0.003)  # pad compliance, m: rigid, and a rubber pad layer's few millimetres
 FINGERTIP_STANDOFF = -0.012  # m: the TCP 12 mm short of the surface (issue 8 notes: bowls held at −10 … −15 mm)
 APPROACHES = ("normal", "vertical")
 STANDOFF_SETS = ("store", "fingertip")
@@ -57,7 +58,7 @@ UNIONS = {
     "+ vertical": [("normal", "store"), ("vertical", "store")],
     "all four": list(CELLS),
 }
-COMPLIANT_UNIONS = ("today: normal × store", "all four")  # reported per pad compliance
+COMPLIANT_UNIONS = ("today: normal × store", "all four")  # reported per pad model
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -99,8 +100,8 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
     The origins are the service's (segmentation, stratified sample, normals); each cell gives
     ``origins × n_rolls × its stand-offs`` planned grasps, stopped above the RANSAC table as the
     service stops them; unreachable ones (the stop leaves the origin outside the pads) are no
-    candidates. Each cell's candidates are judged with the store's pads (compliance 0) and with
-    each of ``PAD_COMPLIANCES``, under the same perturbations. InputError when nothing segments.
+    candidates. Each cell's candidates are judged with the store's pads and with each other
+    model of ``PAD_MODELS``, under the same perturbations. InputError when nothing segments.
     """
     points, viewpoint = check_cloud(scene.view.points, scene.view.viewpoint)
     segmentation = segment_scene(points, viewpoint, seed)
@@ -110,8 +111,9 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
               "vertical": vertical_frames(len(index), table.normal)}
     standoffs = {"store": model.standoffs, "fingertip": np.array([FINGERTIP_STANDOFF])}
     params = scene.labeller.params
-    labellers = {0.0: scene.labeller, **{c: scene.labeller.with_params(replace(params, pad_compliance=c))
-                                         for c in PAD_COMPLIANCES}}
+    labellers = {c: scene.labeller if c == params.pad_compliance
+                 else scene.labeller.with_params(replace(params, pad_compliance=c))
+                 for c in pad_models(params.pad_compliance)}
     out = {}
     for approach, which in CELLS:
         planned = standoffs[which]
@@ -131,7 +133,8 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
              candidates: int = MAX_CANDIDATES, progress: bool = True) -> dict:
-    """Every test object's scenes: ``{"scenes": [{"object_id", "set", "pose", "cells"}], "skipped", "objects"}``."""
+    """Every test object's scenes: ``{"scenes": [{"object_id", "set", "pose", "cells"}], "skipped", "objects",
+    "pads"}`` (``pads``: the store's pad compliance)."""
     model = assemble_classifier(data.store, [], [])  # the store's parameters; no forest is consulted
     test = np.flatnonzero(data.table.object_split == "test")
     scenes, skipped = [], 0
@@ -145,30 +148,37 @@ def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views:
                 skipped += 1
                 continue
             scenes.append({"object_id": scene.object_id, "set": scene.object_set, "pose": scene.pose, "cells": cells})
-    return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
+    return {"scenes": scenes, "skipped": skipped, "objects": len(test),
+            "pads": LabelParams.from_dict(data.store.manifest["labeller"]).pad_compliance}
+
+
+def pad_models(pads: float) -> list[float]:
+    """The pad compliances judged when the store's is ``pads``: :data:`PAD_MODELS` and the store's."""
+    return sorted({pads, *PAD_MODELS})
 
 
 def compliant_name(union: str, compliance: float) -> str:
-    return f"{union}, {1e3 * compliance:g} mm pads"
+    return f"{union}, {pads_name(compliance)}"
 
 
-def cell_name(approach: str, standoffs: str, compliance: float) -> str:
-    """``"normal × store"`` for the store's rigid pads, ``"normal × store, 2 mm pads"`` for compliant ones."""
+def cell_name(approach: str, standoffs: str, compliance: float, pads: float) -> str:
+    """``"normal × store"`` with the store's pads (compliance ``pads``), ``"normal × store, rigid pads"``
+    or ``"normal × store, 3 mm pads"`` with others."""
     name = f"{approach} × {standoffs}"
-    return compliant_name(name, compliance) if compliance else name
+    return name if compliance == pads else compliant_name(name, compliance)
 
 
-def summarise(scenes: list[dict]) -> dict:
-    """Per cell and union (the store's rigid pads), and per :data:`COMPLIANT_UNIONS` union and pad
-    compliance: scenes where some candidate holds, the fraction of candidates that hold,
-    candidates per scene."""
+def summarise(scenes: list[dict], pads: float) -> dict:
+    """Per cell and union with the store's pads (compliance ``pads``), and per
+    :data:`COMPLIANT_UNIONS` union with each other pad model: scenes where some candidate holds,
+    the fraction of candidates that hold, candidates per scene."""
     out = {"scenes": len(scenes), "objects": len({s["object_id"] for s in scenes})}
     if not scenes:
         return out
-    groups = {**{cell_name(a, s, 0.0): [(a, s, 0.0)] for a, s in CELLS},
-              **{name: [(*cell, 0.0) for cell in cells] for name, cells in UNIONS.items()},
+    groups = {**{cell_name(a, s, pads, pads): [(a, s, pads)] for a, s in CELLS},
+              **{name: [(*cell, pads) for cell in cells] for name, cells in UNIONS.items()},
               **{compliant_name(name, c): [(*cell, c) for cell in UNIONS[name]]
-                 for c in PAD_COMPLIANCES for name in COMPLIANT_UNIONS}}
+                 for c in pad_models(pads) if c != pads for name in COMPLIANT_UNIONS}}
     for name, cells in groups.items():
         labels = [np.concatenate([s["cells"][c].label for c in cells]) for s in scenes]
         out[name] = {"any": float(np.mean([lab.any() for lab in labels])),
@@ -177,19 +187,19 @@ def summarise(scenes: list[dict]) -> dict:
     return out
 
 
-def by_set(scenes: list[dict]) -> dict[str, dict]:
-    out = {name: summarise([s for s in scenes if s["set"] == name]) for name in SETS}
+def by_set(scenes: list[dict], pads: float) -> dict[str, dict]:
+    out = {name: summarise([s for s in scenes if s["set"] == name], pads) for name in SETS}
     out = {k: v for k, v in out.items() if v["scenes"]}
-    out["every test object"] = summarise(scenes)
+    out["every test object"] = summarise(scenes, pads)
     return out
 
 
-def covered(scene: dict, compliance: float = 0.0) -> bool:
+def covered(scene: dict, compliance: float) -> bool:
     """Whether some candidate of some cell of ``scene`` holds, with pads of ``compliance``."""
     return any(j.label.any() for (_, _, c), j in scene["cells"].items() if c == compliance)
 
 
-def uncovered(scenes: list[dict], compliance: float = 0.0) -> list[tuple[str, int, int, list[int]]]:
+def uncovered(scenes: list[dict], compliance: float) -> list[tuple[str, int, int, list[int]]]:
     """``(object id, scenes where no candidate of any cell holds, its scenes, their resting-pose
     ranks)`` of each object with such a scene, with pads of ``compliance``."""
     out: dict[str, list] = {}
@@ -208,7 +218,7 @@ def listed(bare: list[tuple[str, int, int, list[int]]]) -> str:
                      for o, none, n, ranks in bare) or "none"
 
 
-def failure_shares(scenes: list[dict], compliance: float = 0.0) -> dict[str, float]:
+def failure_shares(scenes: list[dict], compliance: float) -> dict[str, float]:
     """Share of each first failed step (:data:`FAILURES`) over every candidate of ``scenes``, all
     four cells, with pads of ``compliance``."""
     failure = np.concatenate([j.failure for s in scenes for (_, _, c), j in s["cells"].items() if c == compliance])
@@ -217,27 +227,32 @@ def failure_shares(scenes: list[dict], compliance: float = 0.0) -> dict[str, flo
 
 
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int) -> str:
-    summary = by_set(result["scenes"])
-    bare_objects = uncovered(result["scenes"])
+    pads = result["pads"]
+    summary = by_set(result["scenes"], pads)
+    bare_objects = uncovered(result["scenes"], pads)
     missing = listed(bare_objects)
-    bare = [s for s in result["scenes"] if not covered(s)]
-    why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o]).values())]
+    bare = [s for s in result["scenes"] if not covered(s, pads)]
+    why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o], pads).values())]
            for o, *_ in bare_objects]
-    why.append(["every covered scene",
-                *(common.fmt(v) for v in failure_shares([s for s in result["scenes"] if covered(s)]).values())])
-    names = [cell_name(a, s, 0.0) for a, s in CELLS] + list(UNIONS)
+    why.append(["every covered scene", *(common.fmt(v) for v in failure_shares(
+        [s for s in result["scenes"] if covered(s, pads)], pads).values())])
+    names = [cell_name(a, s, pads, pads) for a, s in CELLS] + list(UNIONS)
     rows = [[set_name, s["objects"], s["scenes"], *(common.fmt(s[n]["any"]) for n in names)]
             for set_name, s in summary.items()]
     holding = [[set_name, *(f"{common.fmt(s[n]['holding'])} ({s[n]['candidates']:.0f})" for n in names[:4])]
                for set_name, s in summary.items()]
     every = summary["every test object"]
-    compliant = [compliant_name(n, c) for c in PAD_COMPLIANCES for n in COMPLIANT_UNIONS]
+    others = [c for c in pad_models(pads) if c != pads]
+    compliant = [compliant_name(n, c) for c in others for n in COMPLIANT_UNIONS]
     compliant_rows = [[set_name, s["scenes"], *(common.fmt(s[n]["any"]) for n in (*COMPLIANT_UNIONS, *compliant))]
                       for set_name, s in summary.items()]
-    still_bare = {c: listed(uncovered(result["scenes"], c)) for c in PAD_COMPLIANCES}
-    seated = PAD_COMPLIANCES[1]
-    seated_why = [[o, *(common.fmt(v) for v in failure_shares([s for s in bare if s["object_id"] == o], seated).values())]
-                  for o, *_ in bare_objects]
+    still_bare = {c: listed(uncovered(result["scenes"], c)) for c in others}
+    # the contrast that motivated compliant pads: what fails where rigid pads cover nothing
+    contrast = 0.0 if pads else 0.002
+    bare_contrast = [s for s in result["scenes"] if not covered(s, contrast)]
+    contrast_why = [[f"{o}, {pads_name(c)}", *(common.fmt(v) for v in failure_shares(
+        [s for s in bare_contrast if s["object_id"] == o], c).values())]
+        for o, *_ in uncovered(result["scenes"], contrast) for c in (contrast, pads)]
     return "\n".join([
         "# Which candidates hold on unseen objects: approach × stand-off × pads (issue 8)",
         "",
@@ -247,7 +262,8 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"{candidates} template origins per scene sampled as the service samples them; each origin × "
         f"{int(data.store.manifest['n_rolls'])} rolls × the cell's stand-offs, stopped above the RANSAC table, "
         "unreachable ones dropped, every other one judged on the full mesh by `GraspLabeller` (robust label, "
-        f"store parameters). Stand-offs: *store* {', '.join(f'{1e3 * s:g}' for s in data.table.standoffs)} mm, "
+        f"store parameters: {pads_name(pads)}). Stand-offs: *store* "
+        f"{', '.join(f'{1e3 * s:g}' for s in data.table.standoffs)} mm, "
         f"*fingertip* {1e3 * FINGERTIP_STANDOFF:g} mm (TCP short of the surface). Approaches: *normal* (the "
         "store's, along the estimated surface normal) and *vertical* (straight down). "
         f"{result['skipped']} scenes skipped (nothing segmented). No forest is involved. "
@@ -276,23 +292,24 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "",
         common.markdown_table(["set", *names[:4]], holding),
         "",
-        "## Compliant pads: the labeller's contact model",
+        "## Pad models: the labeller's contact model",
         "",
-        "The same candidates under the same perturbations, judged with compliant finger pads of "
-        f"{', '.join(f'{1e3 * c:g}' for c in PAD_COMPLIANCES)} mm (`LabelParams.pad_compliance`; the store is "
-        "labelled with rigid pads, the first two columns): where the two pads' contact patches face each "
-        "other the object seats between them and the closing line is the pads' normal, where rigid point "
-        "contacts pinch a thin flared wall (a bowl's or a jug's rim) between opposite pad edges "
-        "(`models_store.labeller`, Step 2).",
+        f"The same candidates under the same perturbations, judged with {pads_name(pads)} (the store's, the first "
+        f"two columns) and with {', '.join(pads_name(c) for c in others)} (`LabelParams.pad_compliance`). "
+        "Rigid point contacts pinch a thin flared wall (a bowl's or a jug's rim) between opposite pad edges; "
+        "compliant pads seat it where their contact patches face each other, and the closing line is the pads' "
+        "normal (`models_store.labeller`, Step 2).",
         "",
-        common.markdown_table(["set", "scenes", *(f"{n}, rigid pads" for n in COMPLIANT_UNIONS), *compliant],
-                              compliant_rows),
+        common.markdown_table(["set", "scenes", *(f"{n}, {pads_name(pads)} (store)" for n in COMPLIANT_UNIONS),
+                               *compliant], compliant_rows),
         "",
-        *(f"Objects with scenes where no candidate holds with {1e3 * c:g} mm pads: {still_bare[c]}." for c in PAD_COMPLIANCES),
+        *(f"Objects with scenes where no candidate holds with {pads_name(c)}: {still_bare[c]}." for c in others),
         "",
-        f"First failed step with {1e3 * seated:g} mm pads on the scenes no candidate covers with rigid pads:",
+        f"First failed step on the scenes no candidate covers with {pads_name(contrast)}, with those pads and with "
+        f"{pads_name(pads)}:",
         "",
-        common.markdown_table(["object (scenes uncovered with rigid pads)", *FAILURES], seated_why),
+        common.markdown_table([f"object (scenes uncovered with {pads_name(contrast)}), pads", *FAILURES],
+                              contrast_why),
         "",
         "Figure: `coverage.png`.",
         "",
@@ -301,12 +318,14 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
 
 def plot(result: dict):
     plt = common.pyplot()
-    summary = by_set(result["scenes"])
+    pads = result["pads"]
+    summary = by_set(result["scenes"], pads)
     fig, ax = plt.subplots(figsize=(7, 4))
-    names = [*UNIONS, *(compliant_name("all four", c) for c in PAD_COMPLIANCES)]
+    names = [*UNIONS, *(compliant_name("all four", c) for c in pad_models(pads) if c != pads)]
+    labels = [f"{n}, {pads_name(pads)}" if n in UNIONS else n for n in names]
     width = 0.8 / len(names)
-    for k, name in enumerate(names):
-        ax.bar(np.arange(len(summary)) + k * width, [s[name]["any"] for s in summary.values()], width, label=name)
+    for k, (name, label) in enumerate(zip(names, labels)):
+        ax.bar(np.arange(len(summary)) + k * width, [s[name]["any"] for s in summary.values()], width, label=label)
     ax.set_xticks(np.arange(len(summary)) + 0.4 - width / 2, list(summary), fontsize=8)
     ax.axhline(0.9, color="k", ls=":", lw=1)
     ax.set_ylabel("scenes with a candidate that holds")
@@ -322,14 +341,15 @@ def run(args: argparse.Namespace) -> int:
     candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates)
+    pads = result["pads"]
     paths = common.write_outputs(args.out, "coverage", render(result, data, args.seed, poses, views, candidates),
                                  {"coverage": plot(result)})
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
-           "fingertip_standoff": FINGERTIP_STANDOFF, "pad_compliances": list(PAD_COMPLIANCES),
+           "fingertip_standoff": FINGERTIP_STANDOFF, "pads": pads, "pad_models": pad_models(pads),
            "skipped": result["skipped"],
-           "summary": by_set(result["scenes"]),
+           "summary": by_set(result["scenes"], pads),
            "scenes": [{"object_id": s["object_id"], "set": s["set"], "pose": s["pose"],
-                       "holding": {cell_name(*key): int(j.label.sum()) for key, j in s["cells"].items()},
-                       "candidates": {cell_name(*key): int(len(j.label)) for key, j in s["cells"].items()}}
+                       "holding": {cell_name(*key, pads): int(j.label.sum()) for key, j in s["cells"].items()},
+                       "candidates": {cell_name(*key, pads): int(len(j.label)) for key, j in s["cells"].items()}}
                       for s in result["scenes"]]}
     return common.printed([*paths, common.write_json(args.out, "coverage", doc)])

@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 
 from graspdb.settings import REPO_ROOT
+from models_store.labeller import pads_name
 
 SETS = ["bottles", "small", "medium", "large", "all"]
 DEFAULT_RESULTS = [f"small={REPO_ROOT / 'docs' / 'results'}", f"full={REPO_ROOT / 'docs' / 'results' / 'full'}"]
@@ -45,7 +46,10 @@ def store_rows(doc: dict) -> dict[str, str]:
     total = next((g for g in doc.get("labels", []) if g["group"] == "total"), None)
     if total is None:
         return {}
-    rows = {"objects": str(total["objects"]), "grasps": str(total["grasps"]),
+    pads = doc.get("pad_compliance", 0.0)
+    rows = {"build revision": str(doc.get("build_revision", "—")),
+            "labels": pads_name(pads),
+            "objects": str(total["objects"]), "grasps": str(total["grasps"]),
             "positive fraction": _fmt(total["positive_fraction"])}
     for split in ("train", "test"):
         objects = sum(s["objects"] for s in doc.get("splits", []) if s["split"] == split)

@@ -25,11 +25,12 @@ Reported per scene, averaged per set and overall:
 Scenes whose segmentation finds no object are counted and skipped. Writes
 ``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
 
-``--pad-compliance M`` asks what another contact model would give before a store is built with
-it: the exemplars are labelled again in memory with compliant pads of depth ``M`` metres
-(:func:`graspdb.evals._common.relabelled`, :class:`models_store.labeller.LabelParams`
+``--pad-compliance M`` asks what another contact model would give without building a store
+with it: the exemplars are labelled again in memory with pads of compliance ``M`` metres, 0 for
+rigid ones (:func:`graspdb.evals._common.relabelled`, :class:`models_store.labeller.LabelParams`
 ``pad_compliance``), the forests and calibrations learn from those labels, and the scenes are
-judged with the same pads; the outputs are ``topgrasp_pads<mm>mm.*``, beside the store's own.
+judged with the same pads; the outputs are ``topgrasp_pads<mm>mm.*`` (``topgrasp_rigid.*``),
+beside the store's own.
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
 from models_store.catalog import SETS
 from models_store.errors import InputError
-from models_store.labeller import GraspLabeller, LabelParams
+from models_store.labeller import GraspLabeller, LabelParams, pads_name
 from workers.calibration import expected_calibration_error
 from workers.classify import TemplateClassifier, assemble_classifier, score_scene
 from workers.forest import fit_forest
@@ -271,7 +272,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
         f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`; "
         "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters"
-        f"{'' if compliance is None else f' but {1e3 * compliance:g} mm pads'}). "
+        f"{'' if compliance is None else f' but {pads_name(compliance)}'}). "
         f"{result['skipped']} scenes skipped (nothing segmented). Command: `{command}`.",
         "",
         common.markdown_table(

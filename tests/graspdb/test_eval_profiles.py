@@ -10,6 +10,7 @@ from graspdb.evals import profiles
 def write_reports(directory, mcc: list[float], top1: float) -> None:
     directory.mkdir()
     (directory / "store.json").write_text(json.dumps({
+        "build_revision": 8, "pad_compliance": 0.002,
         "labels": [{"group": "set: small", "objects": 3, "grasps": 30, "positive_fraction": 0.5},
                    {"group": "total", "objects": 4, "grasps": 40, "positive_fraction": 0.25}],
         "splits": [{"set": "small", "split": "train", "objects": 3}, {"set": "small", "split": "test", "objects": 1}]}))
@@ -27,6 +28,7 @@ def test_profiles_puts_each_profiles_numbers_in_its_column(tmp_path):
     assert profiles.run(args) == 0
     text = (tmp_path / "out" / "profiles.md").read_text()
     assert "| objects | 4 | — |" in text and "| train objects | 3 | — |" in text
+    assert "| build revision | 8 | — |" in text and "| labels | 2 mm pads | — |" in text
     assert "| forest seeds averaged | 2 | 1 |" in text
     assert "| small s-off 0: forest MCC / AUC (test positives) | 0.300 / 0.900 (7) | 0.600 / 0.900 (7) |" in text
     assert "| top-grasp success, every test object: top-1 / any / random | 0.500 / 1.000 / 0.125 (8 scenes) " \

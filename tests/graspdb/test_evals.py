@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from graspdb.evals import _common as common
 from graspdb.evals import calibration, classify, coverage, grid, shape, topgrasp
+from models_store.build import PAD_COMPLIANCE
 from models_store.labeller import FAILURES, LabelParams
 from models_store.store import Store
 from workers.classify import score_scene
@@ -225,9 +226,11 @@ def test_relabelling_with_the_store_s_own_parameters_reproduces_its_nominal_verd
 def test_evaluations_on_relabelled_data_are_named_by_the_pads_and_say_so(data):
     assert common.output_name("topgrasp", None) == "topgrasp"
     assert common.output_name("calibration", 0.002) == "calibration_pads2mm"
+    assert common.output_name("calibration", 0.0) == "calibration_rigid"
     assert common.with_pads(data, None, 0) == (data, None)
     assert common.pads_note(data, None, "calibration") == []
-    assert "2 mm compliant pads" in common.pads_note(data, 0.002, "calibration")[0]
+    assert "relabelled in memory with 2 mm pads" in common.pads_note(data, 0.002, "calibration")[0]
+    assert "relabelled in memory with rigid pads" in common.pads_note(data, 0.0, "calibration")[0]
 
 
 # -- coverage ---------------------------------------------------------------------------
@@ -247,35 +250,44 @@ def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_cand
     scene = next(topgrasp.rendered_scenes(data.store, data.table, model.spec, int(bottle), rng, poses=1, views=1))
     seed = int(np.random.default_rng(5).integers(2**31))
     cells = coverage.cell_labels(model, scene, np.random.default_rng(0), 30, seed)
-    assert set(cells) == {(*cell, c) for cell in coverage.CELLS for c in (0.0, *coverage.PAD_COMPLIANCES)}
+    pads = scene.labeller.params.pad_compliance
+    assert pads == PAD_COMPLIANCE  # the store's pads
+    assert coverage.pad_models(pads) == [0.0, 0.001, 0.002, 0.003]
+    assert set(cells) == {(*cell, c) for cell in coverage.CELLS for c in coverage.PAD_MODELS}
     stop_free = 30 * model.n_rolls
-    assert len(cells[("vertical", "fingertip", 0.0)].label) <= stop_free
-    assert len(cells[("normal", "store", 0.0)].label) <= 2 * stop_free
+    assert len(cells[("vertical", "fingertip", pads)].label) <= stop_free
+    assert len(cells[("normal", "store", pads)].label) <= 2 * stop_free
     served = score_scene(model, scene.view.points, scene.view.viewpoint, max_candidates=30, seed=seed)
-    assert len(cells[("normal", "store", 0.0)].label) == len(served.poses)  # the same origins, stop and reachability
-    today = cells[("normal", "store", 0.0)]
+    assert len(cells[("normal", "store", pads)].label) == len(served.poses)  # the same origins, stop and reachability
+    today = cells[("normal", "store", pads)]
     assert today.label.any()  # a bottle standing upright is graspable from its side
     assert today.failure.shape == today.label.shape and 0 <= today.failure.min() <= today.failure.max() <= 5
     # every contact model judges the same candidates
-    assert all(len(cells[("normal", "store", c)].label) == len(today.label) for c in coverage.PAD_COMPLIANCES)
+    assert all(len(cells[("normal", "store", c)].label) == len(today.label) for c in coverage.PAD_MODELS)
     text = coverage.render({"scenes": [{"object_id": scene.object_id, "set": "bottles", "pose": scene.pose,
-                                        "cells": cells}], "skipped": 0,
-                            "objects": 1}, data, 0, 1, 1, 30)
+                                        "cells": cells}], "skipped": 0, "objects": 1, "pads": pads},
+                           data, 0, 1, 1, 30)
     assert "| every test object | 1 | 1 |" in text and "| every covered scene |" in text
-    assert "all four, 2 mm pads" in text
+    assert "all four, rigid pads" in text and "all four, 3 mm pads" in text
+    assert "all four, 2 mm pads (store)" in text
 
 
 def test_uncovered_scenes_are_listed_per_contact_model_with_their_resting_pose_rank():
     def scene(pose: int, rigid: int, compliant: int) -> dict:
         cells = {(*cell, c): coverage.Judged(np.array([compliant if c else rigid], np.uint8), np.zeros(1, np.int8))
-                 for cell in coverage.CELLS for c in (0.0, *coverage.PAD_COMPLIANCES)}
+                 for cell in coverage.CELLS for c in coverage.PAD_MODELS}
         return {"object_id": "bowl-x", "set": "large", "pose": pose, "cells": cells}
 
     scenes = [scene(0, 1, 1), scene(1, 0, 1), scene(1, 0, 0)]
-    assert coverage.uncovered(scenes) == [("bowl-x", 2, 3, [2])]
-    assert coverage.uncovered(scenes, coverage.PAD_COMPLIANCES[1]) == [("bowl-x", 1, 3, [2])]
-    assert coverage.listed(coverage.uncovered(scenes)) == "bowl-x (2 of 3; resting pose 2)"
-    assert coverage.listed(coverage.uncovered(scenes[:1])) == "none"
+    assert coverage.uncovered(scenes, 0.0) == [("bowl-x", 2, 3, [2])]
+    assert coverage.uncovered(scenes, 0.002) == [("bowl-x", 1, 3, [2])]
+    assert coverage.listed(coverage.uncovered(scenes, 0.0)) == "bowl-x (2 of 3; resting pose 2)"
+    assert coverage.listed(coverage.uncovered(scenes[:1], 0.0)) == "none"
+    # the store's pad model has the plain names, every other one is named by its pads
+    assert coverage.cell_name("normal", "store", 0.002, 0.002) == "normal × store"
+    assert coverage.cell_name("normal", "store", 0.0, 0.002) == "normal × store, rigid pads"
+    assert set(coverage.summarise(scenes, 0.002)) >= {"all four", "all four, rigid pads", "all four, 1 mm pads"}
+    assert coverage.summarise(scenes, 0.002)["all four"]["any"] == pytest.approx(2 / 3)
 
 
 # -- calibration ------------------------------------------------------------------------

@@ -3,8 +3,10 @@ driven by Selenium), against a real ``graspdb serve`` on the tiny store with the
 
 The browser runs with every non-loopback host unreachable (a dead proxy with only loopback
 bypassed, and a resolver that resolves nothing), so the viewer, ``/docs`` and ``/redoc`` are
-shown to work on a lab network without internet. Screenshots go to ``docs/results/viewer_*.png``.
-When no browser is installed the test is skipped and says why.
+shown to work on a lab network without internet. Screenshots ``viewer_*.png`` go to the directory
+``VIEWER_SCREENSHOTS`` names (``VIEWER_SCREENSHOTS=docs/results`` refreshes the README's), else to
+the test's temporary directory, so a test run leaves the working tree as it was. When no browser
+is installed the test is skipped and says why.
 """
 from __future__ import annotations
 
@@ -32,7 +34,6 @@ pytestmark = pytest.mark.integration
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
-RESULTS = REPO / "docs" / "results"
 API_KEY = "viewer-test-key"
 BOX = 0.06  # edge of the test cube, m (tests.scenes.box_view)
 MASS = 0.2  # kg of the cube in the exploration history
@@ -195,7 +196,8 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     points, eye = box_view(size=BOX)
     cloud = tmp_path / "box.npy"
     cloud.write_bytes(npy_bytes(points))
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    shots = Path(os.environ.get("VIEWER_SCREENSHOTS") or tmp_path)
+    shots.mkdir(parents=True, exist_ok=True)
 
     driver.get(url + "/viewer")
     alert = WebDriverWait(driver, 30).until(expected_conditions.alert_is_present())  # the page asks for the key
@@ -266,7 +268,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     driver.find_element("id", "copy-json").click()
     wait_for(driver, "window.viewer.state.message === 'selected JSON copied'", 10, "the copy confirmation")
     driver.find_elements("css selector", "#results li")[0].click()  # the best grasp, for the picture
-    driver.save_screenshot(str(RESULTS / "viewer_classify.png"))
+    driver.save_screenshot(str(shots / "viewer_classify.png"))
     classify_job = shown(driver)["jobId"]
 
     # Retrieve for the top 3 classified grasps: exemplar meshes placed, categories charted.
@@ -276,7 +278,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     first = answer["results"][0]
     assert driver.execute_script("return window.viewer.count('exemplar')") == min(len(first["exemplars"]), 12) > 0
     assert len(driver.find_elements("css selector", "#chart .bar-row")) == len(first["categories"])
-    driver.save_screenshot(str(RESULTS / "viewer_retrieve.png"))
+    driver.save_screenshot(str(shots / "viewer_retrieve.png"))
 
     # Affordance on the cube (segment 1) with three lifts: the map, the centre of mass, the attempts.
     attempts = history(points)
@@ -287,7 +289,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     assert driver.execute_script("return window.viewer.count('next-best')") == 1
     assert driver.execute_script("return window.viewer.count('com')") == 2  # the point and its ellipsoid
     assert np.linalg.norm(np.array(answer["com"]["position"][:2])) < 0.02  # near the cube's axis
-    driver.save_screenshot(str(RESULTS / "viewer_affordance.png"))
+    driver.save_screenshot(str(shots / "viewer_affordance.png"))
 
     # Prototype fits: each fit's hand and its fitted part, listed by id.
     answer = run_kind(driver, "prototypes", top_k=3, workspace="null")
@@ -298,7 +300,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     rows = driver.find_elements("css selector", "#results li")
     assert [f["prototype_id"] in row.text and f["preshape"] in row.text for f, row in zip(fits, rows)] == [True] * len(fits)
     assert json.loads(driver.find_element("id", "selected-json").text) == fits[0]
-    driver.save_screenshot(str(RESULTS / "viewer_prototypes.png"))
+    driver.save_screenshot(str(shots / "viewer_prototypes.png"))
     set_value(driver, "param-prototypes-workspace", json.dumps({"min": [5.0, 5.0, 5.0], "max": [5.1, 5.1, 5.1]}))
     driver.find_element("id", "run-prototypes").click()  # a box holding no object point: refused in words
     wait_for(driver, "window.viewer.state.message.startsWith('workspace: none of')", what="the workspace message")
@@ -318,7 +320,7 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     best = max(grasps[0]["contributions"], key=grasps[0]["contributions"].get)
     assert best in driver.find_elements("css selector", "#results .contribution-values")[0].text
     assert len(driver.find_elements("css selector", "#chart .bar-row")) == len(answer["confidences"])
-    driver.save_screenshot(str(RESULTS / "viewer_plan.png"))
+    driver.save_screenshot(str(shots / "viewer_plan.png"))
     driver.find_element("id", "param-plan-naive").click()
     answer = run_kind(driver, "plan", top_k=5)
     assert driver.execute_script("return window.viewer.state.shown.inputs.naive") is True

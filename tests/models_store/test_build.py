@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from models_store.build import BuildConfig, build_object, build_store
+from models_store.build import PAD_COMPLIANCE, BuildConfig, build_object, build_store
 from models_store.catalog import make_catalog
 from models_store.errors import GripperError, MeshImportError, StoreError
 from models_store.labeller import FAILURES
@@ -87,9 +87,10 @@ def test_a_bad_user_mesh_is_refused_and_the_existing_store_stays_usable(tiny_sto
     assert Store.open(copy).object_ids == Store.open(tiny_store).object_ids
 
 
-def test_a_profiles_perturbation_count_reaches_the_labeller():
+def test_a_profiles_perturbation_count_and_the_stores_pads_reach_the_labeller():
     from dataclasses import replace
 
     config = BuildConfig.of(replace(get_profile("tiny"), n_perturbations=3))
     assert config.labeller.n_perturbations == 3 and config.to_dict()["labeller"]["n_perturbations"] == 3
     assert BuildConfig.of(get_profile("small")).labeller == BuildConfig(profile=get_profile("small")).labeller
+    assert config.labeller.pad_compliance == PAD_COMPLIANCE  # the stores' compliant pads

@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from models_store.labeller import pads_name  # noqa: E402
+from models_store.labeller import LabelParams, pads_name  # noqa: E402
 from models_store.store import Store  # noqa: E402
 
 
@@ -131,6 +131,7 @@ def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Pa
     old_rows = {r["group"]: r for r in before["labels"]} if before else {}
     old_failures = before["outcomes"] if before else {}
     s = store.summary()
+    pads = LabelParams.from_dict(s["labeller"]).pad_compliance  # a store older than the field: rigid
     standoffs = ", ".join(f"{x * 1000:.0f} mm" for x in s["standoffs"])
     lines = [
         f"# Store `{s['profile']}`: label statistics",
@@ -141,7 +142,7 @@ def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Pa
         "Labels come from the analytic labeller on the full mesh resting on the table "
         f"(μ = {s['labeller']['friction']}, density {s['labeller']['density']} kg/m³, "
         f"{s['labeller']['n_perturbations']} pose perturbations of σ = {s['labeller']['sigma_translation'] * 1000:.0f} mm, "
-        f"{s['labeller']['sigma_rotation_deg']}°; {pads_name(s['labeller'].get('pad_compliance', 0.0))}; "
+        f"{s['labeller']['sigma_rotation_deg']}°; {pads_name(pads)}; "
         f"label = robust success probability ≥ {s['labeller']['success_threshold']}).",
         "",
         f"Grasps are executed as the guarded approach stops them {s['table_clearance'] * 1000:.0f} mm above the table "
@@ -178,7 +179,6 @@ def write_report(store: Store, out_dir: Path, compare: Path | None = None) -> Pa
     plt.close(fig)
     md = out_dir / "store.md"
     md.write_text("\n".join(lines) + "\n")
-    pads = store.manifest["labeller"].get("pad_compliance", 0.0)
     doc = {"note": f"store.md of build revision {store.manifest['build_revision']} ({pads_name(pads)})",
            "build_revision": store.manifest["build_revision"], "pad_compliance": pads,
            "labels": rows, "splits": splits, "outcomes": failures}

@@ -118,16 +118,17 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
         views = np.asarray(table.view[rows])
         for v in np.unique(views):
             T_table_object = np.asarray(view_pose[v], dtype=np.float64)
-            if int(pose_of_view[v]) not in labellers:
+            pose = int(pose_of_view[v])
+            if pose not in labellers:
                 placed = mesh.copy()
                 placed.apply_transform(T_table_object)
-                labellers[int(pose_of_view[v])] = GraspLabeller(placed, gripper, params)
+                labellers[pose] = GraspLabeller(placed, gripper, params)
             these = rows[views == v]
             poses = (T_table_object @ np.asarray(table.grasp_matrix[these], dtype=np.float64)).reshape(-1, 4, 4)
             go = np.isfinite(np.asarray(table.depth[these])).reshape(-1)
             judged = np.zeros(len(poses), dtype=np.uint8)
             if go.any():
-                judged[go] = labellers[int(pose_of_view[v])].label(poses[go], rng)[1]
+                judged[go] = labellers[pose].label(poses[go], rng)[1]
             label[these] = judged.reshape(len(these), -1)
     return replace(data, table=replace(table, label=label))
 
@@ -298,14 +299,14 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 
 def store_line(store: Store) -> str:
     """One markdown line naming the store an evaluation ran on."""
-    from models_store.labeller import pads_name
+    from models_store.labeller import LabelParams, pads_name
 
     s = store.summary()
     return (f"Store `{s['path']}` (profile `{s['profile']}`, seed {s['seed']}, build revision "
             f"{store.manifest.get('build_revision', '?')}): {s['objects']} objects "
             f"(sets {s['sets']}; splits {s['splits']}), {s['templates']} exemplars, "
             f"positive fraction {s['positive_fraction']:.3f} (labelled with "
-            f"{pads_name(s['labeller'].get('pad_compliance', 0.0))}).")
+            f"{pads_name(LabelParams.from_dict(s['labeller']).pad_compliance)}).")
 
 
 def pyplot():

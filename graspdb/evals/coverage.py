@@ -157,6 +157,11 @@ def pad_models(pads: float) -> list[float]:
     return sorted({pads, *PAD_MODELS})
 
 
+def other_pad_models(pads: float) -> list[float]:
+    """:func:`pad_models` but the store's ``pads``: the contact models reported beside it."""
+    return [c for c in pad_models(pads) if c != pads]
+
+
 def compliant_name(union: str, compliance: float) -> str:
     return f"{union}, {pads_name(compliance)}"
 
@@ -178,7 +183,7 @@ def summarise(scenes: list[dict], pads: float) -> dict:
     groups = {**{cell_name(a, s, pads, pads): [(a, s, pads)] for a, s in CELLS},
               **{name: [(*cell, pads) for cell in cells] for name, cells in UNIONS.items()},
               **{compliant_name(name, c): [(*cell, c) for cell in UNIONS[name]]
-                 for c in pad_models(pads) if c != pads for name in COMPLIANT_UNIONS}}
+                 for c in other_pad_models(pads) for name in COMPLIANT_UNIONS}}
     for name, cells in groups.items():
         labels = [np.concatenate([s["cells"][c].label for c in cells]) for s in scenes]
         out[name] = {"any": float(np.mean([lab.any() for lab in labels])),
@@ -242,7 +247,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     holding = [[set_name, *(f"{common.fmt(s[n]['holding'])} ({s[n]['candidates']:.0f})" for n in names[:4])]
                for set_name, s in summary.items()]
     every = summary["every test object"]
-    others = [c for c in pad_models(pads) if c != pads]
+    others = other_pad_models(pads)
     compliant = [compliant_name(n, c) for c in others for n in COMPLIANT_UNIONS]
     compliant_rows = [[set_name, s["scenes"], *(common.fmt(s[n]["any"]) for n in (*COMPLIANT_UNIONS, *compliant))]
                       for set_name, s in summary.items()]
@@ -321,7 +326,7 @@ def plot(result: dict):
     pads = result["pads"]
     summary = by_set(result["scenes"], pads)
     fig, ax = plt.subplots(figsize=(7, 4))
-    names = [*UNIONS, *(compliant_name("all four", c) for c in pad_models(pads) if c != pads)]
+    names = [*UNIONS, *(compliant_name("all four", c) for c in other_pad_models(pads))]
     labels = [f"{n}, {pads_name(pads)}" if n in UNIONS else n for n in names]
     width = 0.8 / len(names)
     for k, (name, label) in enumerate(zip(names, labels)):

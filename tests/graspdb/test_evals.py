@@ -253,6 +253,7 @@ def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_cand
     pads = scene.labeller.params.pad_compliance
     assert pads == PAD_COMPLIANCE  # the store's pads
     assert coverage.pad_models(pads) == [0.0, 0.001, 0.002, 0.003]
+    assert coverage.other_pad_models(pads) == [0.0, 0.001, 0.003]
     assert set(cells) == {(*cell, c) for cell in coverage.CELLS for c in coverage.PAD_MODELS}
     stop_free = 30 * model.n_rolls
     assert len(cells[("vertical", "fingertip", pads)].label) <= stop_free

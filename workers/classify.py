@@ -49,6 +49,9 @@ from workers.visibility import Visibility
 NORMAL_RADIUS = inspect.signature(estimate_normals).parameters["radius"].default
 #: Relative deviation from 1 of a client quaternion's norm that is renormalised, not refused.
 QUATERNION_TOLERANCE = 0.01
+#: Template origins a scene is sampled at unless the request asks for another number (each
+#: × rolls × stand-offs): what a robot gets unasked, so what the evaluations judge.
+DEFAULT_CANDIDATES = 200
 
 
 @dataclass
@@ -280,7 +283,7 @@ def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nd
 
 
 def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
-                grasps: list[dict] | None = None, max_candidates: int = 200, seed: int = 0,
+                grasps: list[dict] | None = None, max_candidates: int = DEFAULT_CANDIDATES, seed: int = 0,
                 segmentation: Segmentation | None = None) -> ScoredGrasps:
     """All candidate grasps of a scene, scored (sampled ones, or the client's ``grasps``).
 
@@ -336,7 +339,7 @@ def grasp_doc(model: TemplateClassifier, scored: ScoredGrasps, i: int) -> dict:
 
 
 def classify_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = 10,
-                   max_candidates: int = 200, grasps: list[dict] | None = None, seed: int = 0,
+                   max_candidates: int = DEFAULT_CANDIDATES, grasps: list[dict] | None = None, seed: int = 0,
                    frame_id: str = "") -> dict:
     """The ``top_k`` best grasps of a scene (seed-000 eq. 3), as ``graspdb classify --json`` prints them.
 

@@ -26,7 +26,9 @@ service has nothing to hold out, and bottles are household objects too. The eval
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -41,6 +43,8 @@ STAGE = "forests"
 BUILD_JOBS = -1
 #: Object folds of the calibration's cross-fitting.
 CALIBRATION_FOLDS = 4
+#: Fits a model on ``(X, y)`` and returns its p(l = 1 | X) function.
+Scorer = Callable[[np.ndarray, np.ndarray], Callable[[np.ndarray], np.ndarray]]
 
 
 def forest_file(root: Path, standoff: int) -> Path:
@@ -66,7 +70,7 @@ def load_calibration(root: Path, standoff: int) -> Calibration:
 
 def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fit_rows: np.ndarray,
                              calibration_rows: np.ndarray, random_state: int, n_folds: int = 4,
-                             n_jobs: int = 1) -> Calibration:
+                             n_jobs: int = 1, scorer: Scorer | None = None) -> Calibration:
     """Isotonic map of out-of-fold forest votes to labels, folds by object.
 
     The objects of ``calibration_rows`` are dealt into ``n_folds`` folds (random order from
@@ -91,15 +95,20 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
     n_folds : int
     n_jobs : int
         Trees fitted in parallel.
+    scorer : callable ``(X_fit, y_fit) -> (X -> (n,) probability)``, optional
+        The model whose out-of-fold probabilities are mapped, fitted per fold; default: a forest
+        with :data:`workers.forest.FOREST_PARAMS` (``random_state``, ``n_jobs``) and its vote share.
     """
+    if scorer is None:
+        def scorer(X_fit, y_fit):
+            return partial(positive_probability, fit_forest(X_fit, y_fit, random_state=random_state, n_jobs=n_jobs))
     objects = np.unique(group[calibration_rows])
     fold = object_folds(group, objects, n_folds, random_state)
     votes, labels = [], []
     for f in range(min(n_folds, len(objects))):
         train = fit_rows[fold[fit_rows] != f]
         held = calibration_rows[fold[calibration_rows] == f]
-        forest = fit_forest(X[train], y[train], random_state=random_state, n_jobs=n_jobs)
-        votes.append(positive_probability(forest, X[held]))
+        votes.append(scorer(X[train], y[train])(X[held]))
         labels.append(y[held])
     if not votes:
         return fit_calibration(np.array([]), np.array([]))

@@ -29,7 +29,7 @@ import trimesh
 from sklearn.ensemble import RandomForestClassifier
 
 from models_store.errors import InputError
-from workers.classify import ScoredGrasps, TemplateClassifier, grasp_doc, score_scene
+from workers.classify import DEFAULT_CANDIDATES, ScoredGrasps, TemplateClassifier, grasp_doc, score_scene
 from workers.geometry import invert
 from workers.leaf_index import LeafIndex
 
@@ -189,7 +189,7 @@ def retrieve_grasp(model: TemplateClassifier, scored: ScoredGrasps, i: int, *, p
 
 def retrieve_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
                    grasps: list[dict] | None = None, positive_only: bool = False, sample_points: int = 0,
-                   max_exemplars: int = MAX_EXEMPLARS, max_candidates: int = 200, seed: int = 0,
+                   max_exemplars: int = MAX_EXEMPLARS, max_candidates: int = DEFAULT_CANDIDATES, seed: int = 0,
                    frame_id: str = "") -> dict:
     """Retrieval for the client's grasps, or for the scene's top classified grasp.
 

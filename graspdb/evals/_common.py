@@ -141,17 +141,29 @@ def add_pad_compliance_argument(parser: argparse.ArgumentParser, name: str) -> N
                              f"{name}_pads<mm>mm.* ({name}_rigid.* for 0; default: the store's labels)")
 
 
-def output_name(name: str, compliance: float | None) -> str:
+#: What ranks and scores the candidates: the served forest, or ``eval classify``'s gradient-boosted baseline.
+RANKERS = ("forest", "booster")
+
+
+def add_ranker_argument(parser: argparse.ArgumentParser, name: str) -> None:
+    """``--ranker``: the served forest (default) or the booster in its place, a measurement for planning."""
+    parser.add_argument("--ranker", choices=RANKERS, default="forest",
+                        help="the model whose probabilities are judged: the served forest, or the gradient-boosted "
+                             f"baseline of eval classify in its place (writes {name}_booster.*)")
+
+
+def output_name(name: str, compliance: float | None, ranker: str = "forest") -> str:
     """``name`` on the store's labels, ``name_pads2mm`` on labels of 2 mm compliant pads,
-    ``name_rigid`` on labels of rigid pads."""
-    if compliance is None:
-        return name
-    return f"{name}_pads{1e3 * compliance:g}mm" if compliance else f"{name}_rigid"
+    ``name_rigid`` on labels of rigid pads; ``_booster`` after it when the booster ranks."""
+    if compliance is not None:
+        name = f"{name}_pads{1e3 * compliance:g}mm" if compliance else f"{name}_rigid"
+    return name if ranker == "forest" else f"{name}_{ranker}"
 
 
-def eval_command(name: str, compliance: float | None) -> str:
-    """The command line that writes ``output_name(name, compliance)``."""
-    return f"graspdb eval {name}" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
+def eval_command(name: str, compliance: float | None, ranker: str = "forest") -> str:
+    """The command line that writes ``output_name(name, compliance, ranker)``."""
+    return (f"graspdb eval {name}" + ("" if compliance is None else f" --pad-compliance {compliance:g}")
+            + ("" if ranker == "forest" else f" --ranker {ranker}"))
 
 
 def with_pads(data: Data, compliance: float | None, seed: int):

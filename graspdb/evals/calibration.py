@@ -13,6 +13,11 @@ Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_r
 with ``--pad-compliance M`` the same on the exemplars relabelled in memory with pads of that
 compliance, 0 for rigid ones (:func:`graspdb.evals._common.with_pads`), as
 ``calibration_pads<mm>mm.*`` (``calibration_rigid.*``).
+
+``--ranker booster`` measures the same for the gradient-boosted baseline of ``graspdb eval
+classify`` in the forest's place (its probability before, its cross-fitted isotonic map after;
+``graspdb eval topgrasp --ranker booster`` ranks with it), as ``calibration_booster.*``: a
+measurement for planning, not the served model.
 """
 from __future__ import annotations
 
@@ -21,8 +26,10 @@ import argparse
 import numpy as np
 
 from graspdb.evals import _common as common
+from graspdb.evals.classify import BOOSTER_PARAMS, QUICK_BOOSTER_PARAMS, booster_probability, booster_scorer, fit_booster
 from workers.calibration import expected_calibration_error, reliability
 from workers.forest import positive_probability
+from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 
 N_BINS = 10
 
@@ -32,6 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_pad_compliance_argument(parser, "calibration")
+    common.add_ranker_argument(parser, "calibration")
     parser.set_defaults(func=run)
 
 
@@ -53,6 +61,25 @@ def evaluate(data: common.Data, seed: int) -> dict:
         rows = np.flatnonzero((split == "test") & np.isfinite(np.asarray(table.depth[:, s])))
         vote = positive_probability(forest, data.X[rows])
         out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
+    return out
+
+
+def evaluate_booster(data: common.Data, seed: int, params: dict = BOOSTER_PARAMS) -> dict:
+    """:func:`evaluate` with the booster in the forest's place: trained on the train objects, its
+    isotonic map cross-fitted as the forest's is (``vote`` is then the booster's probability)."""
+    table = data.table
+    split = table.object_split[table.object]
+    train = np.flatnonzero(split == "train")
+    out = {}
+    for s in range(len(table.standoffs)):
+        y = np.asarray(table.label[:, s])
+        executable = np.isfinite(np.asarray(table.depth[:, s]))
+        calibration = cross_fitted_calibration(data.X, y, np.asarray(table.object), train,
+                                               np.flatnonzero((split != "test") & executable), seed,
+                                               CALIBRATION_FOLDS, scorer=booster_scorer(params))
+        rows = np.flatnonzero((split == "test") & executable)
+        p = booster_probability(fit_booster(data.X[train], y[train], params), data.X[rows])
+        out[s] = {"vote": p, "score": calibration(p), "label": data.labels(rows, s).astype(np.float64)}
     return out
 
 
@@ -99,12 +126,20 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
     return rows
 
 
-def render(rows: list[dict], data: common.Data, seed: int, compliance: float | None = None) -> str:
-    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
-    name = common.output_name("calibration", compliance)
-    command = common.eval_command("calibration", compliance)
+def raw_name(ranker: str) -> str:
+    """What the uncalibrated probability of ``ranker`` is called in the report."""
+    return "vote share" if ranker == "forest" else "booster p"
+
+
+def render(rows: list[dict], data: common.Data, seed: int, compliance: float | None = None,
+           ranker: str = "forest") -> str:
+    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres;
+    ``ranker``: whose probabilities)."""
+    name = common.output_name("calibration", compliance, ranker)
+    command = common.eval_command("calibration", compliance, ranker)
+    raw = raw_name(ranker)
     table = common.markdown_table(
-        ["test grasps", "grasps", "positives", "success rate", "mean score", "ECE vote share (before)",
+        ["test grasps", "grasps", "positives", "success rate", "mean score", f"ECE {raw} (before)",
          "ECE score (after)"],
         [[r["name"], r["grasps"], r["positives"], common.fmt(r["success_rate"]), common.fmt(r["mean_score"]),
           common.fmt(r["ece_vote"]), common.fmt(r["ece_score"])] for r in rows])
@@ -115,7 +150,13 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
         common.store_line(data.store),
         "",
         *common.pads_note(data, compliance, "calibration"),
-        f"Forests trained on the train split (seed {seed}), isotonic maps fitted on out-of-fold votes "
+        *([] if ranker == "forest" else [
+            "**The booster in the forest's place**: the gradient-boosted baseline of `graspdb eval classify` "
+            "(one per stand-off, same train split, same features) and an isotonic map of its out-of-fold "
+            "probabilities, cross-fitted as the forest's; *before* is its own probability. A measurement for "
+            "planning: the service scores with seed-000's forest.", ""]),
+        f"{'Forests' if ranker == 'forest' else 'Boosters'} trained on the train split (seed {seed}), "
+        "isotonic maps fitted on out-of-fold votes "
         "(4 folds by object) over the train and validation objects' executable grasps, measured on every "
         "executable grasp of the test objects' stored views. "
         f"ECE: 10 equal-width bins. Command: `{command}`.",
@@ -123,7 +164,8 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
         table,
         "",
         f"Pooled over both stand-offs the expected calibration error goes from {common.fmt(every['ece_vote'])} "
-        f"(raw vote share) to {common.fmt(every['ece_score'])} (served `score`). Goal: ≤ 0.05.",
+        f"(raw {raw}) to {common.fmt(every['ece_score'])} "
+        f"({'served `score`' if ranker == 'forest' else 'calibrated booster p'}). Goal: ≤ 0.05.",
         "",
         f"Figure: `{name}_reliability.png`.",
         "",
@@ -131,15 +173,17 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
 
 
 def run(args: argparse.Namespace) -> int:
-    name = common.output_name("calibration", args.pad_compliance)
+    name = common.output_name("calibration", args.pad_compliance, args.ranker)
     data, _ = common.with_pads(common.load_data(common.open_store(args.store)), args.pad_compliance, args.seed)
-    result = evaluate(data, args.seed)
+    result = (evaluate(data, args.seed) if args.ranker == "forest" else
+              evaluate_booster(data, args.seed, QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS))
     rows = summary_rows(result, data.table.standoffs)
     both = pooled(result)
-    figure = reliability_plot({"vote share (before)": (both["vote"], both["label"]),
+    raw = raw_name(args.ranker)
+    figure = reliability_plot({f"{raw} (before)": (both["vote"], both["label"]),
                                "score (after)": (both["score"], both["label"])},
                               "Test-split grasps, both stand-offs")
-    paths = common.write_outputs(args.out, name, render(rows, data, args.seed, args.pad_compliance),
+    paths = common.write_outputs(args.out, name, render(rows, data, args.seed, args.pad_compliance, args.ranker),
                                  {f"{name}_reliability": figure})
-    doc = {"seed": args.seed, "pad_compliance": args.pad_compliance, "rows": rows}
+    doc = {"seed": args.seed, "pad_compliance": args.pad_compliance, "ranker": args.ranker, "rows": rows}
     return common.printed([*paths, common.write_json(args.out, name, doc)])

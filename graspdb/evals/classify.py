@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import warnings
+from functools import partial
 
 import numpy as np
 from sklearn.ensemble import HistGradientBoostingClassifier
@@ -31,6 +32,7 @@ from tqdm import tqdm
 from graspdb.evals import _common as common
 from models_store.catalog import EVAL_SETS
 from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
+from workers.forest_stage import Scorer
 
 BOOSTER_PARAMS: dict = dict(max_iter=200, learning_rate=0.1, max_leaf_nodes=31, early_stopping=False)
 QUICK_BOOSTER_PARAMS: dict = dict(max_iter=20, learning_rate=0.2, max_leaf_nodes=15, early_stopping=False)
@@ -65,6 +67,12 @@ def booster_probability(booster: HistGradientBoostingClassifier, X: np.ndarray) 
         return np.zeros(len(X))
     with threadpool_limits(limits=1, user_api="openmp"):
         return booster.predict_proba(X)[:, list(booster.classes_).index(1)]
+
+
+def booster_scorer(params: dict) -> Scorer:
+    """``(X, y) -> (X -> p)``: fits the booster and returns its :func:`booster_probability`
+    (the ``scorer`` of :func:`workers.forest_stage.cross_fitted_calibration`)."""
+    return lambda X, y: partial(booster_probability, fit_booster(X, y, params))
 
 
 def evaluate_cell(X_train: np.ndarray, y_train: np.ndarray, X_test: np.ndarray, y_test: np.ndarray,

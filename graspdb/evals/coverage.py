@@ -36,17 +36,17 @@ import numpy as np
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
-from graspdb.evals.topgrasp import DEFAULT_POSES, DEFAULT_VIEWS, RenderedScene, rendered_scenes, scene_object_rng
+from graspdb.evals.topgrasp import (DEFAULT_POSES, DEFAULT_VIEWS, RenderedScene, judge_rng, rendered_scenes,
+                                    scene_object_rng)
 from models_store.catalog import SETS
 from models_store.errors import InputError
 from models_store.labeller import FAILURES, LabelParams, pads_name
 from workers.candidates import sample_origins
-from workers.classify import TemplateClassifier, assemble_classifier, normals_at
+from workers.classify import DEFAULT_CANDIDATES, TemplateClassifier, assemble_classifier, normals_at
 from workers.execution import guarded_stop
 from workers.geometry import frames_from_normals, grasp_poses
 from workers.scene import check_cloud, segment_scene
 
-MAX_CANDIDATES = 200  # the classify endpoint's default max_candidates: what a robot gets unasked
 PAD_MODELS = (0.0, 0.001, 0.002, 0.003)  # pad compliance, m: rigid, and a rubber pad layer's few millimetres
 FINGERTIP_STANDOFF = -0.012  # m: the TCP 12 mm short of the surface (issue 8 notes: bowls held at −10 … −15 mm)
 APPROACHES = ("normal", "vertical")
@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
-    common.add_candidates_argument(parser, MAX_CANDIDATES)
+    common.add_candidates_argument(parser, DEFAULT_CANDIDATES)
     parser.set_defaults(func=run)
 
 
@@ -132,7 +132,7 @@ def cell_labels(model: TemplateClassifier, scene: RenderedScene, rng: np.random.
 
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
-             candidates: int = MAX_CANDIDATES, progress: bool = True) -> dict:
+             candidates: int = DEFAULT_CANDIDATES, progress: bool = True) -> dict:
     """Every test object's scenes: ``{"scenes": [{"object_id", "set", "pose", "cells"}], "skipped", "objects",
     "pads"}`` (``pads``: the store's pad compliance)."""
     model = assemble_classifier(data.store, [], [])  # the store's parameters; no forest is consulted
@@ -140,7 +140,7 @@ def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views:
     scenes, skipped = [], 0
     for i in tqdm(test, desc="eval coverage: test objects", unit="obj", disable=not progress):
         rng = scene_object_rng(seed, int(i))
-        label_rng = np.random.default_rng([seed, 11, int(i)])
+        label_rng = judge_rng(seed, int(i))
         for scene in rendered_scenes(data.store, data.table, model.spec, int(i), rng, poses=poses, views=views):
             try:
                 cells = cell_labels(model, scene, label_rng, candidates, int(rng.integers(2**31)))

@@ -36,6 +36,7 @@ from graspdb.evals import _common as common
 from graspdb.evals import topgrasp
 from models_store.catalog import SETS
 from models_store.errors import InputError
+from workers.classify import DEFAULT_CANDIDATES
 from workers.geometry import pose_to_matrix
 from workers.prototypes.artifacts import load_candidates, load_prototype_model
 from workers.prototypes.parts import ROI_NAMES
@@ -51,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_arguments(parser)
     parser.add_argument("--poses", type=int, default=topgrasp.DEFAULT_POSES, help="resting poses per object")
     parser.add_argument("--views", type=int, default=topgrasp.DEFAULT_VIEWS, help="viewpoints per pose")
-    common.add_candidates_argument(parser, topgrasp.MAX_CANDIDATES, "template origins of the classifier per scene")
+    common.add_candidates_argument(parser, DEFAULT_CANDIDATES, "template origins of the classifier per scene")
     parser.set_defaults(func=run)
 
 
@@ -83,17 +84,17 @@ def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int,
     test = np.flatnonzero(data.table.object_split == "test")
     trials, skipped = [], 0
     for i in tqdm(test, desc="eval prototypes: test objects", unit="obj", disable=not progress):
-        rng = topgrasp.scene_object_rng(seed, int(i))
+        rng, judge = topgrasp.scene_object_rng(seed, int(i)), topgrasp.judge_rng(seed, int(i))
         for scene in topgrasp.rendered_scenes(data.store, data.table, classifier.spec, int(i), rng,
                                               poses=poses, views=views):
             try:
-                classified = topgrasp.classify_scene(classifier, scene, rng, candidates)
+                classified = topgrasp.classify_scene(classifier, scene, int(rng.integers(2**31)), judge, candidates)
             except InputError:
                 skipped += 1
                 continue
             outcome, ids = {"template": float(classified.label[0]), "random": classified.random}, {}
             for name, visibility in (("prototype", False), ("prototype + visibility", True)):
-                outcome[name], ids[name] = judge_fit(model, scene, rng, visibility=visibility, seed=seed)
+                outcome[name], ids[name] = judge_fit(model, scene, judge, visibility=visibility, seed=seed)
             trials.append(Trial(scene.object_id, scene.object_set, outcome, ids))
     return {"trials": trials, "skipped": skipped, "objects": len(test)}
 

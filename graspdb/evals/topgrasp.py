@@ -17,13 +17,24 @@ Reported per scene, averaged per set and overall:
   a random roll and stand-off — as its exact expectation, the mean label over all candidates;
 * precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling), with
   the top-1 success over the scenes where one does;
-* ROC AUC of the forest probability against the labeller over the scene's candidates (pooled);
+* ROC AUC of the ranking score against the labeller over the scene's candidates (pooled);
 * calibration of what a robot thresholds: the expected calibration error of the served
   ``score`` (calibrated) and of the raw vote share over the 20 best-ranked candidates of every
   scene, pooled (issue 8's measure), with ``topgrasp_reliability.png``.
 
-Scenes whose segmentation finds no object are counted and skipped. Writes
+Each scene samples :data:`workers.classify.DEFAULT_CANDIDATES` template origins, what a
+classify request without ``max_candidates`` gets. Every candidate is judged in its sampled
+order, before ranking, so its label does not depend on the ranker (two rankers are compared on
+the same labels). Scenes whose segmentation finds no object are counted and skipped. Writes
 ``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
+
+``--ranker booster`` asks whether a stronger classifier on the same features would rank
+better: the candidates are ranked by the gradient-boosted baseline of ``graspdb eval classify``
+(:data:`graspdb.evals.classify.BOOSTER_PARAMS`, one per stand-off, trained on the same train
+split; its own probability, not calibrated) instead of the served score; the scenes, the
+candidates and their labels are the forest run's, so the two reports pair scene by scene. The
+outputs are ``topgrasp_booster.*``. This is a measurement for planning, not the served model:
+DESIGN.md's classifier is seed-000's forest.
 
 ``--pad-compliance M`` asks what another contact model would give without building a store
 with it: the exemplars are labelled again in memory with pads of compliance ``M`` metres, 0 for
@@ -38,22 +49,23 @@ import argparse
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.stats import binomtest
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
+from graspdb.evals.classify import BOOSTER_PARAMS, QUICK_BOOSTER_PARAMS, booster_probability, fit_booster
 from models_store.catalog import SETS
 from models_store.errors import InputError
 from models_store.labeller import GraspLabeller, LabelParams, pads_name
 from workers.calibration import expected_calibration_error
-from workers.classify import TemplateClassifier, assemble_classifier, score_scene
+from workers.classify import DEFAULT_CANDIDATES, ScoredGrasps, TemplateClassifier, assemble_classifier, score_scene
 from workers.forest import fit_forest
 from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 from workers.leaf_index import build_leaf_index
 from workers.templates import TemplateSpec
 
 TOP_K = (1, 5, 10)
-MAX_CANDIDATES = 100
 DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
 
 
@@ -62,8 +74,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
-    common.add_candidates_argument(parser, MAX_CANDIDATES)
+    common.add_candidates_argument(parser, DEFAULT_CANDIDATES)
     common.add_pad_compliance_argument(parser, "topgrasp")
+    common.add_ranker_argument(parser, "topgrasp")
     parser.set_defaults(func=run)
 
 
@@ -89,6 +102,34 @@ def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
 
 
 @dataclass(frozen=True)
+class BoosterRanker:
+    """The gradient-boosted baseline of ``graspdb eval classify`` as a ranker of a scene's candidates.
+
+    Attributes
+    ----------
+    boosters : list of HistGradientBoostingClassifier
+        One per stand-off, fitted on the train split's labels of that stand-off.
+    """
+
+    boosters: list
+
+    @classmethod
+    def fit(cls, data: common.Data, params: dict = BOOSTER_PARAMS) -> "BoosterRanker":
+        train = np.flatnonzero(data.table.object_split[data.table.object] == "train")
+        return cls([fit_booster(data.X[train], np.asarray(data.table.label[:, s])[train], params)
+                    for s in range(len(data.table.standoffs))])
+
+    def __call__(self, scored: ScoredGrasps) -> np.ndarray:
+        """p(l = 1) of each candidate, ``(m,)``, by the booster of its stand-off."""
+        p = np.zeros(len(scored.standoff))
+        for s, booster in enumerate(self.boosters):
+            mine = np.flatnonzero(scored.standoff == s)
+            if len(mine):
+                p[mine] = booster_probability(booster, scored.features[scored.feature_row[mine]])
+        return p
+
+
+@dataclass(frozen=True)
 class SceneResult:
     """One rendered scene of a test object, its ranked candidates judged on the full mesh.
 
@@ -96,13 +137,16 @@ class SceneResult:
     ----------
     object_id, object_set : str
     probability : (m,) float
-        Calibrated score of each candidate, ranked order (best first).
+        What ranked the candidates, in ranked order (best first): the served calibrated score,
+        or a :class:`BoosterRanker`'s probability.
     forest_probability : (m,) float
         Its raw vote share, same order.
     label : (m,) uint8
         Labeller verdict of each candidate, same order.
     robust : (m,) float
         Labeller success probability, same order.
+    served_top1 : int
+        Label of the candidate the served score ranks first (``label[0]`` unless another ranker ranked).
     """
 
     object_id: str
@@ -111,6 +155,7 @@ class SceneResult:
     forest_probability: np.ndarray
     label: np.ndarray
     robust: np.ndarray
+    served_top1: int
 
     def precision(self, k: int) -> float:
         """Success fraction of the ``k`` best-ranked candidates."""
@@ -159,24 +204,43 @@ def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np
 
 
 def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:
-    """The generator of one test object's scenes (the same views for every method judged on them)."""
+    """The generator of one test object's scenes: its views and one segmentation seed per scene.
+
+    The evaluations on these scenes (topgrasp, coverage, prototypes) draw nothing else from it, so
+    they judge the same views whatever they judge on them and however many candidates.
+    """
     return np.random.default_rng([seed, 7, object_index])
 
 
-def classify_scene(model: TemplateClassifier, scene: RenderedScene, rng: np.random.Generator,
-                   candidates: int) -> SceneResult:
-    """Classify one rendered scene and judge every ranked candidate (InputError when nothing segments)."""
+def judge_rng(seed: int, object_index: int) -> np.random.Generator:
+    """The generator of the labeller's perturbations on one test object's scenes (apart from the views)."""
+    return np.random.default_rng([seed, 11, object_index])
+
+
+def classify_scene(model: TemplateClassifier, scene: RenderedScene, seed: int, judge: np.random.Generator,
+                   candidates: int, ranker: BoosterRanker | None = None) -> SceneResult:
+    """Classify one rendered scene (segmentation and sampling ``seed``) and judge every candidate
+    with perturbations from ``judge`` (InputError when nothing segments).
+
+    The candidates are judged in their sampled order and then ranked, by the served score or,
+    given ``ranker``, by its probability (which then stands in the result's ``probability``).
+    """
     view = scene.view
-    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=int(rng.integers(2**31)))
+    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=seed)
+    robust, label, _ = scene.labeller.label(scored.poses, judge)
+    served_top1 = int(label[scored.ranked()[0]])
+    if ranker is not None:
+        scored = replace(scored, probability=ranker(scored))
     order = scored.ranked()
-    robust, label, _ = scene.labeller.label(scored.poses[order], rng)
     return SceneResult(scene.object_id, scene.object_set, scored.probability[order], scored.forest_probability[order],
-                       label, robust)
+                       label[order], robust[order], served_top1)
 
 
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
-                  candidates: int, params: LabelParams | None = None) -> tuple[list[SceneResult], int]:
-    """Render, classify and judge every scene of one object (with labeller ``params``, default the store's).
+                  candidates: int, params: LabelParams | None = None,
+                  ranker: BoosterRanker | None = None) -> tuple[list[SceneResult], int]:
+    """Render, classify and judge every scene of one object (with labeller ``params``, default the
+    store's; ranked as :func:`classify_scene` ranks with ``ranker``).
 
     Returns
     -------
@@ -184,27 +248,30 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
     skipped : int
         Scenes the pipeline refused (InputError: e.g. nothing segmented above the table).
     """
-    rng = scene_object_rng(seed, object_index)
+    rng, judge = scene_object_rng(seed, object_index), judge_rng(seed, object_index)
     out, skipped = [], 0
     for scene in rendered_scenes(model.store, model.exemplars, model.spec, object_index, rng, poses=poses, views=views):
         if params is not None:
             scene = replace(scene, labeller=scene.labeller.with_params(params))
         try:
-            out.append(classify_scene(model, scene, rng, candidates))
+            out.append(classify_scene(model, scene, int(rng.integers(2**31)), judge, candidates, ranker))
         except InputError:
             skipped += 1
     return out, skipped
 
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
-             candidates: int = MAX_CANDIDATES, progress: bool = True, params: LabelParams | None = None) -> dict:
+             candidates: int = DEFAULT_CANDIDATES, progress: bool = True, params: LabelParams | None = None,
+             ranker: BoosterRanker | None = None) -> dict:
     """Every test object's scenes: ``{"scenes": [SceneResult], "skipped": int, "objects": int}``,
-    judged with labeller ``params`` (default: the store's, which ``data``'s labels should match)."""
+    judged with labeller ``params`` (default: the store's, which ``data``'s labels should match)
+    and ranked by ``ranker`` (default: the served score)."""
     model = train_classifier(data, seed)
     test = np.flatnonzero(data.table.object_split == "test")
     scenes, skipped = [], 0
     for i in tqdm(test, desc="eval topgrasp: test objects", unit="obj", disable=not progress):
-        s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates, params=params)
+        s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates, params=params,
+                             ranker=ranker)
         scenes += s
         skipped += k
     return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
@@ -248,9 +315,22 @@ def by_set(scenes: list[SceneResult]) -> dict[str, dict]:
     return out
 
 
+def paired_lines(scenes: list[SceneResult]) -> list[str]:
+    """Whose first grasp holds, scene by scene: this report's ranker against the served score."""
+    ours = np.array([s.label[0] for s in scenes], dtype=bool)
+    served = np.array([s.served_top1 for s in scenes], dtype=bool)
+    wins, losses = int((ours & ~served).sum()), int((served & ~ours).sum())
+    test = (f"sign test, two-sided p = {binomtest(wins, wins + losses).pvalue:.3f}" if wins + losses
+            else "no scene where they differ")
+    return [f"Paired with the served score on the same candidates: its first grasp holds in {common.fmt(served.mean())} "
+            f"of the scenes, this ranker's in {common.fmt(ours.mean())}. This ranker's holds where the served one "
+            f"fails in {wins} scenes and fails where it holds in {losses} ({test})."]
+
+
 def render(result: dict, data: common.Data, seed: int, poses: int, views: int, candidates: int,
-           compliance: float | None = None) -> str:
-    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres)."""
+           compliance: float | None = None, ranker: str = "forest") -> str:
+    """The markdown report (``compliance``: the exemplars were relabelled with pads that deep, metres;
+    ``ranker``: what ranked the candidates)."""
     summary = by_set(result["scenes"])
     rows = [[name, s["objects"], s["scenes"], s["candidates"], common.fmt(s["top1"]), common.fmt(s["top1_se"]),
              common.fmt(s["top5"]), common.fmt(s["top10"]), common.fmt(s["random"]), common.fmt(s["any"]),
@@ -260,8 +340,10 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
             for name, s in summary.items() if s["scenes"]]
     every = summary["every test object"]
     ratio = every["top1"] / every["random"] if every.get("random") else float("nan")
-    command = common.eval_command("topgrasp", compliance)
-    name = common.output_name("topgrasp", compliance)
+    command = common.eval_command("topgrasp", compliance, ranker)
+    name = common.output_name("topgrasp", compliance, ranker)
+    served = ranker == "forest"
+    score = "score" if served else "booster p"
     return "\n".join([
         "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",
         "",
@@ -270,15 +352,23 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         *common.pads_note(data, compliance, "topgrasp"),
         f"Forests trained on the train split of every set (seed {seed}); {result['objects']} test objects × "
         f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
-        f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`; "
+        f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`"
+        f"{' (the classify default)' if candidates == DEFAULT_CANDIDATES else ''}; "
         "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters"
-        f"{'' if compliance is None else f' but {pads_name(compliance)}'}). "
+        f"{'' if compliance is None else f' but {pads_name(compliance)}'}), in sampled order, before ranking. "
         f"{result['skipped']} scenes skipped (nothing segmented). Command: `{command}`.",
         "",
+        *([] if served else [
+            "**Ranked by the booster, not by the served score**: the gradient-boosted baseline of "
+            "`graspdb eval classify` (one per stand-off, same train split, same features) ranks the candidates by "
+            "its own probability (*booster p*, not calibrated). Scenes, candidates and labels are those of "
+            f"`{common.output_name('topgrasp', compliance)}.md`, so the two reports pair scene by scene. "
+            "A measurement for planning: the service ranks by seed-000's forest.", "",
+            *paired_lines(result["scenes"]), ""]),
         common.markdown_table(
             ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
              "top-10 precision", "random candidate", "any candidate", "top-1 where any succeeds", "top-1 robust p", "random robust p",
-             "forest AUC", "ECE top-20, vote share", "ECE top-20, score"], rows),
+             f"{score} AUC", "ECE top-20, vote share", f"ECE top-20, {score}"], rows),
         "",
         f"Over every test object the classifier's first grasp succeeds in {common.fmt(every['top1'])} of the "
         f"scenes against {common.fmt(every['random'])} for a random surface grasp ({ratio:.1f}×); "
@@ -287,8 +377,9 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "*random candidate* is the exact expectation over the scene's candidates (mean label), not a draw.",
         "",
         "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
-        "scene pooled, for the raw vote share and for the served `score` (isotonic map cross-fitted on the train "
-        "and validation objects, `workers.forest_stage.cross_fitted_calibration`).",
+        "scene pooled, for the raw vote share and for "
+        + ("the served `score` (isotonic map cross-fitted on the train and validation objects, "
+           "`workers.forest_stage.cross_fitted_calibration`)." if served else "the booster's own probability."),
         "",
         f"Figures: `{name}.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
         f"`{name}_reliability.png` (reliability of the top-20 candidates' scores).",
@@ -322,18 +413,24 @@ def run(args: argparse.Namespace) -> int:
     poses, views = common.scene_counts(args)
     candidates = common.candidate_count(args)
     data = common.load_data(common.open_store(args.store))
-    name = common.output_name("topgrasp", args.pad_compliance)
+    name = common.output_name("topgrasp", args.pad_compliance, args.ranker)
     data, params = common.with_pads(data, args.pad_compliance, args.seed)
-    result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params)
-    report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance)
+    ranker = None if args.ranker == "forest" else BoosterRanker.fit(
+        data, QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS)
+    result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params,
+                      ranker=ranker)
+    report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance, args.ranker)
     paths = common.write_outputs(args.out, name, report,
                                  {name: plot(result),
                                   f"{name}_reliability": reliability_plot(
                                       {"vote share": top_scores(result["scenes"], "forest_probability"),
-                                       "score (calibrated)": top_scores(result["scenes"], "probability")},
+                                       "score (calibrated)" if ranker is None else "booster p":
+                                           top_scores(result["scenes"], "probability")},
                                       "Top-20 candidates of test scenes")})
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates,
-           "pad_compliance": args.pad_compliance, "skipped": result["skipped"], "summary": by_set(result["scenes"]),
+           "pad_compliance": args.pad_compliance, "ranker": args.ranker, "skipped": result["skipped"],
+           "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),
-                       "random": s.random, "candidates": int(len(s.label))} for s in result["scenes"]]}
+                       "random": s.random, "candidates": int(len(s.label)),
+                       **({} if ranker is None else {"served_top1": s.served_top1})} for s in result["scenes"]]}
     return common.printed([*paths, common.write_json(args.out, name, doc)])

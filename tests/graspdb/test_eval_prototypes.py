@@ -44,7 +44,7 @@ def test_the_best_fit_on_a_rendered_test_view_is_judged_by_the_labeller(store):
     rng = topgrasp.scene_object_rng(0, i)
     scene = next(topgrasp.rendered_scenes(store, data.table, classifier.spec, i, rng,
                                           poses=1, views=1))
-    label, prototype_id = ev.judge_fit(model, scene, rng, visibility=False, seed=0)
+    label, prototype_id = ev.judge_fit(model, scene, topgrasp.judge_rng(0, i), visibility=False, seed=0)
     assert label in (0.0, 1.0) and prototype_id in model.dictionary.ids
     # the same scenes as eval topgrasp: the generator is the one it judges on
     again = next(topgrasp.rendered_scenes(store, data.table, classifier.spec, i,

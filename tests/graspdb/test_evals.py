@@ -211,6 +211,54 @@ def test_top_grasp_pipeline_ranks_labeller_successes_first_on_a_test_object(data
     assert summary["top5"] > summary["random"]
 
 
+def test_a_booster_ranks_the_same_judged_candidates_as_the_served_score(data):
+    model = topgrasp.train_classifier(data, seed=0)
+    ranker = topgrasp.BoosterRanker.fit(data, classify.QUICK_BOOSTER_PARAMS)
+    test = np.flatnonzero(data.table.object_split == "test")
+    bottle = int(next(i for i in test if data.table.object_set[i] == "bottles"))
+    (served,), _ = topgrasp.object_scenes(model, bottle, seed=0, poses=1, views=1, candidates=30)
+    (boosted,), _ = topgrasp.object_scenes(model, bottle, seed=0, poses=1, views=1, candidates=30, ranker=ranker)
+    # judged before ranking: the same candidates keep the same verdicts, only their order differs
+    assert sorted(zip(served.forest_probability, served.label, served.robust)) == \
+        sorted(zip(boosted.forest_probability, boosted.label, boosted.robust))
+    assert np.all(np.diff(boosted.probability) <= 0)  # ranked by the booster's probability, best first
+    assert boosted.served_top1 == served.served_top1 == served.label[0]
+    assert not np.array_equal(np.sort(served.probability), np.sort(boosted.probability))
+    assert common.output_name("topgrasp", None, "booster") == "topgrasp_booster"
+    assert common.output_name("topgrasp", 0.0, "booster") == "topgrasp_rigid_booster"
+    assert common.eval_command("topgrasp", 0.0, "booster") == "graspdb eval topgrasp --pad-compliance 0 --ranker booster"
+
+
+def test_an_object_s_views_do_not_depend_on_how_many_candidates_its_scenes_judge(data, monkeypatch):
+    model = topgrasp.train_classifier(data, seed=0)
+    test = np.flatnonzero(data.table.object_split == "test")
+    bottle = int(next(i for i in test if data.table.object_set[i] == "bottles"))
+    seen, classify_scene = [], topgrasp.classify_scene
+
+    def recording(model, scene, *args):
+        seen.append(scene.view.points)
+        return classify_scene(model, scene, *args)
+
+    monkeypatch.setattr(topgrasp, "classify_scene", recording)
+    for candidates in (5, 20):
+        topgrasp.object_scenes(model, bottle, seed=0, poses=1, views=2, candidates=candidates)
+    assert len(seen) == 4
+    assert np.array_equal(seen[0], seen[2]) and np.array_equal(seen[1], seen[3])  # the second view too
+    assert not np.array_equal(seen[0], seen[1])
+
+
+def test_paired_lines_count_the_scenes_where_only_one_ranker_s_first_grasp_holds():
+    def scene(first: int, served: int) -> topgrasp.SceneResult:
+        one = np.ones(1)
+        return topgrasp.SceneResult("o", "small", one, one, np.array([first], np.uint8), one, served)
+
+    scenes = [scene(1, 0), scene(1, 0), scene(0, 1), scene(1, 1), scene(0, 0)]
+    (line,) = topgrasp.paired_lines(scenes)
+    assert "served one fails in 2 scenes and fails where it holds in 1" in line
+    assert "holds in 0.400 of the scenes, this ranker's in 0.600" in line
+    assert "p = 1.000" in line  # 2 against 1 is no evidence
+
+
 def test_relabelling_with_the_store_s_own_parameters_reproduces_its_nominal_verdicts(data):
     # no perturbations: a label is the nominal execution's success, which the build stored per object
     params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), n_perturbations=0)
@@ -306,6 +354,17 @@ def test_calibration_on_the_tiny_store_maps_test_votes_monotonically_and_reports
     pooled = rows[-1]
     assert pooled["grasps"] == sum(len(v["label"]) for v in result.values())
     assert 0.0 <= pooled["ece_score"] <= 1.0 and 0.0 <= pooled["ece_vote"] <= 1.0
+
+
+def test_calibration_of_the_booster_in_the_forest_s_place_on_the_tiny_store(data):
+    result = calibration.evaluate_booster(data, seed=0, params=classify.QUICK_BOOSTER_PARAMS)
+    forest = calibration.evaluate(data, seed=0)
+    for s, v in result.items():
+        np.testing.assert_array_equal(v["label"], forest[s]["label"])  # the same test grasps
+        assert not np.allclose(v["vote"], forest[s]["vote"])  # the booster's probabilities, not votes
+        order = np.argsort(v["vote"], kind="stable")
+        assert np.all(np.diff(v["score"][order]) >= -1e-12)
+    assert calibration.raw_name("booster") == "booster p" and calibration.raw_name("forest") == "vote share"
 
 
 def test_eval_commands_are_registered():

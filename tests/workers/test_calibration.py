@@ -63,6 +63,29 @@ def test_cross_fitted_calibration_learns_from_out_of_fold_votes_only():
     np.testing.assert_allclose(calibration(np.array([0.0, 1.0])), [0.0, 1.0])
 
 
+def test_cross_fitting_fits_the_given_scorer_on_every_fold_but_the_one_it_scores():
+    from workers.forest_stage import cross_fitted_calibration
+
+    group = np.repeat(np.arange(8), 5)
+    X = group[:, None].astype(np.float32)  # a row's feature is its object
+    y = (group % 2).astype(np.uint8)
+    rows, seen = np.arange(len(y)), []
+
+    def scorer(X_fit, y_fit):
+        fitted = set(X_fit[:, 0].astype(int).tolist())
+
+        def probability(X_held):
+            seen.append((fitted, set(X_held[:, 0].astype(int).tolist())))
+            return (X_held[:, 0] % 2).astype(np.float64)
+        return probability
+
+    calibration = cross_fitted_calibration(X, y, group, rows, rows, random_state=0, n_folds=4, scorer=scorer)
+    assert len(seen) == 4
+    assert all(not fitted & held and fitted | held == set(range(8)) for fitted, held in seen)
+    assert set().union(*(held for _, held in seen)) == set(range(8))  # every object scored once, out of fold
+    np.testing.assert_allclose(calibration(np.array([0.0, 1.0])), [0.0, 1.0])
+
+
 def test_object_folds_keep_an_objects_rows_together_and_leave_undealt_objects_out():
     group = np.repeat(np.arange(10), 3)
     fold = object_folds(group, np.arange(8), n_folds=4, random_state=0)

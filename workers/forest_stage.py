@@ -68,6 +68,11 @@ def load_calibration(root: Path, standoff: int) -> Calibration:
     return Calibration(np.asarray(load_array(d / "x.npy")), np.asarray(load_array(d / "y.npy")))
 
 
+def forest_scorer(random_state: int, n_jobs: int = 1) -> Scorer:
+    """A :data:`Scorer` of forests with :data:`workers.forest.FOREST_PARAMS` and their vote share."""
+    return lambda X, y: partial(positive_probability, fit_forest(X, y, random_state=random_state, n_jobs=n_jobs))
+
+
 def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fit_rows: np.ndarray,
                              calibration_rows: np.ndarray, random_state: int, n_folds: int = 4,
                              n_jobs: int = 1, scorer: Scorer | None = None) -> Calibration:
@@ -96,12 +101,10 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
     n_jobs : int
         Trees fitted in parallel.
     scorer : callable ``(X_fit, y_fit) -> (X -> (n,) probability)``, optional
-        The model whose out-of-fold probabilities are mapped, fitted per fold; default: a forest
-        with :data:`workers.forest.FOREST_PARAMS` (``random_state``, ``n_jobs``) and its vote share.
+        The model whose out-of-fold probabilities are mapped, fitted per fold; default:
+        :func:`forest_scorer` (``random_state``, ``n_jobs``).
     """
-    if scorer is None:
-        def scorer(X_fit, y_fit):
-            return partial(positive_probability, fit_forest(X_fit, y_fit, random_state=random_state, n_jobs=n_jobs))
+    scorer = scorer or forest_scorer(random_state, n_jobs)
     objects = np.unique(group[calibration_rows])
     fold = object_folds(group, objects, n_folds, random_state)
     votes, labels = [], []

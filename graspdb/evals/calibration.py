@@ -26,10 +26,9 @@ import argparse
 import numpy as np
 
 from graspdb.evals import _common as common
-from graspdb.evals.classify import BOOSTER_PARAMS, QUICK_BOOSTER_PARAMS, booster_probability, booster_scorer, fit_booster
+from graspdb.evals.classify import booster_params_of, booster_scorer
 from workers.calibration import expected_calibration_error, reliability
-from workers.forest import positive_probability
-from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
+from workers.forest_stage import CALIBRATION_FOLDS, Scorer, cross_fitted_calibration, forest_scorer
 
 N_BINS = 10
 
@@ -43,30 +42,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def evaluate(data: common.Data, seed: int) -> dict:
+def evaluate(data: common.Data, seed: int, scorer: Scorer | None = None) -> dict:
     """Scores and labels of the test split's executable grasps, per stand-off.
+
+    Parameters
+    ----------
+    data : Data
+    seed : int
+        Seed of the forests and of the calibration's object folds.
+    scorer : Scorer, optional
+        The model in the forest's place (e.g. :func:`graspdb.evals.classify.booster_scorer`);
+        default: the forest, fitted and calibrated as :func:`graspdb.evals.topgrasp.train_classifier`
+        fits and calibrates it.
 
     Returns
     -------
     dict
-        ``{standoff index: {"vote": (n,), "score": (n,), "label": (n,)}}``.
+        ``{standoff index: {"vote": (n,), "score": (n,), "label": (n,)}}``: the model's raw
+        probability (the forest's vote share), its calibrated score, the labels.
     """
-    from graspdb.evals.topgrasp import train_classifier
-
-    model = train_classifier(data, seed)
-    table = data.table
-    split = table.object_split[table.object]
-    out = {}
-    for s, (forest, calibration) in enumerate(zip(model.forests, model.calibrations)):
-        rows = np.flatnonzero((split == "test") & np.isfinite(np.asarray(table.depth[:, s])))
-        vote = positive_probability(forest, data.X[rows])
-        out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
-    return out
-
-
-def evaluate_booster(data: common.Data, seed: int, params: dict = BOOSTER_PARAMS) -> dict:
-    """:func:`evaluate` with the booster in the forest's place: trained on the train objects, its
-    isotonic map cross-fitted as the forest's is (``vote`` is then the booster's probability)."""
+    fit = scorer or forest_scorer(seed)
     table = data.table
     split = table.object_split[table.object]
     train = np.flatnonzero(split == "train")
@@ -76,10 +71,10 @@ def evaluate_booster(data: common.Data, seed: int, params: dict = BOOSTER_PARAMS
         executable = np.isfinite(np.asarray(table.depth[:, s]))
         calibration = cross_fitted_calibration(data.X, y, np.asarray(table.object), train,
                                                np.flatnonzero((split != "test") & executable), seed,
-                                               CALIBRATION_FOLDS, scorer=booster_scorer(params))
+                                               CALIBRATION_FOLDS, scorer=fit)
         rows = np.flatnonzero((split == "test") & executable)
-        p = booster_probability(fit_booster(data.X[train], y[train], params), data.X[rows])
-        out[s] = {"vote": p, "score": calibration(p), "label": data.labels(rows, s).astype(np.float64)}
+        vote = fit(data.X[train], y[train])(data.X[rows])
+        out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
     return out
 
 
@@ -175,8 +170,7 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
 def run(args: argparse.Namespace) -> int:
     name = common.output_name("calibration", args.pad_compliance, args.ranker)
     data, _ = common.with_pads(common.load_data(common.open_store(args.store)), args.pad_compliance, args.seed)
-    result = (evaluate(data, args.seed) if args.ranker == "forest" else
-              evaluate_booster(data, args.seed, QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS))
+    result = evaluate(data, args.seed, None if args.ranker == "forest" else booster_scorer(booster_params_of(args)))
     rows = summary_rows(result, data.table.standoffs)
     both = pooled(result)
     raw = raw_name(args.ranker)

@@ -69,6 +69,11 @@ def booster_probability(booster: HistGradientBoostingClassifier, X: np.ndarray) 
         return booster.predict_proba(X)[:, list(booster.classes_).index(1)]
 
 
+def booster_params_of(args: argparse.Namespace) -> dict:
+    """The booster's parameters of an evaluation run: :data:`QUICK_BOOSTER_PARAMS` with ``--quick``."""
+    return QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS
+
+
 def booster_scorer(params: dict) -> Scorer:
     """``(X, y) -> (X -> p)``: fits the booster and returns its :func:`booster_probability`
     (the ``scorer`` of :func:`workers.forest_stage.cross_fitted_calibration`)."""
@@ -244,7 +249,7 @@ def plot_roc(cells: dict):
 
 
 def run(args: argparse.Namespace) -> int:
-    booster_params = QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS
+    booster_params = booster_params_of(args)
     data = common.load_data(common.open_store(args.store))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

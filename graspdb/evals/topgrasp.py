@@ -54,7 +54,7 @@ from tqdm import tqdm
 
 from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
-from graspdb.evals.classify import BOOSTER_PARAMS, QUICK_BOOSTER_PARAMS, booster_probability, fit_booster
+from graspdb.evals.classify import BOOSTER_PARAMS, booster_params_of, booster_scorer
 from models_store.catalog import SETS
 from models_store.errors import InputError
 from models_store.labeller import GraspLabeller, LabelParams, pads_name
@@ -107,25 +107,26 @@ class BoosterRanker:
 
     Attributes
     ----------
-    boosters : list of HistGradientBoostingClassifier
-        One per stand-off, fitted on the train split's labels of that stand-off.
+    probability : list of callable ``(X) -> (n,) p(l = 1)``
+        One per stand-off: a booster fitted on the train split's labels of that stand-off
+        (:func:`graspdb.evals.classify.booster_scorer`).
     """
 
-    boosters: list
+    probability: list
 
     @classmethod
     def fit(cls, data: common.Data, params: dict = BOOSTER_PARAMS) -> "BoosterRanker":
         train = np.flatnonzero(data.table.object_split[data.table.object] == "train")
-        return cls([fit_booster(data.X[train], np.asarray(data.table.label[:, s])[train], params)
+        return cls([booster_scorer(params)(data.X[train], np.asarray(data.table.label[:, s])[train])
                     for s in range(len(data.table.standoffs))])
 
     def __call__(self, scored: ScoredGrasps) -> np.ndarray:
         """p(l = 1) of each candidate, ``(m,)``, by the booster of its stand-off."""
         p = np.zeros(len(scored.standoff))
-        for s, booster in enumerate(self.boosters):
+        for s, probability in enumerate(self.probability):
             mine = np.flatnonzero(scored.standoff == s)
             if len(mine):
-                p[mine] = booster_probability(booster, scored.features[scored.feature_row[mine]])
+                p[mine] = probability(scored.features[scored.feature_row[mine]])
         return p
 
 
@@ -228,12 +229,12 @@ def classify_scene(model: TemplateClassifier, scene: RenderedScene, seed: int, j
     view = scene.view
     scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=seed)
     robust, label, _ = scene.labeller.label(scored.poses, judge)
-    served_top1 = int(label[scored.ranked()[0]])
+    order = served = scored.ranked()
     if ranker is not None:
         scored = replace(scored, probability=ranker(scored))
-    order = scored.ranked()
+        order = scored.ranked()
     return SceneResult(scene.object_id, scene.object_set, scored.probability[order], scored.forest_probability[order],
-                       label[order], robust[order], served_top1)
+                       label[order], robust[order], int(label[served[0]]))
 
 
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
@@ -415,8 +416,7 @@ def run(args: argparse.Namespace) -> int:
     data = common.load_data(common.open_store(args.store))
     name = common.output_name("topgrasp", args.pad_compliance, args.ranker)
     data, params = common.with_pads(data, args.pad_compliance, args.seed)
-    ranker = None if args.ranker == "forest" else BoosterRanker.fit(
-        data, QUICK_BOOSTER_PARAMS if args.quick else BOOSTER_PARAMS)
+    ranker = None if args.ranker == "forest" else BoosterRanker.fit(data, booster_params_of(args))
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params,
                       ranker=ranker)
     report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance, args.ranker)

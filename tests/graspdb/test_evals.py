@@ -357,7 +357,7 @@ def test_calibration_on_the_tiny_store_maps_test_votes_monotonically_and_reports
 
 
 def test_calibration_of_the_booster_in_the_forest_s_place_on_the_tiny_store(data):
-    result = calibration.evaluate_booster(data, seed=0, params=classify.QUICK_BOOSTER_PARAMS)
+    result = calibration.evaluate(data, seed=0, scorer=classify.booster_scorer(classify.QUICK_BOOSTER_PARAMS))
     forest = calibration.evaluate(data, seed=0)
     for s, v in result.items():
         np.testing.assert_array_equal(v["label"], forest[s]["label"])  # the same test grasps

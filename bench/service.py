@@ -11,6 +11,8 @@ worker`` processes (prefork, one pool process each), the API under uvicorn, the 
    ``--clients`` concurrent clients (the throughput), with 1 and with 2 worker processes. Kinds:
    ``classify`` (a 60×60-pixel view of a 6 cm box, 10 template origins, top 5) when that kind is
    registered, and ``affordance`` (the cheapest handler, so the gateway's share shows best).
+   ``--overhead-only --repeat R`` re-measures the one-client pairs alone, in R rounds spread over
+   the run, and reports each row's median run with every run's added median beside it.
 3. **Worker crash**: a batch of ``--batch`` items (both kinds, alternating); every worker
    process group SIGKILLed mid-batch, then restarted. Every item must complete exactly once,
    each result the same answer the direct call gives for that item.
@@ -39,6 +41,7 @@ import base64
 import json
 import os
 import platform
+import shutil
 import signal
 import subprocess
 import sys
@@ -490,13 +493,28 @@ def time_limit(stack: "Stack", direct: "Direct", limit: float) -> dict:
 # -- report -------------------------------------------------------------------------------------
 
 def overhead_row(label: str, workers: str, seq: dict) -> str:
-    """One row of the added-latency table from a sequential run's numbers."""
+    """One row of the added-latency table from a sequential run's numbers (the median run of
+    ``--repeat`` runs, :func:`median_run`, with every run's added median after it)."""
     added = seq["added_median_of_pairs_ms"]
     verdict = "meets" if added < GOAL_ADDED_P50_MS else "misses"
     traffic = (f"{seq['redis_commands_per_request']:.1f} | {seq['redis_connections_per_request']:.2f}"
                if "redis_commands_per_request" in seq else "– | –")
+    runs = " ".join(f"{a:.1f}" for a in seq.get("runs_added_ms", [added]))
     return (f"| {label} | {workers} | {seq['pairs']} | {seq['direct']['p50_ms']:.1f} | "
-            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) | {traffic} |")
+            f"{seq['http']['p50_ms']:.1f} | {seq['added_p50_ms']:.1f} | **{added:.1f}** ({verdict}) | {runs} | {traffic} |")
+
+
+def median_run(runs: list[dict]) -> dict:
+    """Of one row's repeated :func:`paired_latency` runs, the one whose added median is the
+    median (the lower middle one of an even count), with ``runs_added_ms``: every run's, in order.
+
+    This VM's speed moves with its host between minutes, so one run of 120 pairs can land a
+    millisecond either side of another; runs spread over the bench's duration show that spread,
+    and the median run is the verdict's.
+    """
+    added = [r["added_median_of_pairs_ms"] for r in runs]
+    middle = runs[int(np.argsort(added)[(len(runs) - 1) // 2])]
+    return {**middle, "runs_added_ms": added}
 
 
 def phase_row(label: str, workers: str, seq: dict) -> str:
@@ -769,6 +787,9 @@ def main() -> None:
     parser.add_argument("--overhead-only", action="store_true",
                         help="re-measure only the interleaved pairs (what the gateway and queue add, and where "
                              "the time goes) and update those numbers in bench_service.json and service.md")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="with --overhead-only: rounds of every row; each row reports its median run and "
+                             "every run's added median")
     parser.add_argument("--fuzz", type=int, default=300, help="uploads per fuzz strategy")
     parser.add_argument("--queue-limit", type=int, default=20, help="GRASPDB_MAX_QUEUED_ITEMS of the admission run")
     parser.add_argument("--admission-seconds", type=float, default=20, help="duration of the admission run")
@@ -850,24 +871,35 @@ def overhead_only(args: argparse.Namespace) -> None:
                               "args": vars(args)}
     result["redis_set_ms"] = {f: write_latency(tmp / f"probe-{f}", f) for f in ("always", "everysec")}
     result["fsync"] = {"default": DEFAULT_FSYNC, "other": OTHER_FSYNC}
-    with Stack(tmp / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
-        for n_workers in ("1", "2"):
-            stack.scale(int(n_workers))
+    runs: dict[tuple[str, str], list[dict]] = {}
+    for _ in range(args.repeat):  # rounds, so each row's runs are spread over the bench's duration
+        with Stack(tmp / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
+            for n_workers in ("1", "2"):
+                stack.scale(int(n_workers))
+                for kind in kinds:
+                    run = paired_latency(stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests,
+                                         args.seconds)
+                    runs.setdefault((kind, n_workers), []).append(run)
+                    print(kind, n_workers, json.dumps(run), flush=True)
+        with Stack(tmp / OTHER_FSYNC, store, OTHER_FSYNC) as stack:
             for kind in kinds:
-                result["load"][kind][n_workers]["sequential"] = paired_latency(
-                    stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests, args.seconds)
-                print(kind, n_workers, json.dumps(result["load"][kind][n_workers]["sequential"]), flush=True)
-    with Stack(tmp / OTHER_FSYNC, store, OTHER_FSYNC) as stack:
-        result["other_fsync"] = {k: paired_latency(stack.api.url, stack.redis.url, k, bodies[k], direct,
-                                                   args.requests, args.seconds) for k in kinds}
+                runs.setdefault((kind, OTHER_FSYNC), []).append(paired_latency(
+                    stack.api.url, stack.redis.url, kind, bodies[kind], direct, args.requests, args.seconds))
+        shutil.rmtree(tmp, ignore_errors=True)  # the next round starts from empty Redis files
+    for kind in kinds:
+        for n_workers in ("1", "2"):
+            result["load"][kind][n_workers]["sequential"] = median_run(runs[kind, n_workers])
+    result["other_fsync"] = {k: median_run(runs[k, OTHER_FSYNC]) for k in kinds}
     (RESULTS / "bench_service.json").write_text(json.dumps(result, indent=1) + "\n")
     rows = [overhead_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
     rows += [overhead_row(f"{k} ({OTHER_FSYNC})", "1", result["other_fsync"][k]) for k in kinds]
     phases = [phase_row(k, w, result["load"][k][w]["sequential"]) for k in kinds for w in ("1", "2")]
     phases += [phase_row(f"{k} ({OTHER_FSYNC})", "1", result["other_fsync"][k]) for k in kinds]
+    rounds = (f" --repeat {args.repeat}` ({args.repeat} rounds of every row, each row's columns from its median "
+              "run; " if args.repeat > 1 else "` (")
     note = (f"These pairs were re-measured on {result['overhead_run']['date']} by `python bench/service.py "
-            f"--overhead-only` (load average {result['overhead_run']['loadavg']} before it); the rest of this page "
-            "is from the last full run.")
+            f"--overhead-only{rounds}load average {result['overhead_run']['loadavg']} before it); the rest of this "
+            "page is from the last full run.")
     text = (RESULTS / "service.md").read_text()
     text = replace_table(text, "| kind | workers | pairs |", OVERHEAD_HEADER.format(goal=GOAL_ADDED_P50_MS), rows, note)
     text = replace_table(text, "| kind | workers | gateway in ms |", PHASE_HEADER, phases)
@@ -876,8 +908,8 @@ def overhead_only(args: argparse.Namespace) -> None:
 
 
 OVERHEAD_HEADER = ("| kind | workers | pairs | direct p50 ms | HTTP p50 ms | p50 difference ms | added, median of pairs ms "
-                   "(goal < {goal:.0f}) | Redis commands / request | new Redis connections / request |\n"
-                   "|---|---|---|---|---|---|---|---|---|")
+                   "(goal < {goal:.0f}) | each run's added ms | Redis commands / request | new Redis connections / request |\n"
+                   "|---|---|---|---|---|---|---|---|---|---|")
 PHASE_HEADER = "| kind | workers | gateway in ms | queue ms | worker ms | gateway out ms |\n|---|---|---|---|---|---|"
 
 

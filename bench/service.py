@@ -796,6 +796,8 @@ def main() -> None:
     parser.add_argument("--only-hardening", action="store_true",
                         help="run sections 6-8 only and merge them into the previous bench_service.json")
     args = parser.parse_args()
+    if args.repeat < 1 or (args.repeat > 1 and not args.overhead_only):
+        parser.error("--repeat takes a count of at least 1 and goes with --overhead-only")
     if args.overhead_only:
         overhead_only(args)
         return

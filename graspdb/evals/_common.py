@@ -22,7 +22,9 @@ from tqdm import tqdm
 
 from graspdb.settings import REPO_ROOT, get_settings
 from models_store.store import Store
+from workers.calibration import Calibration
 from workers.forest import ExemplarTable, exemplar_features, exemplar_table
+from workers.forest_stage import CALIBRATION_FOLDS, Scorer, cross_fitted_calibration
 
 RESULTS_DIR = REPO_ROOT / "docs" / "results"
 
@@ -79,6 +81,18 @@ class Data:
     def labels(self, rows: np.ndarray, standoff: int) -> np.ndarray:
         """Binary labels ``(k,)`` uint8 of ``rows`` at stand-off index ``standoff``."""
         return np.asarray(self.table.label[rows, standoff])
+
+    def held_out_calibration(self, standoff: int, seed: int, scorer: Scorer | None = None) -> Calibration:
+        """The isotonic map of stand-off ``standoff`` as the evaluations serve it: cross-fitted as
+        the store's is (:func:`workers.forest_stage.cross_fitted_calibration`, object folds of
+        ``seed``), the model (``scorer``, default the forest) fitted on train-split rows, the map
+        on the train and validation objects' executable grasps: the test objects stay unseen.
+        """
+        split = self.table.object_split[self.table.object]
+        return cross_fitted_calibration(self.X, np.asarray(self.table.label[:, standoff]), np.asarray(self.table.object),
+                                        np.flatnonzero(split == "train"),
+                                        self.executable(np.flatnonzero(split != "test"), standoff), seed,
+                                        CALIBRATION_FOLDS, scorer=scorer)
 
 
 def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = True) -> Data:

@@ -28,7 +28,7 @@ import numpy as np
 from graspdb.evals import _common as common
 from graspdb.evals.classify import booster_params_of, booster_scorer
 from workers.calibration import expected_calibration_error, reliability
-from workers.forest_stage import CALIBRATION_FOLDS, Scorer, cross_fitted_calibration, forest_scorer
+from workers.forest_stage import Scorer, forest_scorer
 
 N_BINS = 10
 
@@ -67,13 +67,9 @@ def evaluate(data: common.Data, seed: int, scorer: Scorer | None = None) -> dict
     train = np.flatnonzero(split == "train")
     out = {}
     for s in range(len(table.standoffs)):
-        y = np.asarray(table.label[:, s])
-        executable = np.isfinite(np.asarray(table.depth[:, s]))
-        calibration = cross_fitted_calibration(data.X, y, np.asarray(table.object), train,
-                                               np.flatnonzero((split != "test") & executable), seed,
-                                               CALIBRATION_FOLDS, scorer=fit)
-        rows = np.flatnonzero((split == "test") & executable)
-        vote = fit(data.X[train], y[train])(data.X[rows])
+        calibration = data.held_out_calibration(s, seed, fit)
+        rows = data.executable(np.flatnonzero(split == "test"), s)
+        vote = fit(data.X[train], data.labels(train, s))(data.X[rows])
         out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
     return out
 

@@ -61,7 +61,6 @@ from models_store.labeller import GraspLabeller, LabelParams, pads_name
 from workers.calibration import expected_calibration_error
 from workers.classify import DEFAULT_CANDIDATES, ScoredGrasps, TemplateClassifier, assemble_classifier, score_scene
 from workers.forest import fit_forest
-from workers.forest_stage import CALIBRATION_FOLDS, cross_fitted_calibration
 from workers.leaf_index import build_leaf_index
 from workers.templates import TemplateSpec
 
@@ -83,20 +82,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def train_classifier(data: common.Data, seed: int) -> TemplateClassifier:
     """The served classifier's structure with forests fitted on the train split of every set only.
 
-    Each forest's calibration is cross-fitted as the store's is
-    (:func:`workers.forest_stage.cross_fitted_calibration`), over the train and validation objects'
-    executable grasps: the test objects stay unseen by forests and calibrations alike.
+    Each forest's calibration is :meth:`graspdb.evals._common.Data.held_out_calibration`: the
+    test objects stay unseen by forests and calibrations alike.
     """
     table = data.table
     split = table.object_split[table.object]
     train = np.flatnonzero(split == "train")
-    forests, calibrations = [], []
-    for s in range(len(table.standoffs)):
-        y = np.asarray(table.label[:, s])
-        forests.append(fit_forest(data.X[train], y[train], random_state=seed))
-        held = np.flatnonzero((split != "test") & np.isfinite(np.asarray(table.depth[:, s])))
-        calibrations.append(cross_fitted_calibration(data.X, y, np.asarray(table.object), train, held, seed,
-                                                     CALIBRATION_FOLDS))
+    forests = [fit_forest(data.X[train], data.labels(train, s), random_state=seed) for s in range(len(table.standoffs))]
+    calibrations = [data.held_out_calibration(s, seed) for s in range(len(table.standoffs))]
     return assemble_classifier(data.store, forests, [build_leaf_index(f, data.X[train], exemplar=train) for f in forests],
                                calibrations)
 

@@ -90,9 +90,14 @@ class Data:
         """
         split = self.table.object_split[self.table.object]
         return cross_fitted_calibration(self.X, np.asarray(self.table.label[:, standoff]), np.asarray(self.table.object),
-                                        np.flatnonzero(split == "train"),
-                                        self.executable(np.flatnonzero(split != "test"), standoff), seed,
+                                        np.flatnonzero(split == "train"), self.calibration_rows(standoff), seed,
                                         CALIBRATION_FOLDS, scorer=scorer)
+
+    def calibration_rows(self, standoff: int) -> np.ndarray:
+        """The rows :meth:`held_out_calibration` fits its map on: the train and validation objects'
+        executable grasps at stand-off index ``standoff``, ``(k,)`` int64."""
+        split = self.table.object_split[self.table.object]
+        return self.executable(np.flatnonzero(split != "test"), standoff)
 
 
 def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = True) -> Data:

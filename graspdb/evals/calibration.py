@@ -58,8 +58,9 @@ def evaluate(data: common.Data, seed: int, scorer: Scorer | None = None) -> dict
     Returns
     -------
     dict
-        ``{standoff index: {"vote": (n,), "score": (n,), "label": (n,)}}``: the model's raw
-        probability (the forest's vote share), its calibrated score, the labels.
+        ``{standoff index: {"vote": (n,), "score": (n,), "label": (n,), "fitted_label": (k,)}}``:
+        the model's raw probability (the forest's vote share), its calibrated score, the labels,
+        and the labels of the grasps the map was fitted on (:meth:`Data.calibration_rows`).
     """
     fit = scorer or forest_scorer(seed)
     table = data.table
@@ -70,7 +71,8 @@ def evaluate(data: common.Data, seed: int, scorer: Scorer | None = None) -> dict
         calibration = data.held_out_calibration(s, seed, fit)
         rows = data.executable(np.flatnonzero(split == "test"), s)
         vote = fit(data.X[train], data.labels(train, s))(data.X[rows])
-        out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64)}
+        out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64),
+                  "fitted_label": data.labels(data.calibration_rows(s), s).astype(np.float64)}
     return out
 
 
@@ -100,8 +102,22 @@ def reliability_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: st
 
 
 def pooled(result: dict) -> dict[str, np.ndarray]:
-    """Every stand-off's ``vote``, ``score`` and ``label`` arrays concatenated."""
-    return {k: np.concatenate([v[k] for v in result.values()]) for k in ("vote", "score", "label")}
+    """Every stand-off's ``vote``, ``score``, ``label`` and ``fitted_label`` arrays concatenated."""
+    return {k: np.concatenate([v[k] for v in result.values()]) for k in ("vote", "score", "label", "fitted_label")}
+
+
+def ece_floor(score: np.ndarray, success: np.ndarray) -> float:
+    """``|mean score − success rate|``, below which no binning's expected calibration error goes.
+
+    ECE = Σ_b w_b |rate_b − mean score_b| ≥ |Σ_b w_b (rate_b − mean score_b)|: where the scores
+    are too low (or too high) on average, the bins' gaps cannot cancel. An isotonic map keeps the
+    mean of what it was fitted on (pool-adjacent-violators averages labels within blocks): over
+    the out-of-fold votes of its grasps its mean is their success rate. On other grasps its mean
+    moves only as far as their votes do, so where test objects hold more often than the map's
+    for reasons the features do not show, the scores stay near the map's rate and are too low on
+    average.
+    """
+    return abs(float(np.mean(score)) - float(np.mean(success))) if len(score) else float("nan")
 
 
 def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
@@ -112,8 +128,10 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
         rows.append({"name": name, "grasps": int(len(v["label"])), "positives": int(v["label"].sum()),
                      "ece_vote": expected_calibration_error(v["vote"], v["label"], N_BINS),
                      "ece_score": expected_calibration_error(v["score"], v["label"], N_BINS),
+                     "ece_floor": ece_floor(v["score"], v["label"]),
                      "mean_score": float(np.mean(v["score"])) if len(v["score"]) else float("nan"),
-                     "success_rate": float(np.mean(v["label"])) if len(v["label"]) else float("nan")})
+                     "success_rate": float(np.mean(v["label"])) if len(v["label"]) else float("nan"),
+                     "fitted_success_rate": float(np.mean(v["fitted_label"])) if len(v["fitted_label"]) else float("nan")})
     return rows
 
 
@@ -131,9 +149,10 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
     raw = raw_name(ranker)
     table = common.markdown_table(
         ["test grasps", "grasps", "positives", "success rate", "mean score", f"ECE {raw} (before)",
-         "ECE score (after)"],
+         "ECE score (after)", "ECE floor", "success rate, map's grasps"],
         [[r["name"], r["grasps"], r["positives"], common.fmt(r["success_rate"]), common.fmt(r["mean_score"]),
-          common.fmt(r["ece_vote"]), common.fmt(r["ece_score"])] for r in rows])
+          common.fmt(r["ece_vote"]), common.fmt(r["ece_score"]), common.fmt(r["ece_floor"]),
+          common.fmt(r["fitted_success_rate"])] for r in rows])
     every = rows[-1]
     return "\n".join([
         "# Score calibration on the test split (issue 8)",
@@ -157,6 +176,15 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
         f"Pooled over both stand-offs the expected calibration error goes from {common.fmt(every['ece_vote'])} "
         f"(raw {raw}) to {common.fmt(every['ece_score'])} "
         f"({'served `score`' if ranker == 'forest' else 'calibrated booster p'}). Goal: ≤ 0.05.",
+        "",
+        "*ECE floor*: |mean score − success rate|, which no binning's ECE goes below (the bins' gaps "
+        "cannot cancel where the scores are too low, or too high, on average). *Success rate, map's "
+        "grasps*: that of the train and validation objects' executable grasps the isotonic map was "
+        "fitted on. The map's mean over their out-of-fold votes is that rate, and on the test grasps it moves "
+        "only as far as their votes do: where the test objects hold more often for reasons the features do "
+        "not show, the scores stay near the map's rate and are too low on average (pooled: "
+        f"{common.fmt(every['fitted_success_rate'])} on the map's grasps, {common.fmt(every['success_rate'])} "
+        f"on the test grasps, mean score {common.fmt(every['mean_score'])}, floor {common.fmt(every['ece_floor'])}).",
         "",
         f"Figure: `{name}_reliability.png`.",
         "",

@@ -92,8 +92,13 @@ def topgrasp_rows(doc: dict) -> dict[str, str]:
 
 
 def calibration_rows(doc: dict) -> dict[str, str]:
-    return {f"test ECE, {r['name']}: vote / score": f"{_fmt(r['ece_vote'])} / {_fmt(r['ece_score'])}"
+    rows = {f"test ECE, {r['name']}: vote / score": f"{_fmt(r['ece_vote'])} / {_fmt(r['ece_score'])}"
             for r in doc.get("rows", [])}
+    for r in doc.get("rows", [])[-1:]:  # the pooled row: what bounds the ECE from below
+        rows[f"{r['name']}: test success rate / mean score / ECE floor / map's success rate"] = (
+            f"{_fmt(r['success_rate'])} / {_fmt(r['mean_score'])} / {_fmt(r['ece_floor'])} / "
+            f"{_fmt(r['fitted_success_rate'])}")
+    return rows
 
 
 SECTIONS = [("Store", "store", store_rows), ("Classification, Fig. 6 (test split, mean over the forest seeds)", "classify",

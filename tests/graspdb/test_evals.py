@@ -14,6 +14,7 @@ from graspdb.evals import calibration, classify, coverage, grid, shape, topgrasp
 from models_store.build import PAD_COMPLIANCE
 from models_store.labeller import FAILURES, LabelParams
 from models_store.store import Store
+from workers.calibration import expected_calibration_error
 from workers.classify import score_scene
 from workers.forest import fit_forest, positive_probability
 from workers.geometry import frames_from_normals, grasp_poses
@@ -350,10 +351,31 @@ def test_calibration_on_the_tiny_store_maps_test_votes_monotonically_and_reports
         assert len(v["vote"]) == len(v["score"]) == len(v["label"]) == len(data.executable(test, s)) > 0
         order = np.argsort(v["vote"], kind="stable")
         assert np.all(np.diff(v["score"][order]) >= -1e-12)  # isotonic: monotone in the vote share
+        # the map's grasps: the train and validation objects' executable ones
+        fitted = data.calibration_rows(s)
+        assert set(data.table.object_split[data.table.object[fitted]]) <= {"train", "validation"}
+        np.testing.assert_array_equal(v["fitted_label"], data.labels(fitted, s))
     rows = calibration.summary_rows(result, data.table.standoffs)
     pooled = rows[-1]
     assert pooled["grasps"] == sum(len(v["label"]) for v in result.values())
     assert 0.0 <= pooled["ece_score"] <= 1.0 and 0.0 <= pooled["ece_vote"] <= 1.0
+    for row in rows:
+        assert row["ece_floor"] == pytest.approx(abs(row["mean_score"] - row["success_rate"]))
+        assert row["ece_floor"] <= row["ece_score"] + 1e-12
+    assert pooled["fitted_success_rate"] == pytest.approx(
+        np.mean(np.concatenate([v["fitted_label"] for v in result.values()])))
+
+
+def test_ece_floor_is_the_gap_of_the_means_and_bounds_every_binning():
+    # scores of 0.1 on grasps that succeed 30 % of the time: one bin, ECE = floor = 0.2
+    score, success = np.full(10, 0.1), np.array([1, 1, 1, 0, 0, 0, 0, 0, 0, 0], float)
+    assert calibration.ece_floor(score, success) == pytest.approx(0.2)
+    assert expected_calibration_error(score, success, 10) == pytest.approx(0.2)
+    # spread over bins with gaps of both signs, ECE exceeds the gap of the means
+    score = np.array([0.05, 0.05, 0.95, 0.95])
+    success = np.array([1.0, 0.0, 1.0, 0.0])
+    assert calibration.ece_floor(score, success) == pytest.approx(0.0)
+    assert expected_calibration_error(score, success, 10) == pytest.approx(0.45)
 
 
 def test_calibration_of_the_booster_in_the_forest_s_place_on_the_tiny_store(data):

@@ -9,7 +9,7 @@ planned in two conditions:
   every object; its calibrations were fitted on the train objects' stored views only);
 * *novel object* — the true model is excluded from recognition and regression
   (``exclude_objects``), seed-003's "each object was temporarily removed from our model
-  database";
+  database", and the template classifier is one that never saw it (:func:`novel_model`);
 
 by the *naive* planner (the top recognition result's store grasps with quality > 0.9, its
 quality as confidence) and the *collaborative* planner (eq. 1 over every representation; no
@@ -35,13 +35,14 @@ are built once and fused in subsets). Writes ``docs/results/fusion.md``, ``fusio
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
+from graspdb.evals.topgrasp import train_classifier
 from models_store.errors import InputError
 from workers.calibration import expected_calibration_error, reliability
 from workers.fusion.fusion import fuse
@@ -119,8 +120,20 @@ def plan_variants(model: FusionModel, obs, exclude: set[str], seed: int) -> dict
     return out
 
 
+def novel_model(model: FusionModel, seed: int) -> FusionModel:
+    """``model`` with a template classifier that never saw a test object, for the novel condition.
+
+    ``exclude_objects`` can only take a model out of recognition and regression; the served
+    forests were fitted on every object's exemplars, the test objects' own grasps included. Here
+    they are fitted on the train split with their held-out calibration, as ``eval topgrasp``
+    fits them (:func:`graspdb.evals.topgrasp.train_classifier`).
+    """
+    return replace(model, _classifier=train_classifier(common.load_data(model.store), seed))
+
+
 def evaluate(model: FusionModel, *, seed: int, poses: int, views: int, progress: bool = True) -> dict:
     """Every test object's scenes in both conditions: ``{"returned": [Returned], "skipped", "scenes"}``."""
+    models = {"database": model, "novel": novel_model(model, seed)}
     store = model.store
     test = [o["id"] for o in store.manifest["objects"] if o["split"] == "test"]
     returned, skipped, scenes = [], 0, 0
@@ -135,7 +148,7 @@ def evaluate(model: FusionModel, *, seed: int, poses: int, views: int, progress:
             scenes += 1
             for condition in CONDITIONS:
                 exclude = {object_id} if condition == "novel" else set()
-                for planner, (P, confidence) in plan_variants(model, obs, exclude, seed).items():
+                for planner, (P, confidence) in plan_variants(models[condition], obs, exclude, seed).items():
                     truth = scene.labeller.label(obs.to_cloud(P), rng)[0] if len(P) else np.zeros(0)
                     returned.append(Returned(object_id, condition, planner, np.asarray(confidence), np.asarray(truth)))
     return {"returned": returned, "skipped": skipped, "scenes": scenes, "objects": len(test)}
@@ -200,7 +213,8 @@ def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, 
         "",
         f"{result['objects']} test objects × {poses} resting poses × {views} new viewpoints rendered with the store's "
         f"sensor model ({result['scenes']} scenes, {result['skipped']} skipped: nothing segmented). Every scene planned "
-        f"with the object's model in the store (*database*) and without it (*novel*); the {TOP_K} best grasps of each "
+        f"with the object's model in the store (*database*) and without it (*novel*: out of recognition and regression, "
+        f"and the template classifier's forests and calibration fitted on the train split only); the {TOP_K} best grasps of each "
         "planner judged on the full mesh by the store's labeller (robust success probability). Top grasp succeeds = "
         f"labeller success ≥ {LABEL_THRESHOLD}. Seed {seed}. Command: `graspdb eval fusion`.",
         "",

@@ -45,3 +45,15 @@ def test_every_variant_ranks_its_grasps_and_naive_uses_the_top_models_grasps(tin
         assert len(poses) == len(confidence) <= fusion.TOP_K
         assert list(confidence) == sorted(confidence, reverse=True)
     assert (plans["naive"][1] > 0.9).all()
+
+
+def test_the_novel_condition_s_classifier_never_saw_a_test_object(tiny_store):
+    model = load_fusion_model(Store.open(tiny_store))
+    novel = fusion.novel_model(model, seed=0)
+    table = novel.classifier().exemplars
+    split = table.object_split[table.object]
+    for leaves in novel.classifier().leaves:
+        assert set(split[leaves.exemplar]) == {"train"}  # its leaves hold train exemplars only
+    assert "test" in set(split[model.classifier().leaves[0].exemplar])  # the served forests' do not
+    assert novel.store is model.store and novel.models is model.models  # everything else is shared
+

@@ -117,7 +117,12 @@ def ece_floor(score: np.ndarray, success: np.ndarray) -> float:
     for reasons the features do not show, the scores stay near the map's rate and are too low on
     average.
     """
-    return abs(float(np.mean(score)) - float(np.mean(success))) if len(score) else float("nan")
+    return abs(_mean(score) - _mean(success))
+
+
+def _mean(values: np.ndarray) -> float:
+    """The mean, NaN for no values (an empty split or stand-off) rather than numpy's warning."""
+    return float(np.mean(values)) if len(values) else float("nan")
 
 
 def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
@@ -129,9 +134,8 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
                      "ece_vote": expected_calibration_error(v["vote"], v["label"], N_BINS),
                      "ece_score": expected_calibration_error(v["score"], v["label"], N_BINS),
                      "ece_floor": ece_floor(v["score"], v["label"]),
-                     "mean_score": float(np.mean(v["score"])) if len(v["score"]) else float("nan"),
-                     "success_rate": float(np.mean(v["label"])) if len(v["label"]) else float("nan"),
-                     "fitted_success_rate": float(np.mean(v["fitted_label"])) if len(v["fitted_label"]) else float("nan")})
+                     "mean_score": _mean(v["score"]), "success_rate": _mean(v["label"]),
+                     "fitted_success_rate": _mean(v["fitted_label"])})
     return rows
 
 

@@ -260,6 +260,12 @@ def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, pose
                                                               crop_radius=crop), pose)
 
 
+def mean_or_nan(values) -> float:
+    """The mean of ``values`` (an array or a list), NaN for none: an empty split, set or stand-off
+    is reported as missing rather than with numpy's empty-mean warning."""
+    return float(np.mean(values)) if len(values) else float("nan")
+
+
 def mcc(y: np.ndarray, predicted: np.ndarray) -> float:
     """Matthews correlation coefficient; NaN when ``y`` holds one class only.
 
@@ -298,11 +304,11 @@ def binary_scores(y: np.ndarray, probability: np.ndarray, threshold: float = 0.5
     predicted = np.asarray(probability) > threshold
     both = 0 < y.sum() < len(y)
     return {
-        "acc": float(np.mean(predicted == y)) if len(y) else float("nan"),
+        "acc": mean_or_nan(predicted == y),
         "mcc": mcc(y, predicted),
         "auc": float(roc_auc_score(y, probability)) if both else float("nan"),
-        "positive_fraction": float(y.mean()) if len(y) else float("nan"),
-        "predicted_positive_fraction": float(predicted.mean()) if len(y) else float("nan"),
+        "positive_fraction": mean_or_nan(y),
+        "predicted_positive_fraction": mean_or_nan(predicted),
         "n": int(len(y)),
     }
 

@@ -117,12 +117,7 @@ def ece_floor(score: np.ndarray, success: np.ndarray) -> float:
     for reasons the features do not show, the scores stay near the map's rate and are too low on
     average.
     """
-    return abs(_mean(score) - _mean(success))
-
-
-def _mean(values: np.ndarray) -> float:
-    """The mean, NaN for no values (an empty split or stand-off) rather than numpy's warning."""
-    return float(np.mean(values)) if len(values) else float("nan")
+    return abs(common.mean_or_nan(score) - common.mean_or_nan(success))
 
 
 def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
@@ -134,8 +129,8 @@ def summary_rows(result: dict, standoffs: np.ndarray) -> list[dict]:
                      "ece_vote": expected_calibration_error(v["vote"], v["label"], N_BINS),
                      "ece_score": expected_calibration_error(v["score"], v["label"], N_BINS),
                      "ece_floor": ece_floor(v["score"], v["label"]),
-                     "mean_score": _mean(v["score"]), "success_rate": _mean(v["label"]),
-                     "fitted_success_rate": _mean(v["fitted_label"])})
+                     "mean_score": common.mean_or_nan(v["score"]), "success_rate": common.mean_or_nan(v["label"]),
+                     "fitted_success_rate": common.mean_or_nan(v["fitted_label"])})
     return rows
 
 

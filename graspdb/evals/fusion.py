@@ -179,9 +179,9 @@ def summarise(result: dict) -> dict:
                 "top_success": int(sum(r.top_success for r in mine)),
                 "precision_at_cutoff": precision_above(c, t, CUTOFF, SUCCESS),
                 "above_cutoff": int((c >= CUTOFF).sum()),
-                "precision_all": float((t > SUCCESS).mean()) if len(t) else float("nan"),
-                "mean_confidence": float(c.mean()) if len(c) else float("nan"),
-                "mean_truth": float(t.mean()) if len(t) else float("nan"),
+                "precision_all": common.mean_or_nan(t > SUCCESS),
+                "mean_confidence": common.mean_or_nan(c),
+                "mean_truth": common.mean_or_nan(t),
                 "ece": expected_calibration_error(c, t, N_RELIABILITY_BINS) if len(c) else float("nan"),
             }
     return out

@@ -123,8 +123,8 @@ def summarise(cells: dict[tuple[str, int], list[dict]], grid: dict[str, tuple[in
     for setting, entries in by_setting.items():
         mccs = [e["mcc"] for e in entries if np.isfinite(e["mcc"])]
         aucs = [e["auc"] for e in entries if np.isfinite(e["auc"])]
-        mean.append(dict(zip(PARAMS, setting)) | {"mean_mcc": float(np.mean(mccs)) if mccs else float("nan"),
-                                                  "mean_auc": float(np.mean(aucs)) if aucs else float("nan"),
+        mean.append(dict(zip(PARAMS, setting)) | {"mean_mcc": common.mean_or_nan(mccs),
+                                                  "mean_auc": common.mean_or_nan(aucs),
                                                   "cells": len(entries)})
     mean.sort(key=lambda e: (-(e["mean_mcc"] if np.isfinite(e["mean_mcc"]) else -2.0), -e["mean_auc"]))
     paper = tuple(FOREST_PARAMS[p] for p in PARAMS)

@@ -104,7 +104,7 @@ def summarise(trials: list[Trial]) -> dict:
     out = {"scenes": len(trials), "objects": len({t.object_id for t in trials})}
     for m in METHODS:
         values = np.array([t.outcome[m] for t in trials])
-        out[m] = float(values.mean()) if len(values) else float("nan")
+        out[m] = common.mean_or_nan(values)
         out[f"{m} se"] = float(values.std() / np.sqrt(len(values))) if len(values) else float("nan")
         out[f"{m} successes"] = float(values.sum())
     return out

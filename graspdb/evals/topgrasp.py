@@ -286,7 +286,7 @@ def summarise(scenes: list[SceneResult]) -> dict:
         "random": float(np.mean([s.random for s in scenes])),
         "random_robust": float(np.mean([s.robust.mean() for s in scenes])),
         "any": float(np.mean([s.label.any() for s in scenes])),
-        "top1_feasible": float(np.mean(feasible)) if feasible else float("nan"),
+        "top1_feasible": common.mean_or_nan(feasible),
         "candidates": int(np.mean([len(s.label) for s in scenes])),
         "auc": common.binary_scores(label, probability)["auc"],
         "ece_top20": expected_calibration_error(*top_scores(scenes, "probability")),

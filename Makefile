@@ -19,6 +19,8 @@ run: $(STAMP)
 	$(BIN)/graspdb serve
 
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
 
 test-fast: $(STAMP)

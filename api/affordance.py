@@ -1,4 +1,4 @@
-"""``POST /v1/affordance``: where a top-down suction grasp will hold, given earlier attempts (seed-001).
+"""``POST /v1/affordance``: where a top-down suction grasp will hold, given earlier attempts ([Veres20]).
 
 Wire convention (issue 5): positions in the request's frame (the table frame, z up), metres;
 ``force`` is the force the object exerts on the gripper (≈ (0, 0, −m·g) while held), newtons;

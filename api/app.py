@@ -1,6 +1,6 @@
 """The FastAPI gateway: ``create_app(settings=None)``; ``uvicorn --factory api.app:create_app``.
 
-Routes (DESIGN.md "Service"): health, store, cloud upload, one endpoint per algorithm kind
+Routes (docs/service.md, docs/architecture.md): health, store, cloud upload, one endpoint per algorithm kind
 (``KIND_MODULES``), and batch jobs over those same kinds; for people, the 3-D viewer
 (``/viewer``) and the API docs (``/docs``, ``/redoc``), both served from the package. The
 OpenAPI document at ``/openapi.json`` is the contract the tests drive.

@@ -1,4 +1,4 @@
-"""Shared pydantic building blocks of the wire contract (ROS conventions, DESIGN.md).
+"""Shared pydantic building blocks of the wire contract (ROS conventions, docs/architecture.md).
 
 Every float on the wire is finite (``allow_inf_nan=False``), unknown fields are refused (a typo
 is a 422, not a silently ignored option), positions are ``[x, y, z]`` in metres and

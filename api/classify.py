@@ -1,6 +1,6 @@
-"""``POST /v1/grasps/classify``: ranked grasps of a scene by template classification (seed-000).
+"""``POST /v1/grasps/classify``: ranked grasps of a scene by template classification ([Bohg16]).
 
-The worker runs ``workers.classify.classify_cloud`` — the function ``graspdb classify``
+The worker runs ``workers.classify.service.classify_cloud`` — the function ``graspdb classify``
 calls — on the decoded cloud. Without ``grasps`` it samples ``max_candidates`` template
 origins on the objects on the table (× rolls × stand-offs); with ``grasps`` it scores those
 hand poses. Poses are in the cloud's frame; ``frame_id`` is echoed.
@@ -14,9 +14,7 @@ from api.base import FiniteFloat, FrameId, Pose, Schema, Vec3
 from api.clouds import CloudIn, decode_cloud
 from api.context import Context
 from api.kinds import Kind, algorithm_router
-
-MAX_GRASPS = 1000
-MAX_CANDIDATES = 5000
+from graspdb.defaults import DEFAULT_CANDIDATES, DEFAULT_TOP_K, MAX_CANDIDATES, MAX_CLASSIFY_TOP_K, MAX_GRASPS
 
 
 class SceneCloud(CloudIn):
@@ -34,7 +32,7 @@ class GraspOut(Schema):
     width: FiniteFloat = Field(description="jaw opening to command before the approach, m")
     score: FiniteFloat = Field(description="calibrated success probability (threshold it): the forest's vote "
                                            "share mapped by the store's isotonic calibration")
-    forest_probability: FiniteFloat = Field(description="the raw forest vote share p(l = 1 | g, O), seed-000 eq. 2")
+    forest_probability: FiniteFloat = Field(description="the raw forest vote share p(l = 1 | g, O), [Bohg16] eq. 2")
     depth: FiniteFloat = Field(description="TCP depth behind the surface point the grasp aims at, m "
                                            "(less than the stand-off where the table stopped the approach)")
     standoff: int = Field(description="index of the store stand-off whose forest scored it")
@@ -47,9 +45,9 @@ class ClassifyRequest(Schema):
         default=None, max_length=MAX_GRASPS,
         description="hand poses at closing to score; default: sample candidates on the objects",
     )
-    top_k: int = Field(default=10, ge=1, le=MAX_GRASPS * 16, description="grasps returned, best first")
+    top_k: int = Field(default=DEFAULT_TOP_K, ge=1, le=MAX_CLASSIFY_TOP_K, description="grasps returned, best first")
     max_candidates: int = Field(
-        default=200, ge=1, le=MAX_CANDIDATES,
+        default=DEFAULT_CANDIDATES, ge=1, le=MAX_CANDIDATES,
         description="template origins sampled on the objects (each × 8 rolls × 2 stand-offs)",
     )
 
@@ -80,7 +78,7 @@ KIND = Kind(
     request_model=ClassifyRequest,
     response_model=ClassifyResponse,
     to_payload=to_payload,
-    summary="Ranked parallel-jaw grasps of a scene by template classification (seed-000)",
+    summary="Ranked parallel-jaw grasps of a scene by template classification ([Bohg16])",
 )
 
 router = algorithm_router(KIND)

@@ -1,6 +1,6 @@
 """Point clouds on the wire: JSON arrays, base64 float32, or an uploaded PLY/PCD file.
 
-A request names its cloud in exactly one of three ways (DESIGN.md "Conventions"):
+A request names its cloud in exactly one of three ways:
 
 - ``points``: ``[[x, y, z], …]`` in JSON (small clouds);
 - ``points_b64``: base64 of little-endian float32, N×3 row-major (12 bytes a point);
@@ -32,6 +32,7 @@ from api.errors import error_response
 from graspdb.wire import BYTES_PER_POINT, WIRE_DTYPE, encode_b64_points
 from models_store.errors import InputError
 from workers.payloads import ArrayRef, array_key, get_array, put_array
+from workers.shared.checks import check_xyz
 
 CLOUD_ID = r"^[0-9a-f]{32}$"
 SOURCES = ("points", "points_b64", "cloud_id")
@@ -75,15 +76,11 @@ class CloudIn(Schema):
 
 def check_points(points: np.ndarray, field: str, max_points: int) -> np.ndarray:
     """``points`` as a finite (n, 3) array with 1 ≤ n ≤ ``max_points``, else InputError."""
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise InputError(field, f"expected N×3 coordinates, got shape {list(points.shape)}")
+    if points.ndim == 2 and len(points) > max_points:
+        raise InputError(field, f"{len(points)} points, more than the limit of {max_points}")
+    check_xyz(points, field)
     if len(points) == 0:
         raise InputError(field, "empty cloud: at least one point is needed")
-    if len(points) > max_points:
-        raise InputError(field, f"{len(points)} points, more than the limit of {max_points}")
-    bad = ~np.isfinite(points).all(axis=1)
-    if bad.any():
-        raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: #{int(np.argmax(bad))})")
     if np.abs(points).max() > MAX_MAGNITUDE:
         raise InputError(field, f"coordinates beyond ±{MAX_MAGNITUDE:g} m (wrong units?)")
     return points

@@ -7,10 +7,9 @@ would take them all out at once), it makes submissions answer 503 with ``Retry-A
 """
 from __future__ import annotations
 
+import redis as redis_lib
 from fastapi import APIRouter, Depends
 from fastapi.responses import JSONResponse
-
-import redis as redis_lib
 from pydantic import Field
 
 from api.base import Schema

@@ -20,7 +20,15 @@ from api.base import PAGE_LIMIT, PAGE_OFFSET, MessageBody, Schema, ValidationErr
 from api.context import Context, context
 from api.errors import error_response
 from api.kinds import (
-    IDEMPOTENCY_HEADER, JobAccepted, JobState, Kind, Progress, accepted, iso, progress_of, submit,
+    IDEMPOTENCY_HEADER,
+    JobAccepted,
+    JobState,
+    Kind,
+    Progress,
+    accepted,
+    iso,
+    progress_of,
+    submit,
 )
 from graspdb.wire import encode_b64_points
 from models_store.errors import InputError

@@ -1,4 +1,4 @@
-"""``POST /v1/grasps/plan``: the collaborative grasp planner (seed-003), job kind ``plan``.
+"""``POST /v1/grasps/plan``: the collaborative grasp planner ([Brook11]), job kind ``plan``.
 
 The worker runs ``workers.fusion.planner.plan_cloud`` — the function ``graspdb plan`` calls —
 on the decoded cloud: the largest object on the table is interpreted by every requested
@@ -6,7 +6,7 @@ representation (the cluster itself, the recognition hypotheses against the store
 template classifier, the exploration history when attempts are sent) and the pooled
 candidates are ranked by the fused confidence of eq. 1. ``naive: true`` is the paper's naive
 planner (the top recognition result's store grasps with quality > 0.9). ``exclude_objects``
-removes store models from recognition and regression (seed-003's novel-object condition).
+removes store models from recognition and regression ([Brook11]'s novel-object condition).
 
 Validation here, before anything is queued: representation names (the enum is the planner's
 names, ``workers.fusion.names``, which imports none of the planner's numerics), store object ids, and a naive
@@ -25,8 +25,9 @@ from api.base import FiniteFloat, FrameId, Pose, Schema
 from api.classify import SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
+from graspdb.defaults import DEFAULT_TOP_K, MAX_PLAN_TOP_K
 from models_store.errors import InputError, StoreError
-from workers.fusion.names import MAX_TOP_K, REPRESENTATIONS
+from workers.fusion.names import REPRESENTATIONS
 
 RepresentationName = Literal[REPRESENTATIONS]  # type: ignore[valid-type]
 MAX_EXCLUDED = 10_000
@@ -39,7 +40,7 @@ class PlannedGrasp(Schema):
     pregrasp: Pose = Field(description="the closing pose backed off along its −z")
     width: FiniteFloat = Field(description="jaw opening to command before the approach, m")
     score: FiniteFloat = Field(description="calibrated success probability: the fused confidence C(s|g,o)")
-    confidence: FiniteFloat = Field(description="C(s|g,o) = Σ_r C(r|o)·C(s|g,r), seed-003 eq. 1")
+    confidence: FiniteFloat = Field(description="C(s|g,o) = Σ_r C(r|o)·C(s|g,r), [Brook11] eq. 1")
     contributions: dict[str, FiniteFloat] = Field(
         description="per representation, its share C(r|o)·C(s|g,r) of the confidence (they sum to it)")
     source: dict[str, str | int] = Field(
@@ -64,12 +65,12 @@ class PlanRequest(Schema):
         default=None, min_length=1,
         description="representations fused (default: every one whose skill the store measured at 0.05 or more, "
                     "see the answer's confidences; history needs attempts)")
-    naive: bool = Field(default=False, description="seed-003's naive planner instead of the collaborative one")
+    naive: bool = Field(default=False, description="[Brook11]'s naive planner instead of the collaborative one")
     exclude_objects: list[str] = Field(default_factory=list, max_length=MAX_EXCLUDED,
                                        description="store object ids removed from recognition and regression")
     history: list[Attempt] = Field(default_factory=list, max_length=MAX_HISTORY,
-                                   description="earlier grasp attempts on this object (seed-001 conventions)")
-    top_k: int = Field(default=10, ge=1, le=MAX_TOP_K, description="grasps returned, best first")
+                                   description="earlier grasp attempts on this object ([Veres20] conventions)")
+    top_k: int = Field(default=DEFAULT_TOP_K, ge=1, le=MAX_PLAN_TOP_K, description="grasps returned, best first")
 
 
 class PlanResponse(Schema):
@@ -108,7 +109,7 @@ KIND = Kind(
     request_model=PlanRequest,
     response_model=PlanResponse,
     to_payload=to_payload,
-    summary="Collaborative grasp planning: every representation fused into one calibrated ranking (seed-003)",
+    summary="Collaborative grasp planning: every representation fused into one calibrated ranking ([Brook11])",
 )
 
 router = algorithm_router(KIND)

@@ -1,4 +1,4 @@
-"""``POST /v1/prototypes/fit`` and ``GET /v1/prototypes``: the seed-002 prototype dictionary and its fit.
+"""``POST /v1/prototypes/fit`` and ``GET /v1/prototypes``: the [Detry13] prototype dictionary and its fit.
 
 The worker runs ``workers.prototypes.service.fit_cloud`` — the function ``graspdb prototypes
 fit`` calls — on the decoded cloud: every prototype aligned to the snapshot by simulated
@@ -17,8 +17,8 @@ from api.base import FiniteFloat, FrameId, MessageBody, OutVec3, Pose, Schema, V
 from api.classify import GraspOut, SceneCloud, scene_payload
 from api.context import Context, context
 from api.kinds import Kind, algorithm_router
-
-MAX_TOP_K = 100
+from graspdb.defaults import DEFAULT_PROTOTYPES_TOP_K, DEFAULT_SEED, MAX_PROTOTYPES_TOP_K
+from workers.prototypes.artifacts import load_prototype_model
 
 
 class Workspace(Schema):
@@ -51,13 +51,13 @@ class ApproachCone(Schema):
 
 class PrototypeFitRequest(Schema):
     cloud: SceneCloud
-    top_k: int = Field(default=5, ge=1, le=MAX_TOP_K, description="fits returned, best first")
+    top_k: int = Field(default=DEFAULT_PROTOTYPES_TOP_K, ge=1, le=MAX_PROTOTYPES_TOP_K, description="fits returned, best first")
     workspace: Workspace | None = Field(default=None, description="default: anywhere above the table")
     approach_cone: ApproachCone | None = Field(default=None,
                                                description="default: not from below (90° about −table normal)")
-    seed: int = Field(default=0, ge=0, le=2**31 - 1, description="seed of RANSAC and the annealing")
+    seed: int = Field(default=DEFAULT_SEED, ge=0, le=2**31 - 1, description="seed of RANSAC and the annealing")
     visibility: bool = Field(default=False, description="also require the prototype surface the sensor should "
-                                                        "have seen to be observed (seed-002 §IV, Fig. 5g)")
+                                                        "have seen to be observed ([Detry13] §IV, Fig. 5g)")
 
 
 class PrototypeGraspOut(GraspOut):
@@ -118,14 +118,13 @@ KIND = Kind(
     request_model=PrototypeFitRequest,
     response_model=PrototypeFitResponse,
     to_payload=to_payload,
-    summary="Fit the prototype dictionary to a snapshot: best-fitting parts and their grasps (seed-002)",
+    summary="Fit the prototype dictionary to a snapshot: best-fitting parts and their grasps ([Detry13])",
 )
 
 router = algorithm_router(KIND)
 
 
 def list_prototypes(ctx: Context = Depends(context)) -> PrototypeList:
-    from workers.prototypes.artifacts import load_prototype_model
 
     d = load_prototype_model(ctx.store.get()).dictionary
     return PrototypeList(prototypes=[PrototypeOut(**d.describe(i)) for i in range(len(d))],

@@ -1,6 +1,6 @@
-"""``POST /v1/shapes/retrieve``: the store objects locally similar to a grasp, placed in the scene (seed-000 §IV-D).
+"""``POST /v1/shapes/retrieve``: the store objects locally similar to a grasp, placed in the scene ([Bohg16] §IV-D).
 
-The worker runs ``workers.retrieval.retrieve_cloud`` — the function ``graspdb retrieve``
+The worker runs ``workers.classify.retrieval.retrieve_cloud`` — the function ``graspdb retrieve``
 calls. For each grasp (default: the scene's top classified one) the answer lists the
 retrieved exemplars with their weight and the 4×4 transform placing their object's mesh
 (``GET /v1/store/objects/{object_id}/mesh``, object frame) in the cloud's frame, the category
@@ -11,12 +11,18 @@ from __future__ import annotations
 from pydantic import Field
 
 from api.base import FiniteFloat, FrameId, OutVec3, Pose, Row4, Schema
-from api.classify import MAX_CANDIDATES, MAX_GRASPS, GraspOut, SceneCloud, scene_payload
+from api.classify import GraspOut, SceneCloud, scene_payload
 from api.context import Context
 from api.kinds import Kind, algorithm_router
-
-MAX_SAMPLE_POINTS = 100_000
-MAX_EXEMPLARS = 10_000
+from graspdb.defaults import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_EXEMPLARS,
+    DEFAULT_SAMPLE_POINTS,
+    MAX_CANDIDATES,
+    MAX_EXEMPLARS,
+    MAX_GRASPS,
+    MAX_SAMPLE_POINTS,
+)
 
 
 class RetrieveRequest(Schema):
@@ -25,12 +31,12 @@ class RetrieveRequest(Schema):
         default=None, max_length=MAX_GRASPS,
         description="hand poses at closing to retrieve for; default: the top classified grasp",
     )
-    positive_only: bool = Field(default=False, description="keep only exemplars with a positive grasp label (seed-000 Fig. 9)")
-    sample_points: int = Field(default=0, ge=0, le=MAX_SAMPLE_POINTS,
+    positive_only: bool = Field(default=False, description="keep only exemplars with a positive grasp label ([Bohg16] Fig. 9)")
+    sample_points: int = Field(default=DEFAULT_SAMPLE_POINTS, ge=0, le=MAX_SAMPLE_POINTS,
                                description="points to sample from each shape distribution")
-    max_exemplars: int = Field(default=500, ge=0, le=MAX_EXEMPLARS,
+    max_exemplars: int = Field(default=DEFAULT_EXEMPLARS, ge=0, le=MAX_EXEMPLARS,
                                description="exemplars listed per result (heaviest first)")
-    max_candidates: int = Field(default=200, ge=1, le=MAX_CANDIDATES,
+    max_candidates: int = Field(default=DEFAULT_CANDIDATES, ge=1, le=MAX_CANDIDATES,
                                 description="candidates sampled to find the top grasp when grasps is not given")
 
 
@@ -39,7 +45,7 @@ class Exemplar(Schema):
 
     object_id: str
     category: str
-    set: str = Field(description="seed-000 object set")
+    set: str = Field(description="[Bohg16] object set")
     view: int = Field(description="synthetic view of the object the template came from")
     weight: FiniteFloat = Field(description="fraction of the trees whose reached leaf holds it")
     label: int = Field(description="its grasp's label at the query's stand-off")
@@ -73,7 +79,7 @@ KIND = Kind(
     request_model=RetrieveRequest,
     response_model=RetrieveResponse,
     to_payload=to_payload,
-    summary="Locally similar store objects of a grasp, placed in the scene (seed-000 shape retrieval)",
+    summary="Locally similar store objects of a grasp, placed in the scene ([Bohg16] shape retrieval)",
 )
 
 router = algorithm_router(KIND)

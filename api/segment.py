@@ -1,6 +1,6 @@
-"""``POST /v1/scenes/segment``: which points are the table and which each object (seed-000 Fig. 1).
+"""``POST /v1/scenes/segment``: which points are the table and which each object ([Bohg16] Fig. 1).
 
-The segmentation the classify and retrieve workers sample candidates from (``workers.scene``:
+The segmentation the classify and retrieve workers sample candidates from (``workers.shared.scene``:
 RANSAC table plane, DBSCAN clusters above it, same seed), returned per point so a client — the
 viewer colouring a cloud by segment, a robot masking its target — sees what the planner saw.
 """

@@ -3,7 +3,7 @@ the synthetic partial views it was built from: ``/v1/store/views`` (listed acros
 e.g. ``?split=test``) and ``/v1/store/objects/{id}/views/{view}`` (one view's cloud).
 
 A view is what the build's depth-sensor model saw of the object standing on the table
-(``models_store.build``): the cloud in the table frame (z up, metres) with its viewpoint, i.e.
+(``models_store.build.pipeline``): the cloud in the table frame (z up, metres) with its viewpoint, i.e.
 a ready ``cloud`` for ``POST /v1/grasps/classify`` — the held-out ``test`` split's views are
 scenes the forests never trained on.
 """

@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from models_store.catalog import generate_object
-from models_store.sensor import View, render_view, sample_viewpoints, stable_poses
+from models_store.build.catalog import generate_object
+from models_store.build.sensor import View, render_view, sample_viewpoints
+from workers.shared.resting import stable_poses
 
 
 def mug_view(seed: int) -> tuple[trimesh.Trimesh, View, np.random.Generator]:

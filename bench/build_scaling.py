@@ -1,12 +1,12 @@
 """Store build throughput, local processes vs Celery workers (issue 12): ``docs/results/build_scaling.md``.
 
 In one run, on the first ``--objects`` catalog objects of a profile (default ``tiny``'s
-parameters), the per-object phase of :func:`models_store.build.build_store` (render, templates,
+parameters), the per-object phase of :func:`models_store.build.pipeline.build_store` (render, templates,
 labels, written to a fresh store directory) run four ways:
 
-- ``local``, 1 and 2 processes (:func:`models_store.build._run`, what ``--workers N`` does);
+- ``local``, 1 and 2 processes (:func:`models_store.build.pipeline._run`, what ``--workers N`` does);
 - ``cluster``, 1 and 2 ``graspdb worker`` processes on an embedded Redis
-  (:func:`models_store.cluster_build.cluster_runner`, what ``--cluster --workers N`` does),
+  (:func:`models_store.build.cluster_build.cluster_runner`, what ``--cluster --workers N`` does),
   timed from the first task's publication, so the workers' start-up is included.
 
 Objects a minute are given over the whole phase and in the steady state (from the first object
@@ -30,9 +30,10 @@ import time
 from pathlib import Path
 
 from _report import OUT  # bench/ is on sys.path when a script runs
-from models_store import build
-from models_store.cluster_build import cluster_runner
-from models_store.profiles import get_profile
+
+from models_store.build import pipeline as build
+from models_store.build.cluster_build import cluster_runner
+from models_store.build.profiles import get_profile
 
 
 def object_files(root: Path) -> dict[str, str]:

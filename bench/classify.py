@@ -3,7 +3,7 @@
 In one run, on one noisy rendered view of a procedural object on a table (the sensor model of
 the store build), against the store's served forests:
 
-- ``served``: :func:`workers.classify.classify_cloud` with ``--candidates`` template origins ×
+- ``served``: :func:`workers.classify.service.classify_cloud` with ``--candidates`` template origins ×
   8 rolls × 2 stand-offs — segmentation, normals at the origins, one batched extraction of
   the base templates, rolls by rotated probes, one batched forest call per stand-off; its
   stages are timed separately with the same functions. Timed with the occlusion channel by
@@ -12,11 +12,11 @@ the store build), against the store's served forests:
   agreement on the scene is reported per channel (cells within half a cell) and for the
   final probabilities;
 - ``naive``: the per-template path — for every candidate and roll, extract the rolled
-  template on its own (:func:`workers.templates.extract_templates` with one frame), compute
+  template on its own (:func:`workers.classify.templates.extract_templates` with one frame), compute
   its features, and call each stand-off's forest on that one row. It is measured on
   ``--naive`` candidates (all their rolls and stand-offs) and scaled linearly to
   ``--candidates`` (the work is the same per template), so the bench stays a minute long;
-- retrieval latency per grasp (:func:`workers.retrieval.retrieve_grasp`) for the top grasps,
+- retrieval latency per grasp (:func:`workers.classify.retrieval.retrieve_grasp`) for the top grasps,
   without and with shape points.
 
 Prints a table, writes ``docs/results/bench_classify.md`` and ``.json``.
@@ -33,22 +33,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _report import default_store, write_report  # bench/ is on sys.path when a script runs
+from _scene import mug_view
 from tqdm import tqdm
 
 from models_store.store import Store
-from workers.candidates import sample_origins, sampled_candidates
-from workers.classify import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
-from workers.forest import positive_probability
-from workers.geometry import roll_matrices
-from workers.probes import probe_features
-from workers.retrieval import retrieve_grasp
-from workers.scene import check_cloud, segment_scene
-from workers.templates import CHANNELS, extract_templates
-from workers.visibility import Visibility
-
-from _report import default_store, write_report  # bench/ is on sys.path when a script runs
-from _scene import mug_view
-
+from workers.classify.candidates import sample_origins, sampled_candidates
+from workers.classify.forest import positive_probability
+from workers.classify.probes import probe_features
+from workers.classify.retrieval import retrieve_grasp
+from workers.classify.service import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
+from workers.classify.templates import CHANNELS, extract_templates
+from workers.shared.geometry import roll_matrices
+from workers.shared.scene import check_cloud, segment_scene
+from workers.shared.visibility import Visibility
 
 
 def scene(seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -17,9 +17,9 @@ candidate), on one new noisy rendered view of each of ``--objects`` store object
   recognition, on the same clusters;
 - ``regression vs explicit labelling``: the pooled candidates of each plan judged on the
   true model in its true pose twice — by the eq. 2–3 regression over the model's stored
-  grasps, and explicitly by :class:`models_store.labeller.GraspLabeller` on the full mesh
+  grasps, and explicitly by :class:`models_store.build.labeller.GraspLabeller` on the full mesh
   (its robust label, 1 + 8 perturbed poses: the store's own procedure) — time per grasp
-  and agreement (Pearson r, mean absolute difference). seed-003: explicit GraspIt!
+  and agreement (Pearson r, mean absolute difference). [Brook11]: explicit GraspIt!
   evaluation costs about 100 ms a grasp.
 
 Prints a table, writes ``docs/results/bench_fusion.md`` and ``.json``.
@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _report import write_report  # bench/ is on sys.path when a script runs
 from tqdm import tqdm
 
 from graspdb.evals._common import rendered_scenes
@@ -47,9 +48,7 @@ from workers.fusion.observation import observe
 from workers.fusion.planner import plan_cloud
 from workers.fusion.recognition import recognise, register, store_pose_of, subsample
 from workers.fusion.representations import BUILDERS, PlanInputs, default_names
-from workers.geometry import invert
-
-from _report import write_report  # bench/ is on sys.path when a script runs
+from workers.shared.geometry import invert
 
 NAMES = ["cluster", "recognition", "classify", "prototypes"]
 
@@ -128,7 +127,7 @@ def main() -> None:
                       "mean_abs_difference": float(np.abs(reg - lab).mean()), "grasps": int(len(reg))},
     }
     lines = [
-        "# Collaborative planning speed (seed-003)",
+        "# Collaborative planning speed ([Brook11])",
         "",
         f"Store `{args.store}` (profile `{result['profile']}`): {result['models']} models, {pairs} (model, resting pose) "
         f"pairs. {n} objects, one new rendered view each; {result['machine']}; 1-min load average at the end "
@@ -145,7 +144,7 @@ def main() -> None:
         f"| segmentation and table frame | {mean['observe']:.3f} |",
         f"| recognition: prune + coarse alignment + ICP | {mean['recognition']:.3f} |",
         f"| template classifier candidates | {mean['classify']:.3f} |",
-        f"| prototype fit (every prototype annealed, seed-002 eq. 7) | {mean['prototypes']:.3f} |",
+        f"| prototype fit (every prototype annealed, [Detry13] eq. 7) | {mean['prototypes']:.3f} |",
         f"| fusion: {mean['candidates']:.0f} pooled candidates × every representation (eq. 1–4) | {mean['fusion']:.3f} |",
         "",
         "| comparison | baseline | ours | ratio |",
@@ -158,7 +157,7 @@ def main() -> None:
         "",
         f"Agreement of the regression with explicit labelling on the same {result['agreement']['grasps']} grasps: "
         f"Pearson r = {result['agreement']['pearson_r'] if result['agreement']['pearson_r'] is None else round(result['agreement']['pearson_r'], 3)}, "
-        f"mean |difference| = {result['agreement']['mean_abs_difference']:.3f}. seed-003: 3.2 s a plan on a desktop, "
+        f"mean |difference| = {result['agreement']['mean_abs_difference']:.3f}. [Brook11]: 3.2 s a plan on a desktop, "
         "about 100 ms a grasp for explicit GraspIt! evaluation. Goal here: under 0.3 s a plan on 2 cores.",
     ]
     write_report("fusion", lines, result)

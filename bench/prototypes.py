@@ -1,8 +1,8 @@
-"""Prototype dictionary and fit speed (issue 9, "Must show"; seed-002 §IV).
+"""Prototype dictionary and fit speed (issue 9, "Must show"; [Detry13] §IV).
 
 Two measurements, each against a naive Python loop of the same maths in the same run:
 
-- **similarity matrix of 96 part candidates** (seed-002: 96 candidates, 25 min single-threaded
+- **similarity matrix of 96 part candidates** ([Detry13]: 96 candidates, 25 min single-threaded
   C++): 32 grasp examples of the store (16 per preshape, stratified, :mod:`workers.prototypes.examples`)
   cut into part candidates, D (eq. 4) within each preshape as the store stage computes it
   (:func:`workers.prototypes.similarity.dissimilarity_matrix`: one k-d-tree query per row, rows
@@ -10,7 +10,7 @@ Two measurements, each against a naive Python loop of the same maths in the same
   sample: brute-force distances to every point of P, the same k nearest within the cutoff. It
   runs on ``--naive-pairs`` pairs and is extrapolated to the matrix; its values are checked
   against the vectorised ones.
-- **fit of 5 prototypes to one snapshot** (seed-002: 90 s): the store's first five prototypes
+- **fit of 5 prototypes to one snapshot** ([Detry13]: 90 s): the store's first five prototypes
   annealed on one rendered mug view (:func:`workers.prototypes.service.fit_all`; the snapshot's
   segmentation is timed apart). The naive objective evaluates one pose at a time, one sample at
   a time, by brute force; it runs on ``--naive-poses`` poses and is extrapolated to the
@@ -28,18 +28,18 @@ import platform
 import time
 
 import numpy as np
+from _report import default_store, write_report  # bench/ is on sys.path when a script runs
+from _scene import mug_view
 
+from models_store.build.prototypes import part_candidates
 from models_store.store import Store
-from workers.prototypes.artifacts import load_prototype_model, part_candidates
+from workers.prototypes.artifacts import load_prototype_model
 from workers.prototypes.examples import select_examples
 from workers.prototypes.fit import FitParams, Objective, global_proposals, objective, prepare_snapshot, reachability
 from workers.prototypes.parts import PartParams, default_rois
 from workers.prototypes.service import fit_all
 from workers.prototypes.similarity import Density, SimilarityParams, density, dissimilarity_matrix, perturbations
-from workers.gripper import Gripper
-
-from _report import default_store, write_report  # bench/ is on sys.path when a script runs
-from _scene import mug_view
+from workers.shared.gripper import Gripper
 
 
 def naive_kernel(points: np.ndarray, x: np.ndarray, p: SimilarityParams) -> float:
@@ -152,7 +152,7 @@ def main() -> None:
     result = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}",
               "store": str(path), "profile": store.manifest["profile"], "similarity": sim, "fit": fit}
     lines = [
-        "# Prototype dictionary and fit speed (seed-002)",
+        "# Prototype dictionary and fit speed ([Detry13])",
         "",
         f"`python bench/prototypes.py` on {result['machine']} (a machine shared with other jobs: the load "
         f"average is printed because it moves these times), store profile `{result['profile']}`.",
@@ -160,7 +160,7 @@ def main() -> None:
         "Times: *wall* is what a caller waits; *CPU* is the process's CPU seconds (all threads), the fair "
         "measure on a shared machine; naive loops are timed in CPU seconds. Speed-ups are CPU against CPU.",
         "",
-        "| measurement | naive Python loop (CPU) | vectorised wall | vectorised CPU | speed-up | goal (wall, 2 free cores) | seed-002 |",
+        "| measurement | naive Python loop (CPU) | vectorised wall | vectorised CPU | speed-up | goal (wall, 2 free cores) | [Detry13] |",
         "|---|---|---|---|---|---|---|",
         f"| similarity matrix, {sim['candidates']} candidates ({' + '.join(map(str, sim['candidates_per_preshape']))} "
         f"per preshape, {sim['ordered_pairs']} ordered pairs) | {sim['naive_cpu_s_extrapolated']:.0f} s "

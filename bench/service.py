@@ -65,7 +65,12 @@ from graspdb.embedded_redis import EmbeddedRedis  # noqa: E402
 from graspdb.settings import Settings  # noqa: E402
 from graspdb.wire import encode_b64_points  # noqa: E402
 from tests.integration.servers import (  # noqa: E402
-    ApiProcess, WorkerProcess, heartbeats, service_env, tiny_store_path, wait_job,
+    ApiProcess,
+    WorkerProcess,
+    heartbeats,
+    service_env,
+    tiny_store_path,
+    wait_job,
 )
 from workers.jobstore import JOBS_INDEX, JobStore, results_key  # noqa: E402
 

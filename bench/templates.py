@@ -4,9 +4,9 @@ Compares, in one run on one rendered view of a catalog object:
 
 - ``naive``: the straightforward per-template loop — for every template, for every cell, the
   points falling in that cell and a march along the cell's normal line in half-cell steps,
-  testing each sample against the z-buffer (the method of seed-000 §IV-A done directly;
-  seed-000 quotes ~80 ms a template unoptimised);
-- ``compiled, one at a time``: :func:`workers.templates.extract_templates` called per template;
+  testing each sample against the z-buffer (the method of [Bohg16] §IV-A done directly;
+  [Bohg16] quotes ~80 ms a template unoptimised);
+- ``compiled, one at a time``: :func:`workers.classify.templates.extract_templates` called per template;
 - ``compiled, batched, exact``: one call for all templates of the view with the occlusion
   channel by exact ray casts against the range surface (``TemplateSpec(occlusion="exact")``,
   the reference and the previous default);
@@ -28,18 +28,24 @@ import platform
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
-
-from models_store.labeller import GraspLabeller, LabelParams
-from workers.cloud import estimate_normals
-from workers.geometry import frames_from_normals, grasp_poses
-from workers.gripper import Gripper
-from workers.templates import CHANNELS, TemplateSpec, extract_templates, occlusion_channel, point_grid, surface_channel
-from workers.visibility import Visibility
-
 from _report import write_report  # bench/ is on sys.path when a script runs
 from _scene import mug_view
+from scipy.spatial import cKDTree
 
+from models_store.build.labeller import GraspLabeller
+from models_store.labels import LabelParams
+from workers.classify.templates import (
+    CHANNELS,
+    TemplateSpec,
+    extract_templates,
+    occlusion_channel,
+    point_grid,
+    surface_channel,
+)
+from workers.shared.geometry import frames_from_normals, grasp_poses
+from workers.shared.gripper import Gripper
+from workers.shared.normals import estimate_normals
+from workers.shared.visibility import Visibility
 
 
 def naive_template(points, tree, origin, frame, vis: Visibility, spec: TemplateSpec) -> np.ndarray:
@@ -171,7 +177,7 @@ def main() -> None:
         "|---|---|---|",
         *[f"| {a} | {b} | {c} |" for a, b, c in rows],
         "",
-        f"seed-000 quotes ~80 ms per template unoptimised. The naive loop and the exact extractor agree on "
+        f"[Bohg16] quotes ~80 ms per template unoptimised. The naive loop and the exact extractor agree on "
         f"{100 * agree:.1f} % of cells to within half a cell (they differ where the marched samples straddle the "
         "shadow boundary, which the ray cast locates exactly).",
         "",

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from graspdb.wire import encode_b64_points
 
-# The algorithm endpoints by job item kind (DESIGN.md "Service").
+# The algorithm endpoints by job item kind (docs/service.md).
 KIND_PATHS = {
     "classify": "/v1/grasps/classify",
     "retrieve": "/v1/shapes/retrieve",
@@ -226,12 +226,12 @@ class Client:
 
     def classify(self, points: np.ndarray | str, viewpoint, grasps: Iterable[Mapping] | None = None,
                  frame_id: str = "", wait: float | None = None, **options: Any) -> dict:
-        """Ranked parallel-jaw grasps by template classification (seed-000): ``{"grasps", "frame_id"}``."""
+        """Ranked parallel-jaw grasps by template classification ([Bohg16]): ``{"grasps", "frame_id"}``."""
         return self.run("classify", self.classify_request(points, viewpoint, grasps, frame_id, **options), wait)
 
     def retrieve(self, points: np.ndarray | str, viewpoint, grasps: Iterable[Mapping] | None = None,
                  frame_id: str = "", wait: float | None = None, **options: Any) -> dict:
-        """Shape retrieval (seed-000 §IV-D) for ``grasps`` (default: the top classified one);
+        """Shape retrieval ([Bohg16] §IV-D) for ``grasps`` (default: the top classified one);
         ``options``: ``positive_only``, ``sample_points``, ``max_exemplars``, ``max_candidates``."""
         return self.run("retrieve", self.classify_request(points, viewpoint, grasps, frame_id, **options), wait)
 
@@ -246,7 +246,7 @@ class Client:
 
     def affordance(self, object_points: np.ndarray | str, history: Iterable[Mapping] = (),
                    query_points: np.ndarray | None = None, frame_id: str = "", wait: float | None = None) -> dict:
-        """Suction-grasp affordance (seed-001): probabilities, centre of mass, mass, next point."""
+        """Suction-grasp affordance ([Veres20]): probabilities, centre of mass, mass, next point."""
         return self.run("affordance", self.affordance_request(object_points, history, query_points, frame_id), wait)
 
     # -- jobs ----------------------------------------------------------------------------

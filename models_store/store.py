@@ -1,20 +1,13 @@
 """The on-disk grasp-database store: format, checksums, atomic writes, and the loader.
 
-Layout of a store directory::
-
-    manifest.json                 written last; format version, build parameters, gripper,
-                                  template spec, probe pairs, objects, counts, SHA-256 of every file
-    objects/<id>/mesh.ply         the object's mesh, object frame, metres
-    objects/<id>/*.npy            per-object build output (resumable unit, see build.py)
-    objects/<id>/done.json        per-object completion record with the checksums of its files
-    exemplars/*.npy               all objects' exemplars concatenated (training data, leaf index)
-    models/, affordance/          fitted models (skops / npz + JSON, never pickle)
-
-Arrays are plain ``.npy`` (no pickled objects: the loader passes ``allow_pickle=False``), so a
-store built twice with one seed is byte-identical in its arrays and a store from elsewhere is
-safe to load. A store without ``manifest.json``, with ``"complete": false``, of another format
-version, or whose files do not match their recorded SHA-256 is refused with a
-:class:`~models_store.errors.StoreError` naming the file.
+A store directory holds ``manifest.json`` (written last: format version, build parameters,
+gripper, template spec, probe pairs, objects, counts, SHA-256 of every file), ``objects/<id>/``
+(mesh in the object frame, metres; per-object arrays; ``done.json``), ``exemplars/`` and the
+fitted models (skops / npz + JSON, never pickle). Arrays are plain ``.npy`` loaded with
+``allow_pickle=False``. A store without a complete manifest, of another format version, or with
+a file that does not match its SHA-256 is refused with a
+:class:`~models_store.errors.StoreError` naming the file. Layout: docs/methods/store.md
+"Store format".
 """
 from __future__ import annotations
 

@@ -41,13 +41,16 @@ import redis.asyncio as redis_asyncio
 from celery import Celery, signals
 
 from graspdb.settings import Settings, get_settings
+from models_store.errors import StoreError
 from workers.broker import CAPTURE_SCHEMES, TRANSPORT
+from workers.jobstore import JobStore
+from workers.resources import load_resources
 
 log = logging.getLogger("graspdb.worker")
 
 DEFAULT_REDIS_URL = "redis://127.0.0.1:6379/0"
 QUEUE = "graspdb"
-BUILD_QUEUE = "graspdb-build"  # store-build tasks (models_store.cluster_build), minutes each
+BUILD_QUEUE = "graspdb-build"  # store-build tasks (models_store.build.cluster_build), minutes each
 TASK_NAME = "graspdb.run_item"
 WORKERS_KEY = "graspdb:workers"  # sorted set: worker node name -> last heartbeat (unix s)
 HEARTBEAT_EVERY = 5.0
@@ -63,7 +66,7 @@ def redis_url(settings: Settings) -> str:
 def make_celery(settings: Settings) -> Celery:
     """A Celery app configured from ``settings``."""
     url = redis_url(settings)
-    app = Celery("graspdb", broker=url, include=["workers.tasks", "models_store.cluster_build"])
+    app = Celery("graspdb", broker=url, include=["workers.tasks"])
     if urlsplit(url).scheme in CAPTURE_SCHEMES:  # kombu's Redis transport, able to hand a job script its messages
         app.conf.broker_transport = TRANSPORT
     app.conf.update(
@@ -146,7 +149,6 @@ class Housekeeper(threading.Thread):
         self.stopping = threading.Event()
 
     def run(self) -> None:
-        from workers.jobstore import JobStore
 
         client = redis_client(self.settings)
         jobs = JobStore(client, self.settings.job_expiry)
@@ -193,8 +195,6 @@ def _load_resources(**_) -> None:
     (``graspdb store build --cluster``); a request it serves meanwhile is answered with the
     store's error (503), and the store is loaded on the first request after it is built.
     """
-    from models_store.errors import StoreError
-    from workers.resources import load_resources
 
     try:
         load_resources(get_settings())

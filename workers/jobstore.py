@@ -39,14 +39,12 @@ import json
 import time
 import uuid
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 from redis import Redis
 
+from workers.item_lease import ItemLease
 from workers.payloads import pack_doc, unpack_loaded
-
-if TYPE_CHECKING:
-    from workers.item_lease import ItemLease
 
 JOBS_INDEX = "graspdb:jobs"
 ACTIVE = "graspdb:jobs:active"

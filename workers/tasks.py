@@ -37,11 +37,20 @@ from celery import Task
 
 from graspdb.settings import HARD_LIMIT_GRACE, get_settings
 from models_store.errors import InputError, StoreError
+from workers.affordance.artifacts import load_affordance_model
+from workers.affordance.service import predict_affordance
 from workers.celery_app import TASK_NAME, app, enqueue, redis_client
+from workers.classify.retrieval import retrieve_cloud
+from workers.classify.service import classify_cloud, load_classifier
+from workers.fusion.model import load_fusion_model
+from workers.fusion.planner import plan_cloud
 from workers.item_lease import ItemLease, lease_key
 from workers.jobstore import JobStore, failure_json
 from workers.payloads import unpack_loaded
+from workers.prototypes.artifacts import load_prototype_model
+from workers.prototypes.service import fit_cloud
 from workers.resources import Resources, get_resources
+from workers.shared.scene import describe_segmentation
 
 log = logging.getLogger("graspdb.worker")
 
@@ -180,8 +189,6 @@ def run_item(self, job_id: str, index: int) -> None:
 @kind("affordance")
 def affordance(resources: Resources, request: dict) -> dict:
     """``POST /v1/affordance``: seed-001 affordance from an exploration history."""
-    from workers.affordance.artifacts import load_affordance_model
-    from workers.affordance.service import predict_affordance
 
     model = resources.model("affordance", lambda store: load_affordance_model(store.path))
     answer = predict_affordance(model, request["object_points"], request["history"], request["query_points"])
@@ -191,7 +198,6 @@ def affordance(resources: Resources, request: dict) -> dict:
 @kind("classify")
 def classify(resources: Resources, request: dict) -> dict:
     """``POST /v1/grasps/classify``: seed-000 template classification of a scene."""
-    from workers.classify import classify_cloud, load_classifier
 
     model = resources.model("forests", load_classifier)
     return classify_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
@@ -202,8 +208,6 @@ def classify(resources: Resources, request: dict) -> dict:
 @kind("plan")
 def plan(resources: Resources, request: dict) -> dict:
     """``POST /v1/grasps/plan``: seed-003 collaborative grasp planning."""
-    from workers.fusion.model import load_fusion_model
-    from workers.fusion.planner import plan_cloud
 
     model = resources.model("fusion", load_fusion_model)
     return plan_cloud(model, request["points"], request["viewpoint"], representations=request["representations"],
@@ -214,8 +218,6 @@ def plan(resources: Resources, request: dict) -> dict:
 @kind("prototypes")
 def prototypes(resources: Resources, request: dict) -> dict:
     """``POST /v1/prototypes/fit``: seed-002 prototype fit to a snapshot."""
-    from workers.prototypes.artifacts import load_prototype_model
-    from workers.prototypes.service import fit_cloud
 
     model = resources.model("prototypes", load_prototype_model)
     return fit_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
@@ -226,8 +228,6 @@ def prototypes(resources: Resources, request: dict) -> dict:
 @kind("retrieve")
 def retrieve(resources: Resources, request: dict) -> dict:
     """``POST /v1/shapes/retrieve``: seed-000 shape retrieval for grasps of a scene."""
-    from workers.classify import load_classifier
-    from workers.retrieval import retrieve_cloud
 
     model = resources.model("forests", load_classifier)
     return retrieve_cloud(model, request["points"], request["viewpoint"], grasps=request["grasps"],
@@ -239,6 +239,5 @@ def retrieve(resources: Resources, request: dict) -> dict:
 @kind("segment")
 def segment(resources: Resources, request: dict) -> dict:
     """``POST /v1/scenes/segment``: the table plane and object clusters classify samples from."""
-    from workers.scene import describe_segmentation
 
     return {**describe_segmentation(request["points"], request["viewpoint"]), "frame_id": request["frame_id"]}

@@ -1,4 +1,4 @@
-"""``graspdb affordance``: suction affordance from an exploration history (seed-001).
+"""``graspdb affordance``: suction affordance from an exploration history ([Veres20]).
 
 Prints the same JSON as ``POST /v1/affordance``: per-point success probabilities, centre
 of mass and mass with uncertainty, and the next most informative point to try.
@@ -72,7 +72,7 @@ def read_points(path: Path):
 
 def _from_store_dataset(store: Path, config: int, attempt: int, explore: int):
     from graspdb.cli import CLIError
-    from workers.affordance.artifacts import load_affordance_dataset
+    from models_store.build.affordance import load_affordance_dataset
 
     dataset = load_affordance_dataset(store)
     if not 0 <= config < dataset.n_configs:

@@ -1,4 +1,4 @@
-"""``graspdb classify``: ranked grasps of a scene by template classification (seed-000).
+"""``graspdb classify``: ranked grasps of a scene by template classification ([Bohg16]).
 
 ``graspdb classify CLOUD --viewpoint X,Y,Z [--top-k K] [--json]``
 
@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from graspdb.defaults import DEFAULT_CANDIDATES, DEFAULT_TOP_K
+
 
 def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     """The cloud, viewpoint, poses and store options classify and retrieve share."""
@@ -24,7 +26,7 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--viewpoint", type=parse_vector, default=None, metavar="X,Y,Z",
                         help="sensor origin in the cloud's frame, metres")
     parser.add_argument("--grasps", type=Path, help="JSON file of hand poses to use instead of sampling")
-    parser.add_argument("--max-candidates", type=int, default=200,
+    parser.add_argument("--max-candidates", type=int, default=DEFAULT_CANDIDATES,
                         help="template origins sampled on the objects (200)")
     parser.add_argument("--seed", type=int, default=0, help="seed of RANSAC and candidate sampling (0)")
     parser.add_argument("--store", type=Path, help="store directory (default: settings)")
@@ -37,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "classify", help="ranked grasps of a point cloud scene (template classification)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scene_arguments(parser)
-    parser.add_argument("--top-k", type=int, default=10, help="grasps to print (10)")
+    parser.add_argument("--top-k", type=int, default=DEFAULT_TOP_K, help=f"grasps to print ({DEFAULT_TOP_K})")
     parser.set_defaults(func=run)
 
 
@@ -89,7 +91,7 @@ def read_grasps(path: Path | None) -> list[dict] | None:
 def load_model(store: Path | None):
     from graspdb.settings import get_settings
     from models_store.store import Store
-    from workers.classify import load_classifier
+    from workers.classify.service import load_classifier
 
     return load_classifier(Store.open(store or get_settings().store_path()))
 
@@ -116,7 +118,7 @@ GRASP_HEADER = "rank  score  s-off roll  TCP position (mm)            approach"
 def run(args: argparse.Namespace) -> int:
     from graspdb.cli import CLIError
     from models_store.errors import GraspdbError
-    from workers.classify import classify_cloud
+    from workers.classify.service import classify_cloud
 
     try:
         answer = classify_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,

@@ -1,4 +1,4 @@
-"""``graspdb plan``: collaborative grasp planning over every representation (seed-003).
+"""``graspdb plan``: collaborative grasp planning over every representation ([Brook11]).
 
 ``graspdb plan CLOUD --viewpoint X,Y,Z [--naive] [--exclude-object ID …] [--top-k K] [--json]``
 
@@ -7,7 +7,7 @@ and the table it stands on — in any frame; ``--viewpoint`` is the sensor origi
 (metres). ``--json`` prints exactly the ``POST /v1/grasps/plan`` answer (``{"grasps": [{"pose",
 "pregrasp", "width", "score", "confidence", "contributions", …}], "hypotheses": [{"object_id",
 "probability", "pose", …}], "confidences", "reason", "frame_id"}``, best first); without it, a
-table. ``--naive`` is seed-003's naive planner; ``--exclude-object`` (repeatable) removes a
+table. ``--naive`` is [Brook11]'s naive planner; ``--exclude-object`` (repeatable) removes a
 store model from recognition and regression; ``--representation`` (repeatable) fuses only
 those; ``--history FILE`` adds earlier attempts (a JSON list of ``{"position", "force",
 "torque", "success"}``, as ``POST /v1/affordance`` takes them).
@@ -18,11 +18,12 @@ import argparse
 from pathlib import Path
 
 from graspdb.commands.classify import parse_vector, print_json, read_cloud
+from graspdb.defaults import DEFAULT_SEED, DEFAULT_TOP_K
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "plan", help="collaborative grasp planning: every representation fused (seed-003)",
+        "plan", help="collaborative grasp planning: every representation fused ([Brook11])",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("cloud", type=Path, help="PLY, PCD or .npy (N×3) point cloud, metres")
     parser.add_argument("--viewpoint", type=parse_vector, default=None, metavar="X,Y,Z",
@@ -33,8 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--representation", action="append", default=None, metavar="NAME", dest="representations",
                         help="representation to fuse (repeatable; default: all)")
     parser.add_argument("--history", type=Path, help="JSON file of earlier attempts")
-    parser.add_argument("--top-k", type=int, default=10, help="grasps to print (10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of segmentation and subsampling (0)")
+    parser.add_argument("--top-k", type=int, default=DEFAULT_TOP_K, help=f"grasps to print ({DEFAULT_TOP_K})")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of segmentation and subsampling ({DEFAULT_SEED})")
     parser.add_argument("--store", type=Path, help="store directory (default: settings)")
     parser.add_argument("--json", action="store_true", help="print the API's JSON answer")
     parser.add_argument("--indent", type=int, default=None, help="pretty-print the JSON")

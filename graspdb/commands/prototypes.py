@@ -1,4 +1,4 @@
-"""``graspdb prototypes``: the seed-002 prototype dictionary and its fit to a snapshot.
+"""``graspdb prototypes``: the [Detry13] prototype dictionary and its fit to a snapshot.
 
 ``graspdb prototypes fit CLOUD --viewpoint X,Y,Z [--top-k K] [--json]`` fits every prototype
 to the cloud (a PLY, PCD or ``.npy`` N×3 file of the objects and the table, any frame;
@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from graspdb.commands.classify import parse_vector, print_json, read_cloud
+from graspdb.defaults import DEFAULT_PROTOTYPES_TOP_K, DEFAULT_SEED
 
 
 def parse_numbers(count: int):
@@ -32,20 +33,20 @@ def parse_numbers(count: int):
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("prototypes", help="prototype dictionary (seed-002): list it, fit it to a cloud",
+    parser = subparsers.add_parser("prototypes", help="prototype dictionary ([Detry13]): list it, fit it to a cloud",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="prototypes_command", required=True)
     fit = sub.add_parser("fit", help="fit the prototypes to a point cloud scene")
     fit.add_argument("cloud", type=Path, help="PLY, PCD or .npy (N×3) point cloud, metres")
     fit.add_argument("--viewpoint", type=parse_vector, default=None, metavar="X,Y,Z",
                      help="sensor origin in the cloud's frame, metres")
-    fit.add_argument("--top-k", type=int, default=5, help="fits to print (5)")
+    fit.add_argument("--top-k", type=int, default=DEFAULT_PROTOTYPES_TOP_K, help=f"fits to print ({DEFAULT_PROTOTYPES_TOP_K})")
     fit.add_argument("--workspace", type=parse_numbers(6), metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
                      help="box the TCP must stay in (default: anywhere above the table)")
     fit.add_argument("--approach-cone", type=parse_numbers(4), metavar="AX,AY,AZ,DEG",
                      help="allowed approach directions (default: not from below)")
     fit.add_argument("--visibility", action="store_true", help="use the visibility term (Fig. 5g)")
-    fit.add_argument("--seed", type=int, default=0, help="seed of RANSAC and the annealing (0)")
+    fit.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of RANSAC and the annealing ({DEFAULT_SEED})")
     fit.set_defaults(func=run_fit)
     listing = sub.add_parser("list", help="the prototype dictionary")
     listing.set_defaults(func=run_list)

@@ -1,4 +1,4 @@
-"""``graspdb retrieve``: store objects locally similar to a grasp, placed in the scene (seed-000 §IV-D).
+"""``graspdb retrieve``: store objects locally similar to a grasp, placed in the scene ([Bohg16] §IV-D).
 
 ``graspdb retrieve CLOUD --viewpoint X,Y,Z [--positive-only] [--sample-points N] [--json]``
 
@@ -11,8 +11,16 @@ from __future__ import annotations
 
 import argparse
 
-from graspdb.commands.classify import (GRASP_HEADER, add_scene_arguments, grasp_row, load_model, print_json,
-                                       read_cloud, read_grasps)
+from graspdb.commands.classify import (
+    GRASP_HEADER,
+    add_scene_arguments,
+    grasp_row,
+    load_model,
+    print_json,
+    read_cloud,
+    read_grasps,
+)
+from graspdb.defaults import DEFAULT_EXEMPLARS, DEFAULT_SAMPLE_POINTS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,16 +29,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scene_arguments(parser)
     parser.add_argument("--positive-only", action="store_true",
-                        help="keep only exemplars with a positive grasp label (seed-000 Fig. 9)")
-    parser.add_argument("--sample-points", type=int, default=0, help="points sampled from the shape distribution")
-    parser.add_argument("--max-exemplars", type=int, default=500, help="exemplars listed per grasp (500)")
+                        help="keep only exemplars with a positive grasp label ([Bohg16] Fig. 9)")
+    parser.add_argument("--sample-points", type=int, default=DEFAULT_SAMPLE_POINTS, help="points sampled from the shape distribution")
+    parser.add_argument("--max-exemplars", type=int, default=DEFAULT_EXEMPLARS, help=f"exemplars listed per grasp ({DEFAULT_EXEMPLARS})")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from graspdb.cli import CLIError
     from models_store.errors import GraspdbError
-    from workers.retrieval import retrieve_cloud
+    from workers.classify.retrieval import retrieve_cloud
 
     try:
         answer = retrieve_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint,

@@ -46,6 +46,8 @@ def run_worker(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     concurrency = args.concurrency or settings.worker_concurrency
+    # The store-build tasks sit above the workers' layer: the worker command adds them by name.
+    app.conf.include = [*app.conf.include, "models_store.build.cluster_build"]
     app.worker_main([
         "worker",
         f"--loglevel={args.loglevel}",
@@ -73,7 +75,7 @@ def ensure_store(settings, build: bool) -> None:
         if not build:
             raise CLIError(f"no usable store at {path}: {exc}") from None
         print(f"graspdb: no usable store at {path} ({exc}); building profile {settings.profile!r}", file=sys.stderr)
-    from models_store.build import build_store
+    from models_store.build.pipeline import build_store
 
     build_store(path, settings.profile, workers=min(2, os.cpu_count() or 1), progress=True)
     Store.open(path, verify=True)

@@ -16,12 +16,12 @@ def _store_dir(arg: str | None, profile: str | None = None) -> Path:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from models_store.build import build_store
+    from models_store.build.pipeline import build_store
 
     out = _store_dir(args.out, args.profile)
     run_objects = None
     if args.cluster:
-        from models_store.cluster_build import cluster_runner
+        from models_store.build.cluster_build import cluster_runner
 
         url = get_settings().redis_url
         run_objects = cluster_runner(redis_url=url, local_workers=args.workers if args.workers is not None else
@@ -62,6 +62,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_grasps(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from models_store.store import Store
 
     store = Store.open(_store_dir(args.store), verify=False)
@@ -72,13 +74,19 @@ def cmd_grasps(args: argparse.Namespace) -> int:
     matrix = store.object_array(args.object_id, "grasp_matrix").reshape(-1, 4, 4)
     probability = store.object_array(args.object_id, "grasp_probability").reshape(-1)
     label = store.object_array(args.object_id, "grasp_label").reshape(-1)
+    depth = store.object_array(args.object_id, "grasp_depth").reshape(-1)
+    # the resting pose (T_table_object, table plane z = 0) of the view each grasp was labelled in
+    per_template = label.size // len(store.object_array(args.object_id, "template_view"))
+    view = np.repeat(store.object_array(args.object_id, "template_view"), per_template)
+    rest = store.object_array(args.object_id, "view_pose")[view]
     doc = {
         "object_id": args.object_id,
         "mesh": str(store.mesh_path(args.object_id).resolve()),
         "frame": "object",
         "grasps": [
-            {"matrix": m.astype(float).round(6).tolist(), "probability": round(float(p), 4), "label": int(lab)}
-            for m, p, lab in zip(matrix, probability, label)
+            {"matrix": m.astype(float).round(6).tolist(), "probability": round(float(p), 4), "label": int(lab),
+             "depth": round(float(d), 6) if np.isfinite(d) else None, "rest_pose": r.astype(float).round(6).tolist()}
+            for m, p, lab, d, r in zip(matrix, probability, label, depth, rest)
         ],
     }
     if args.json:
@@ -90,7 +98,7 @@ def cmd_grasps(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from models_store.report import write_report
+    from models_store.build.report import write_report
     from models_store.store import Store
 
     md = write_report(Store.open(_store_dir(args.dir)), Path(args.out), compare=args.compare)
@@ -133,7 +141,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="an earlier report's store.json: adds 'before' columns")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("grasps", help="an object's database grasps (object frame)")
+    p = sub.add_parser("grasps", help="an object's database grasps: matrix (object frame), depth, rest_pose "
+                                      "(T_table_object of the view it was labelled in), probability, label")
     p.add_argument("object_id")
     p.add_argument("--store", help="store directory")
     p.add_argument("--json", action="store_true")

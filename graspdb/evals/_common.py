@@ -1,4 +1,4 @@
-"""Shared by the seed-000 evaluations (``grid``, ``classify``, ``shape``, ``topgrasp``).
+"""Shared by the [Bohg16] evaluations (``grid``, ``classify``, ``shape``, ``topgrasp``).
 
 The store's exemplars and their probe features (computed once per run), the train / test rows
 of one object set and stand-off, binary-classification scores, and the output conventions:
@@ -21,10 +21,11 @@ from sklearn.metrics import roc_auc_score, roc_curve
 from tqdm import tqdm
 
 from graspdb.settings import REPO_ROOT, get_settings
+from models_store.build.forests import CALIBRATION_FOLDS, Scorer, cross_fitted_calibration
+from models_store.exemplars import ExemplarTable, exemplar_table
 from models_store.store import Store
-from workers.calibration import Calibration
-from workers.forest import ExemplarTable, exemplar_features, exemplar_table
-from workers.forest_stage import CALIBRATION_FOLDS, Scorer, cross_fitted_calibration
+from workers.classify.calibration import Calibration
+from workers.classify.forest import exemplar_features
 
 RESULTS_DIR = REPO_ROOT / "docs" / "results"
 
@@ -62,7 +63,7 @@ class Data:
     store : Store
     table : ExemplarTable
     X : (e, 900) float32
-        :func:`workers.forest.exemplar_features` of every exemplar row.
+        :func:`workers.classify.forest.exemplar_features` of every exemplar row.
     """
 
     store: Store
@@ -84,7 +85,7 @@ class Data:
 
     def held_out_calibration(self, standoff: int, seed: int, scorer: Scorer | None = None) -> Calibration:
         """The isotonic map of stand-off ``standoff`` as the evaluations serve it: cross-fitted as
-        the store's is (:func:`workers.forest_stage.cross_fitted_calibration`, object folds of
+        the store's is (:func:`workers.classify.artifacts.cross_fitted_calibration`, object folds of
         ``seed``), the model (``scorer``, default the forest) fitted on train-split rows, the map
         on the train and validation objects' executable grasps: the test objects stay unseen.
         """
@@ -104,7 +105,7 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
     """``data`` with every executable exemplar grasp labelled again under labeller ``params``.
 
     Each grasp keeps the store's pose (where its guarded approach stopped) and is judged on its
-    object's mesh in its view's resting pose by :class:`models_store.labeller.GraspLabeller` with
+    object's mesh in its view's resting pose by :class:`models_store.build.labeller.GraspLabeller` with
     ``params`` (robust label, perturbations from ``rng``); unreachable grasps stay failures. The
     store is not changed: this is how an evaluation asks what other labels (another contact
     model) would give, seconds for the ``small`` store's 262,144 grasps.
@@ -122,8 +123,8 @@ def relabelled(data: Data, params, rng: np.random.Generator, progress: bool = Tr
     Data
         The same store, features and rows, with ``table.label`` replaced.
     """
-    from models_store.labeller import GraspLabeller
-    from workers.gripper import Gripper
+    from models_store.build.labeller import GraspLabeller
+    from workers.shared.gripper import Gripper
 
     table, store = data.table, data.store
     gripper = Gripper.from_dict(store.manifest["gripper"])
@@ -190,7 +191,7 @@ def with_pads(data: Data, compliance: float | None, seed: int):
     labeller parameters but pads ``compliance`` metres deep, and those parameters."""
     if compliance is None:
         return data, None
-    from models_store.labeller import LabelParams
+    from models_store.labels import LabelParams
 
     params = replace(LabelParams.from_dict(data.store.manifest["labeller"]), pad_compliance=compliance)
     return relabelled(data, params, np.random.default_rng([seed, 13])), params
@@ -200,7 +201,7 @@ def pads_note(data: Data, compliance: float | None, name: str) -> list[str]:
     """The report lines saying that ``data``'s labels are those of compliant pads (none without)."""
     if compliance is None:
         return []
-    from models_store.labeller import pads_name
+    from models_store.labels import pads_name
 
     return [f"**Labels: the exemplars relabelled in memory with {pads_name(compliance)}** "
             f"(`--pad-compliance {compliance:g}`, `LabelParams.pad_compliance`; positive fraction "
@@ -222,7 +223,7 @@ class Scene:
     ----------
     T_table_object : (4, 4) float — the resting pose it was rendered in
     labeller : GraspLabeller — the store's labeller on the full mesh in that pose
-    view : models_store.sensor.View — the rendered cloud (table frame) and its viewpoint
+    view : models_store.build.sensor.View — the rendered cloud (table frame) and its viewpoint
     pose : int — rank of that resting pose (0: the object's most probable)
     """
 
@@ -237,13 +238,15 @@ def rendered_scenes(store: Store, object_id: str, rng: np.random.Generator, pose
     """New views of a store object with the store's sensor model, most probable resting poses first.
 
     The object is dropped in its ``poses`` most probable resting poses
-    (:func:`models_store.sensor.stable_poses`) and seen from ``views`` new viewpoints each; the
+    (:func:`models_store.build.sensor.stable_poses`) and seen from ``views`` new viewpoints each; the
     table is cropped ``margin`` beyond the object's footprint (at least 0.3 m). Lazy: the
     caller may draw from ``rng`` between scenes and the sequence stays reproducible.
     """
-    from models_store.labeller import GraspLabeller, LabelParams
-    from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
-    from workers.gripper import Gripper
+    from models_store.build.labeller import GraspLabeller
+    from models_store.build.sensor import NoiseModel, render_view, sample_viewpoints
+    from models_store.labels import LabelParams
+    from workers.shared.gripper import Gripper
+    from workers.shared.resting import stable_poses
 
     mesh = store.load_mesh(object_id)
     noise = NoiseModel(**store.manifest["sensor"])
@@ -285,7 +288,7 @@ def mcc(y: np.ndarray, predicted: np.ndarray) -> float:
 
 
 def binary_scores(y: np.ndarray, probability: np.ndarray, threshold: float = 0.5) -> dict[str, float]:
-    """Accuracy, MCC and ROC AUC of probabilities against labels (seed-000 Fig. 4–6).
+    """Accuracy, MCC and ROC AUC of probabilities against labels ([Bohg16] Fig. 4–6).
 
     Parameters
     ----------
@@ -336,7 +339,7 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 
 def store_line(store: Store) -> str:
     """One markdown line naming the store an evaluation ran on."""
-    from models_store.labeller import LabelParams, pads_name
+    from models_store.labels import LabelParams, pads_name
 
     s = store.summary()
     return (f"Store `{s['path']}` (profile `{s['profile']}`, seed {s['seed']}, build revision "

@@ -1,4 +1,4 @@
-"""``graspdb eval affordance``: seed-001 Fig. 6, 7 and 9 on the simulated suction dataset.
+"""``graspdb eval affordance``: [Veres20] Fig. 6, 7 and 9 on the simulated suction dataset.
 
 What it measures
 ----------------
@@ -7,12 +7,12 @@ What it measures
   two protocols: *stratified* — 5-fold CV over the configurations, stratified by shape
   (seen shapes, unseen configurations) — and *objects* — leave-objects-out CV, the shapes
   shuffled by the seed and split into folds (9 shapes in 5 folds: two novel shapes a fold,
-  one in the last, as seed-001 §IV-C). In a test configuration every attempt is the query
+  one in the last, as [Veres20] §IV-C). In a test configuration every attempt is the query
   once, its k supports are the first k of a random order of the other attempts (nested in
-  k); the AUROC pools every query of a fold (seed-001 does not say more) against its
+  k); the AUROC pools every query of a fold ([Veres20] does not say more) against its
   recorded outcome. The std is over folds × seeds. Every variant of a fold is fitted on the
-  same rows (:func:`workers.affordance.training.fit_variants`), trained with k ∈ {0…8}
-  (seed-001 trains at k = 5).
+  same rows (:func:`models_store.build.affordance.fit_variants`), trained with k ∈ {0…8}
+  ([Veres20] trains at k = 5).
 * **Fig. 7 / Fig. 9** — affordance maps of unseen shapes (leave-objects-out models of the
   first seed) with their supports, next to the ground truth: the Monte-Carlo success
   probability of the simulator (256 draws of vacuum, lift and contact placement a point).
@@ -26,7 +26,7 @@ What it measures
   (its argmax), the centre-of-mass error, and the map's mean entropy (what ``next_best``
   minimises in expectation).
 
-The dataset is simulated per seed (``models_store.suction.simulate_dataset``), or taken
+The dataset is simulated per seed (``models_store.build.suction.simulate_dataset``), or taken
 from ``--store`` (its ``affordance/dataset.npz``; then the seeds vary only splits and fits).
 Writes ``docs/results/affordance.md``, ``affordance.json`` and the ``affordance_*.png``.
 """
@@ -45,9 +45,16 @@ from sklearn.model_selection import StratifiedKFold
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
-from models_store.suction import (
+from models_store.build.affordance import (
+    HISTORIES_PER_QUERY,
+    ConfigFrame,
+    config_frame,
+    fit_variants,
+    frame_features,
+    nested_supports,
+)
+from models_store.build.suction import (
     HEIGHT,
-    OBSERVATION_PITCH,
     SHAPE_NAMES,
     Shape,
     SuctionDataset,
@@ -56,17 +63,10 @@ from models_store.suction import (
     success_probability,
 )
 from workers.affordance.com import estimate_com
+from workers.affordance.features import OBSERVATION_PITCH
 from workers.affordance.history import History, HistoryBatch
 from workers.affordance.model import BOOSTER_PARAMS, VARIANTS, AffordanceModel
 from workers.affordance.next_best import binary_entropy, next_best
-from workers.affordance.training import (
-    HISTORIES_PER_QUERY,
-    ConfigFrame,
-    config_frame,
-    fit_variants,
-    frame_features,
-    nested_supports,
-)
 
 K_EVAL = 5
 PROTOCOLS = ("stratified", "objects")
@@ -79,14 +79,14 @@ GOAL_UNSEEN_K5 = 0.9
 CHI2_2D_95 = 5.991
 GROUND_TRUTH_DRAWS = 256
 POLICIES = ("next_best", "random")
-# maps: (shape, number of filled cells) — Fig. 7 across shapes, Fig. 9 on the L as seed-001 Fig. 4
+# maps: (shape, number of filled cells) — Fig. 7 across shapes, Fig. 9 on the L as [Veres20] Fig. 4
 FIG7 = (("L", 1), ("S", 2), ("square", 1), ("long_L", 2), ("banana", 1), ("d", 0))
 FIG9 = (("L", 0), ("L", 1), ("L", 2))
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "affordance", help="seed-001 Fig. 6/7/9: history-conditioned suction affordance",
+        "affordance", help="[Veres20] Fig. 6/7/9: history-conditioned suction affordance",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--store", type=Path, default=None,
                         help="take the dataset of this store (default: simulate one per seed)")
@@ -130,7 +130,7 @@ class Scores:
 # -- folds ------------------------------------------------------------------------------------
 
 def stratified_folds(dataset: SuctionDataset, n_folds: int, seed: int) -> list[np.ndarray]:
-    """Test configurations of each fold, stratified by shape (seed-001 §IV-C, protocol 1)."""
+    """Test configurations of each fold, stratified by shape ([Veres20] §IV-C, protocol 1)."""
     configs = np.arange(dataset.n_configs)
     split = StratifiedKFold(n_folds, shuffle=True, random_state=seed)
     return [configs[test] for _, test in split.split(configs, dataset.config_shape)]
@@ -247,7 +247,7 @@ def as_image(shape: Shape, values: np.ndarray) -> np.ndarray:
 def draw_map(ax, shape: Shape, values: np.ndarray, history: History | None = None,
              com: np.ndarray | None = None, filled: np.ndarray | None = None,
              title: str = "") -> None:
-    """One affordance map (red = likely to hold, as seed-001) with supports and centre of mass."""
+    """One affordance map (red = likely to hold, as [Veres20]) with supports and centre of mass."""
     extent = (0, shape.extent[0] * 1000, 0, shape.extent[1] * 1000)
     cmap = common.pyplot().get_cmap("hot_r").with_extremes(bad="#d9d9d9")  # grey: off the object
     ax.imshow(as_image(shape, values), origin="lower", extent=extent, cmap=cmap, vmin=0, vmax=1)
@@ -297,7 +297,7 @@ def map_panels(dataset: SuctionDataset, frames: list[ConfigFrame], fold_models: 
         for ax, v in zip(row[1:], ("image", "force_torque")):
             p = model_of[c][v].predict(frame.obs, h, frame.obs.xy)
             draw_map(ax, shape, p, h, title=f"{VARIANT_TITLES[v]}, k = {K_EVAL}")
-    fig7.suptitle("Affordances of unseen shapes with k = 5 attempts (cf. seed-001 Fig. 7)\n"
+    fig7.suptitle("Affordances of unseen shapes with k = 5 attempts (cf. [Veres20] Fig. 7)\n"
                   "red = likely to hold; ○ filled cells; + true centre of mass; "
                   "green ● held, red ✕ dropped", fontsize=9)
 
@@ -317,7 +317,7 @@ def map_panels(dataset: SuctionDataset, frames: list[ConfigFrame], fold_models: 
                 p = model_of[c][v].predict(frame.obs, h, frame.obs.xy)
                 draw_map(row[k], shape, p, h, title=f"k = {k}")
     fig9.suptitle("Predictions as k = 1…5 attempts arrive, L shape unseen in training "
-                  "(cf. seed-001 Fig. 9)", fontsize=10)
+                  "(cf. [Veres20] Fig. 9)", fontsize=10)
     return {"affordance_fig7_maps": fig7, "affordance_fig9_k": fig9}
 
 
@@ -338,7 +338,7 @@ def plot_auroc(scores: dict[str, Scores]):
             ax.fill_between(ks, m - s, m + s, alpha=0.2)
         pm, ps = PAPER_BASELINE[protocol]
         ax.axhspan(pm - ps, pm + ps, color="gray", alpha=0.15)
-        ax.axhline(pm, color="gray", ls="--", label=f"seed-001 baseline {pm:.2f} ± {ps:.2f}")
+        ax.axhline(pm, color="gray", ls="--", label=f"[Veres20] baseline {pm:.2f} ± {ps:.2f}")
         if protocol == "objects":
             ax.axhline(GOAL_UNSEEN_K5, color="k", ls=":", label=f"goal {GOAL_UNSEEN_K5} at k = 5")
         ax.set_title(PROTOCOL_TITLES[protocol], fontsize=10)
@@ -346,7 +346,7 @@ def plot_auroc(scores: dict[str, Scores]):
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("AUROC (mean ± std over folds × seeds)")
     axes[1].legend(fontsize=8, loc="lower right")
-    fig.suptitle("seed-001 Fig. 6 on the simulated suction dataset")
+    fig.suptitle("[Veres20] Fig. 6 on the simulated suction dataset")
     return fig
 
 
@@ -452,7 +452,7 @@ def report(settings: Settings, scores: dict[str, Scores], curves: dict, best: li
     verdict = "meets" if unseen[0] >= GOAL_UNSEEN_K5 else "falls short of"
     final = {p: {m: curves[p][m][:, -1].mean() for m in curves[p]} for p in POLICIES}
     seeds = " ".join(map(str, settings.seeds))
-    return f"""# Exploration-history affordance (seed-001) on the simulated suction dataset
+    return f"""# Exploration-history affordance ([Veres20]) on the simulated suction dataset
 
 `graspdb eval affordance --folds {settings.folds} --seeds {seeds}{' --quick' if settings.quick else ''}`
 — {dataset_line}; {seconds / 60:.1f} min wall clock on the shared 2-core machine
@@ -462,11 +462,11 @@ def report(settings: Settings, scores: dict[str, Scores], curves: dict, best: li
 **{unseen[0]:.3f} ± {unseen[1]:.3f} on unseen shapes** (leave-objects-out) and
 {seen[0]:.3f} ± {seen[1]:.3f} on seen shapes with unseen configurations; the issue's goal of
 ≥ {GOAL_UNSEEN_K5} on unseen shapes at k = 5 it {verdict}. Our baseline (no history) scores
-{base_s[0]:.3f} ± {base_s[1]:.3f} and {base_o[0]:.3f} ± {base_o[1]:.3f} (seed-001's:
+{base_s[0]:.3f} ± {base_s[1]:.3f} and {base_o[0]:.3f} ± {base_o[1]:.3f} ([Veres20]'s:
 0.67 ± 0.06 and 0.64 ± 0.04).
 
 The numbers are not the paper's experiment: the dataset is our simulation of §III
-(`models_store/suction.py`: rigid-lip peel model, per-attempt vacuum and lift acceleration,
+(`models_store/build/suction.py`: rigid-lip peel model, per-attempt vacuum and lift acceleration,
 contact scatter, wrist-sensor noise), the observation is the exact top surface, and the
 model is gradient boosting over explicit support/physics features instead of the guided
 CNN (`workers/affordance/model.py` says how they map). A simulation whose physics the
@@ -542,7 +542,7 @@ def settings_from(args: argparse.Namespace) -> Settings:
 
 def load_dataset(args: argparse.Namespace, settings: Settings, seed: int) -> SuctionDataset:
     if args.store is not None:
-        from workers.affordance.artifacts import load_affordance_dataset
+        from models_store.build.affordance import load_affordance_dataset
 
         return load_affordance_dataset(args.store)
     if settings.attempts_per_config is None:

@@ -1,8 +1,8 @@
 """``graspdb eval calibration``: are the served scores success probabilities? (issue 8)
 
-Per stand-off, the evaluation's classifier is built as the store's is (:mod:`workers.forest_stage`,
+Per stand-off, the evaluation's classifier is built as the store's is (:mod:`workers.classify.artifacts`,
 :func:`graspdb.evals.topgrasp.train_classifier`): a forest trained on the *train* objects and
-an isotonic map (:mod:`workers.calibration`) fitted on out-of-fold votes over the train and
+an isotonic map (:mod:`workers.classify.calibration`) fitted on out-of-fold votes over the train and
 validation objects' executable grasps (4 folds by object). On the *test* objects' executable grasps — exemplars, i.e. the store's own
 rendered views, every candidate a scene would give — it reports the reliability diagram and the
 expected calibration error (10 equal-width bins) of the raw vote share (*before*) and of the
@@ -27,8 +27,8 @@ import numpy as np
 
 from graspdb.evals import _common as common
 from graspdb.evals.classify import booster_params_of, booster_scorer
-from workers.calibration import expected_calibration_error, reliability
-from workers.forest_stage import Scorer, forest_scorer
+from models_store.build.forests import Scorer, forest_scorer
+from workers.classify.calibration import expected_calibration_error, reliability
 
 N_BINS = 10
 
@@ -163,7 +163,7 @@ def render(rows: list[dict], data: common.Data, seed: int, compliance: float | N
             "**The booster in the forest's place**: the gradient-boosted baseline of `graspdb eval classify` "
             "(one per stand-off, same train split, same features) and an isotonic map of its out-of-fold "
             "probabilities, cross-fitted as the forest's; *before* is its own probability. A measurement for "
-            "planning: the service scores with seed-000's forest.", ""]),
+            "planning: the service scores with [Bohg16]'s forest.", ""]),
         f"{'Forests' if ranker == 'forest' else 'Boosters'} trained on the train split (seed {seed}), "
         "isotonic maps fitted on out-of-fold votes "
         "(4 folds by object) over the train and validation objects' executable grasps, measured on every "

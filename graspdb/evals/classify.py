@@ -1,17 +1,17 @@
-"""``graspdb eval classify``: seed-000 Fig. 6 (accuracy and MCC) and Fig. 4–5 (ROC) on our test split.
+"""``graspdb eval classify``: [Bohg16] Fig. 6 (accuracy and MCC) and Fig. 4–5 (ROC) on our test split.
 
 For each object set (bottles, small, medium, large, all = small ∪ medium ∪ large) and stand-off,
-a forest with the paper's parameters (:data:`workers.forest.FOREST_PARAMS`) is trained on the
+a forest with the paper's parameters (:data:`workers.classify.forest.FOREST_PARAMS`) is trained on the
 set's train split once per seed (every exemplar, as the served forests are) and scored on the
 set's test split's executable grasps (the service drops the ``unreachable`` ones before scoring): accuracy and MCC at the
 majority vote (p > 0.5), ROC AUC, mean and standard deviation over the seeds (the paper: mean
 over 10 trials).
 
 Baseline, on the same features and splits: scikit-learn's ``HistGradientBoostingClassifier``
-(:data:`BOOSTER_PARAMS`) stands in for the CNN of Kappler et al. that seed-000 compares with —
+(:data:`BOOSTER_PARAMS`) stands in for the CNN of Kappler et al. that [Bohg16] compares with —
 a stronger learned model than the forest, not a reimplementation of that CNN. Without early
 stopping or subsampling the booster's fit does not depend on its seed, so it is fitted once per
-cell. ROC curves (seed-000 Fig. 4–5): forest of the first seed dashed, booster solid.
+cell. ROC curves ([Bohg16] Fig. 4–5): forest of the first seed dashed, booster solid.
 
 MCC and AUC are undefined (—) where the test split has no positives; a classifier predicting
 no positive on a split that has some scores MCC 0. The positive fraction of each test split is
@@ -30,14 +30,14 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
-from models_store.catalog import EVAL_SETS
-from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
-from workers.forest_stage import Scorer
+from models_store.build.forests import FOREST_PARAMS, Scorer, fit_forest
+from models_store.sets import EVAL_SETS
+from workers.classify.forest import positive_probability
 
 BOOSTER_PARAMS: dict = dict(max_iter=200, learning_rate=0.1, max_leaf_nodes=31, early_stopping=False)
 QUICK_BOOSTER_PARAMS: dict = dict(max_iter=20, learning_rate=0.2, max_leaf_nodes=15, early_stopping=False)
 
-#: seed-000 Fig. 6, Random Forest, per set and stand-off (s-off 0, s-off 1).
+#: [Bohg16] Fig. 6, Random Forest, per set and stand-off (s-off 0, s-off 1).
 PAPER: dict[str, dict[str, tuple[float, float]]] = {
     "acc": {"bottles": (0.977, 0.944), "small": (0.894, 0.935), "medium": (0.95, 0.919),
             "large": (0.982, 0.976), "all": (0.946, 0.941)},
@@ -49,7 +49,7 @@ FEW_POSITIVES = 30
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("classify", help="seed-000 Fig. 4–6: forest accuracy, MCC and ROC per set",
+    parser = subparsers.add_parser("classify", help="[Bohg16] Fig. 4–6: forest accuracy, MCC and ROC per set",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser, seeds=(0, 1, 2))
     parser.set_defaults(func=run)
@@ -76,7 +76,7 @@ def booster_params_of(args: argparse.Namespace) -> dict:
 
 def booster_scorer(params: dict) -> Scorer:
     """``(X, y) -> (X -> p)``: fits the booster and returns its :func:`booster_probability`
-    (the ``scorer`` of :func:`workers.forest_stage.cross_fitted_calibration`)."""
+    (the ``scorer`` of :func:`workers.classify.artifacts.cross_fitted_calibration`)."""
     return lambda X, y: partial(booster_probability, fit_booster(X, y, params))
 
 
@@ -197,7 +197,7 @@ def render(cells: dict, data: common.Data, seeds: list[int], booster_params: dic
                      f"{common.fmt(acc)} ({'+' if da >= 0 else '−'}{abs(da):.3f}){few}.{better}")
     params = " / ".join(str(FOREST_PARAMS[p]) for p in ("n_estimators", "min_samples_leaf", "max_features"))
     return "\n".join([
-        "# Template classification (seed-000 Fig. 4–6), test split",
+        "# Template classification ([Bohg16] Fig. 4–6), test split",
         "",
         common.store_line(data.store),
         "",
@@ -221,7 +221,7 @@ def render(cells: dict, data: common.Data, seeds: list[int], booster_params: dic
 
 
 def plot_roc(cells: dict):
-    """seed-000 Fig. 4–5: ROC per set, forest dashed and booster solid, one colour per stand-off."""
+    """[Bohg16] Fig. 4–5: ROC per set, forest dashed and booster solid, one colour per stand-off."""
     plt = common.pyplot()
     names = list(dict.fromkeys(n for n, _ in cells))
     fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.4), squeeze=False)
@@ -243,7 +243,7 @@ def plot_roc(cells: dict):
         if ax.lines and len(ax.lines) > 1:
             ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel("true positive rate")
-    fig.suptitle("seed-000 Fig. 4–5 on our test split: forest (dashed) vs gradient boosting (solid)", fontsize=9)
+    fig.suptitle("[Bohg16] Fig. 4–5 on our test split: forest (dashed) vs gradient boosting (solid)", fontsize=9)
     fig.tight_layout()
     return fig
 

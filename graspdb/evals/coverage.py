@@ -6,8 +6,8 @@ no candidate that holds (``topgrasp.md``, *any candidate*). This evaluation asks
 candidate set would cover them, with no forest involved: on the scenes ``graspdb eval
 topgrasp`` renders (test objects in their most probable resting poses, new viewpoints, the
 store's sensor model), origins are sampled and guarded-stopped exactly as the service samples
-and stops them (:func:`workers.candidates.sample_origins`, the store's ``origin_voxel``,
-:func:`workers.execution.guarded_stop` against the RANSAC table), and every reachable candidate
+and stops them (:func:`workers.classify.candidates.sample_origins`, the store's ``origin_voxel``,
+:func:`workers.shared.execution.guarded_stop` against the RANSAC table), and every reachable candidate
 of four sets is judged on the full mesh by the store's labeller:
 
 * approach along the estimated surface normal (the store's templates) or straight down
@@ -16,7 +16,7 @@ of four sets is judged on the full mesh by the store's labeller:
   surface point, so the pads pinch a rim or an edge with their tips);
 * the store's contact model (its labeller's ``pad_compliance``), or each other pad model of
   ``PAD_MODELS``: rigid point contacts, or compliant pads of 1–3 mm that seat a thin flared wall
-  (``models_store.labeller``, Step 2). The candidates are the same, the labeller's verdict
+  (``models_store.build.labeller``, Step 2). The candidates are the same, the labeller's verdict
   differs, with the same perturbations for every contact model.
 
 Reported per set of objects: the fraction of scenes where some candidate of a set holds (the
@@ -35,17 +35,25 @@ from typing import NamedTuple
 import numpy as np
 from tqdm import tqdm
 
+from graspdb.defaults import DEFAULT_CANDIDATES
 from graspdb.evals import _common as common
-from graspdb.evals.topgrasp import (DEFAULT_POSES, DEFAULT_VIEWS, RenderedScene, judge_rng, rendered_scenes,
-                                    scene_object_rng)
-from models_store.catalog import SETS
+from graspdb.evals.topgrasp import (
+    DEFAULT_POSES,
+    DEFAULT_VIEWS,
+    RenderedScene,
+    judge_rng,
+    rendered_scenes,
+    scene_object_rng,
+)
+from models_store.build.labeller import FAILURES
 from models_store.errors import InputError
-from models_store.labeller import FAILURES, LabelParams, pads_name
-from workers.candidates import sample_origins
-from workers.classify import DEFAULT_CANDIDATES, TemplateClassifier, assemble_classifier, normals_at
-from workers.execution import guarded_stop
-from workers.geometry import frames_from_normals, grasp_poses
-from workers.scene import check_cloud, segment_scene
+from models_store.labels import LabelParams, pads_name
+from models_store.sets import SETS
+from workers.classify.candidates import sample_origins
+from workers.classify.service import TemplateClassifier, assemble_classifier, normals_at
+from workers.shared.execution import guarded_stop
+from workers.shared.geometry import frames_from_normals, grasp_poses
+from workers.shared.scene import check_cloud, segment_scene
 
 PAD_MODELS = (0.0, 0.001, 0.002, 0.003)  # pad compliance, m: rigid, and a rubber pad layer's few millimetres
 FINGERTIP_STANDOFF = -0.012  # m: the TCP 12 mm short of the surface (issue 8 notes: bowls held at −10 … −15 mm)
@@ -85,7 +93,7 @@ class Judged(NamedTuple):
         Robust label.
     failure : (m,) int8
         First failed step of the nominal execution (index into
-        :data:`models_store.labeller.FAILURES`; 0 = ok).
+        :data:`models_store.build.labeller.FAILURES`; 0 = ok).
     """
 
     label: np.ndarray
@@ -303,7 +311,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         f"two columns) and with {', '.join(pads_name(c) for c in others)} (`LabelParams.pad_compliance`). "
         "Rigid point contacts pinch a thin flared wall (a bowl's or a jug's rim) between opposite pad edges; "
         "compliant pads seat it where their contact patches face each other, and the closing line is the pads' "
-        "normal (`models_store.labeller`, Step 2).",
+        "normal (`models_store.build.labeller`, Step 2).",
         "",
         common.markdown_table(["set", "scenes", *(f"{n}, {pads_name(pads)} (store)" for n in COMPLIANT_UNIONS),
                                *compliant], compliant_rows),

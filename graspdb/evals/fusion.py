@@ -1,4 +1,4 @@
-"""``graspdb eval fusion``: the collaborative planner against the naive one (seed-003 §V, Fig. 7–9, Table I).
+"""``graspdb eval fusion``: the collaborative planner against the naive one ([Brook11] §V, Fig. 7–9, Table I).
 
 Each *test* object of the store is dropped on the table in its most probable resting poses
 and rendered from new viewpoints with the store's sensor model
@@ -8,23 +8,23 @@ planned in two conditions:
 * *database object* — the object's own model is in the store (it is: the served store holds
   every object; its calibrations were fitted on the train objects' stored views only);
 * *novel object* — the true model is excluded from recognition and regression
-  (``exclude_objects``), seed-003's "each object was temporarily removed from our model
+  (``exclude_objects``), [Brook11]'s "each object was temporarily removed from our model
   database", and the template classifier is one that never saw it (:func:`novel_model`);
 
 by the *naive* planner (the top recognition result's store grasps with quality > 0.9, its
 quality as confidence) and the *collaborative* planner (eq. 1 over every representation; no
 exploration history is sent). Every returned grasp (the ``top_k`` best) is judged on the full
 mesh in the scene's resting pose by the store's labeller (robust success probability, as the
-store's labels), the ground truth seed-003 gets from GraspIt!. Reported:
+store's labels), the ground truth [Brook11] gets from GraspIt!. Reported:
 
 * Fig. 7 — planner confidence against ground-truth success, every returned grasp;
 * Fig. 8 — for each confidence threshold, the fraction of the grasps above it whose
   ground-truth success exceeds t (t = 0.5, 0.8, 0.9);
 * Fig. 9 / Table I — the fraction of returned grasps above ground-truth success 0.8 at a 0.6
   confidence cutoff, and the top grasp's success per scene (label = robust success ≥ 0.5;
-  seed-003 on the PR2: collaborative 22/25 vs naive 18/25 novel, 22/25 vs 21/25 database);
+  [Brook11] on the PR2: collaborative 22/25 vs naive 18/25 novel, 22/25 vs 21/25 database);
 * a reliability diagram of the collaborative confidence with its expected calibration error
-  (:func:`workers.calibration.expected_calibration_error`, 10 equal-width bins);
+  (:func:`workers.classify.calibration.expected_calibration_error`, 10 equal-width bins);
 * the ablation — the collaborative planner without each representation in turn, and each of
   the representations alone: top-grasp success, precision at the cutoff and ECE.
 
@@ -44,13 +44,13 @@ from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
 from graspdb.evals.topgrasp import train_classifier
 from models_store.errors import InputError
-from workers.calibration import expected_calibration_error, reliability
+from workers.classify.calibration import expected_calibration_error, reliability
 from workers.fusion.fusion import fuse
 from workers.fusion.model import FusionModel, load_fusion_model
 from workers.fusion.observation import observe
 from workers.fusion.planner import plan_naive
 from workers.fusion.representations import BUILDERS, PlanInputs, default_names
-from workers.geometry import invert, pose_to_matrix
+from workers.shared.geometry import invert, pose_to_matrix
 
 TOP_K = 10
 CUTOFF = 0.6
@@ -64,7 +64,7 @@ N_RELIABILITY_BINS = 10
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("fusion", help="collaborative vs naive planner on test objects (seed-003 §V)",
+    parser = subparsers.add_parser("fusion", help="collaborative vs naive planner on test objects ([Brook11] §V)",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
@@ -207,7 +207,7 @@ def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, 
     main_rows = [row(f"{c}/{p}") for c in CONDITIONS for p in dict.fromkeys(("naive", "collaborative", default))]
     ablation = [row(f"{c}/{p}") for c in CONDITIONS for p in variants() if p != "collaborative"]
     return "\n".join([
-        "# Collaborative vs naive grasp planning (seed-003 §V: Fig. 7–9, Table I)",
+        "# Collaborative vs naive grasp planning ([Brook11] §V: Fig. 7–9, Table I)",
         "",
         store_line,
         "",
@@ -225,7 +225,7 @@ def render(result: dict, summary: dict, store_line: str, seed: int, poses: int, 
         f"*collaborative* fuses every representation; *{default}* is what a request naming none gets (the "
         "representations whose store-measured skill reaches `MIN_DEFAULT_SKILL`, docs/fusion.md).",
         "",
-        "seed-003 (PR2, 25 objects): top grasp collaborative 22/25 vs naive 18/25 (novel), 22/25 vs 21/25 (database); "
+        "[Brook11] (PR2, 25 objects): top grasp collaborative 22/25 vs naive 18/25 (novel), 22/25 vs 21/25 (database); "
         "Fig. 9: the collaborative planner's grasps above 0.6 confidence mostly exceed 0.8 ground truth in both "
         "conditions, the naive planner's drop in the novel condition.",
         "",

@@ -1,11 +1,11 @@
-"""``graspdb eval grid``: the forest grid search of seed-000 §V-B on the validation split.
+"""``graspdb eval grid``: the forest grid search of [Bohg16] §V-B on the validation split.
 
 For every object set (bottles, small, medium, large, all) and stand-off, forests are trained on
 the set's train split over a grid of the three open parameters — number of trees, minimum
 samples a leaf, feature candidates a split — and scored on the set's validation split.
 
 The criterion (the paper does not name one): validation MCC at the forest's majority vote,
-since accuracy says little on labels this biased to negatives (seed-000 Fig. 6 caption);
+since accuracy says little on labels this biased to negatives ([Bohg16] Fig. 6 caption);
 ties fall back to ROC AUC; a forest predicting no positive scores MCC 0, and a validation split
 without positives leaves MCC undefined, so such a cell does not vote for a setting.
 The paper's final setting is "essentially the average parameters for the best classifiers for
@@ -28,8 +28,9 @@ from sklearn.ensemble import RandomForestClassifier
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
-from models_store.catalog import EVAL_SETS
-from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
+from models_store.build.forests import FOREST_PARAMS, fit_forest
+from models_store.sets import EVAL_SETS
+from workers.classify.forest import positive_probability
 
 GRID: dict[str, tuple[int, ...]] = {
     "n_estimators": (5, 10, 15, 25),
@@ -45,7 +46,7 @@ PARAMS = ("n_estimators", "min_samples_leaf", "max_features")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("grid", help="seed-000 §V-B forest grid search on the validation split",
+    parser = subparsers.add_parser("grid", help="[Bohg16] §V-B forest grid search on the validation split",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     parser.set_defaults(func=run)
@@ -171,7 +172,7 @@ def render(result: dict, data: common.Data, grid: dict, seed: int) -> str:
                      common.fmt(default["mcc"]) if default else "—"])
     top = result["mean_mcc"][:5]
     lines = [
-        "# Forest grid search (seed-000 §V-B), validation split",
+        "# Forest grid search ([Bohg16] §V-B), validation split",
         "",
         common.store_line(data.store),
         "",
@@ -202,7 +203,7 @@ def render(result: dict, data: common.Data, grid: dict, seed: int) -> str:
               common.markdown_table(["trees / min leaf / features", "mean MCC", "mean AUC"],
                                     [[_setting(e), common.fmt(e["mean_mcc"]), common.fmt(e["mean_auc"])] for e in top]),
               "", "Undefined MCC (—): the validation split has no positives; such cells are excluded from "
-              "the means and the median. `workers.forest.FOREST_PARAMS` stays at the paper's "
+              "the means and the median. `workers.classify.forest.FOREST_PARAMS` stays at the paper's "
               "15 / 5 / 60 for serving and for `graspdb eval classify`.", ""]
     return "\n".join(lines)
 
@@ -218,7 +219,7 @@ def plot(result: dict, grid: dict):
         ax.plot(grid["n_estimators"], ys, marker="o", label=f"min leaf {leaf}, features {features}")
     ax.set_xlabel("trees")
     ax.set_ylabel("mean validation MCC over sets × stand-offs")
-    ax.set_title("seed-000 §V-B grid search")
+    ax.set_title("[Bohg16] §V-B grid search")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     return fig

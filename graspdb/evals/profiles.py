@@ -1,4 +1,4 @@
-"""``graspdb eval profiles``: the seed-000 results of several store profiles side by side.
+"""``graspdb eval profiles``: the [Bohg16] results of several store profiles side by side.
 
 Reads what ``graspdb store report``, ``eval classify``, ``eval shape``, ``eval topgrasp`` and
 ``eval calibration`` wrote (their JSON) into one results directory per profile — by default
@@ -17,14 +17,14 @@ import json
 from pathlib import Path
 
 from graspdb.settings import REPO_ROOT
-from models_store.labeller import pads_name
+from models_store.labels import pads_name
 
 SETS = ["bottles", "small", "medium", "large", "all"]
 DEFAULT_RESULTS = [f"small={REPO_ROOT / 'docs' / 'results'}", f"full={REPO_ROOT / 'docs' / 'results' / 'full'}"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("profiles", help="seed-000 results of several store profiles side by side",
+    p = subparsers.add_parser("profiles", help="[Bohg16] results of several store profiles side by side",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--results", nargs="+", default=DEFAULT_RESULTS, metavar="NAME=DIR",
                    help="a profile's name and the directory its reports were written to (small and full)")
@@ -110,7 +110,7 @@ SECTIONS = [("Store", "store", store_rows), ("Classification, Fig. 6 (test split
 def render(reports: dict[str, dict[str, dict]]) -> str:
     """The markdown table: one column per profile, one section per report."""
     names = list(reports)
-    out = ["# Store profiles side by side (seed-000 results)", "",
+    out = ["# Store profiles side by side ([Bohg16] results)", "",
            "`graspdb eval profiles`: each number is copied from the report named in its section "
            f"(in {', '.join(f'`{n}`' for n in names)}'s results directory); rerun those to update it.", ""]
     for title, report, rows_of in SECTIONS:

@@ -1,4 +1,4 @@
-"""``graspdb eval prototypes``: the seed-002 dictionary (Fig. 4) and the success of its grasps (Table I).
+"""``graspdb eval prototypes``: the [Detry13] dictionary (Fig. 4) and the success of its grasps (Table I).
 
 The dictionary is the store's (``prototypes`` stage, learnt from train objects only):
 
@@ -32,15 +32,15 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
+from graspdb.defaults import DEFAULT_CANDIDATES
 from graspdb.evals import _common as common
 from graspdb.evals import topgrasp
-from models_store.catalog import SETS
 from models_store.errors import InputError
-from workers.classify import DEFAULT_CANDIDATES
-from workers.geometry import pose_to_matrix
+from models_store.sets import SETS
 from workers.prototypes.artifacts import load_candidates, load_prototype_model
 from workers.prototypes.parts import ROI_NAMES
 from workers.prototypes.service import PrototypeModel, fit_cloud
+from workers.shared.geometry import pose_to_matrix
 
 ANCHOR = (46, 55)
 METHODS = ("prototype", "prototype + visibility", "template", "random")
@@ -137,7 +137,7 @@ def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, po
     every = summary["every test object"]
     profile = data.store.manifest["profile"]
     return "\n".join([
-        "# Prototype dictionary and prototype grasps on unseen objects (seed-002 Fig. 4, Table I)",
+        "# Prototype dictionary and prototype grasps on unseen objects ([Detry13] Fig. 4, Table I)",
         "",
         common.store_line(data.store),
         "",
@@ -167,7 +167,7 @@ def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, po
         f"of the scenes ({every['prototype successes']:.0f}/{every['scenes']}), "
         f"{common.fmt(every['prototype + visibility'])} with the visibility term, against "
         f"{common.fmt(every['template'])} for the template classifier's top grasp and {common.fmt(every['random'])} "
-        f"for a random surface grasp. seed-002's anchor: {ANCHOR[0] / ANCHOR[1]:.0%} ({ANCHOR[0]}/{ANCHOR[1]}) on "
+        f"for a random surface grasp. [Detry13]'s anchor: {ANCHOR[0] / ANCHOR[1]:.0%} ({ANCHOR[0]}/{ANCHOR[1]}) on "
         "a real robot, with a three-finger hand, one novel object class and a looser success criterion (the object "
         "blocked between the fingers, slips counted as successes); here a parallel-jaw hand, synthetic views with "
         "sensor noise, and the labeller's robust test (contacts, friction cones, gravity wrench, perturbations).",
@@ -207,7 +207,7 @@ def plot_embedding(model: PrototypeModel, candidates: dict):
         ax.set_xlabel("1st coordinate")
         ax.set_ylabel("2nd coordinate")
         ax.legend(fontsize=7)
-    fig.suptitle("Part candidates in the dissimilarity embedding (cf. seed-002 Fig. 4)")
+    fig.suptitle("Part candidates in the dissimilarity embedding (cf. [Detry13] Fig. 4)")
     return fig
 
 

@@ -1,17 +1,17 @@
-"""``graspdb eval shape``: global shape from local similarity, seed-000 Fig. 8 and Fig. 9 (§V-D).
+"""``graspdb eval shape``: global shape from local similarity, [Bohg16] Fig. 8 and Fig. 9 (§V-D).
 
-For each object set and stand-off, a forest (:data:`workers.forest.FOREST_PARAMS`) is trained on
-the set's train split and indexed leaf → training exemplars (:mod:`workers.leaf_index`). Test
+For each object set and stand-off, a forest (:data:`workers.classify.forest.FOREST_PARAMS`) is trained on
+the set's train split and indexed leaf → training exemplars (:mod:`workers.classify.leaf_index`). Test
 exemplars the forest classifies positive (p > 0.5) are the queries (at most ``--queries`` per
 set and stand-off, drawn with the seed). For a query, the retrieved set S is the union of the
 training exemplars in the leaves it reaches (eq. 9); each member's object model is placed in the
 query object's frame by ``T_query_template · inv(T_exemplar_template)``
-(:func:`workers.retrieval.exemplar_transforms`: aligned at the template frames, so grasps the
+(:func:`workers.classify.retrieval.exemplar_transforms`: aligned at the template frames, so grasps the
 table stopped at different depths still share their surface point). Surface error (eq. 10–11): for every point p sampled on a placed
 model, the distance to the nearest of the points sampled on the query's true model; D pools
 them, binned by the distance of p from the template centre (the query's template origin).
 
-Methods (seed-000 §V-D-2):
+Methods ([Bohg16] §V-D-2):
 
 * *forest* — S from the query's own leaves (red in the paper);
 * *random leafs* — S from the leaves of another test exemplar of the set drawn uniformly
@@ -43,14 +43,15 @@ from sklearn.naive_bayes import BernoulliNB
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
-from models_store.catalog import EVAL_SETS
-from workers.forest import FOREST_PARAMS, fit_forest, positive_probability
-from workers.leaf_index import LeafIndex, build_leaf_index
-from workers.retrieval import exemplar_transforms, template_frames
+from models_store.build.forests import FOREST_PARAMS, fit_forest
+from models_store.sets import EVAL_SETS
+from workers.classify.forest import positive_probability
+from workers.classify.leaf_index import LeafIndex, build_leaf_index
+from workers.classify.retrieval import exemplar_transforms, template_frames
 
 METHODS = ("forest", "random leafs", "unsupervised")
 PAPER_ORDER = ("forest", "unsupervised", "random leafs")
-"""seed-000 Fig. 8: lowest error first."""
+"""[Bohg16] Fig. 8: lowest error first."""
 COLOURS = {"forest": "tab:red", "random leafs": "tab:blue", "unsupervised": "tab:green"}
 BIN_EDGES = np.round(np.arange(0.0, 0.3001, 0.01), 4)
 """Distance-from-template-centre bins (metres): 1 cm wide, 0–30 cm."""
@@ -63,7 +64,7 @@ REPORT_RADII = (0.05, 0.10, 0.20)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("shape", help="seed-000 Fig. 8–9: surface error of retrieved shapes",
+    parser = subparsers.add_parser("shape", help="[Bohg16] Fig. 8–9: surface error of retrieved shapes",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     parser.add_argument("--queries", type=int, default=MAX_QUERIES,
@@ -161,7 +162,7 @@ class Geometry:
 
 def surface_errors(query_grasp: np.ndarray, centre: np.ndarray, truth: cKDTree, exemplar_grasps: np.ndarray,
                    model_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Surface errors of retrieved models against the query's true model (seed-000 eq. 10–11).
+    """Surface errors of retrieved models against the query's true model ([Bohg16] eq. 10–11).
 
     Parameters
     ----------
@@ -209,7 +210,7 @@ def method_errors(geometry: Geometry, index: LeafIndex, queries: np.ndarray, sou
 
     Returns
     -------
-    {False: ErrorBins over S, True: ErrorBins over S's positive members (seed-000 Fig. 9)}
+    {False: ErrorBins over S, True: ErrorBins over S's positive members ([Bohg16] Fig. 9)}
     """
     out = {False: ErrorBins(), True: ErrorBins()}
     for q, leaves in zip(queries, source_leaves):
@@ -378,7 +379,7 @@ def render(result: dict, data: common.Data, seed: int, n_queries: int, model_poi
     all_at_20 = result.get("all", {}).get("forest", {}).get(False)
     at20 = _cm(*all_at_20.at(0.20)) if all_at_20 is not None else "—"
     return "\n".join([
-        "# Global shape from local similarity (seed-000 Fig. 8–9), test split",
+        "# Global shape from local similarity ([Bohg16] Fig. 8–9), test split",
         "",
         common.store_line(data.store),
         "",
@@ -429,7 +430,7 @@ def plot(result: dict, positive_only: bool):
         ax.legend(fontsize=7, loc="upper left")
     axes[0][0].set_ylabel("surface error [cm]")
     which = "Fig. 9: positive exemplars only" if positive_only else "Fig. 8: all retrieved exemplars"
-    fig.suptitle(f"seed-000 {which} (mean ± std; queries in brackets)", fontsize=9)
+    fig.suptitle(f"[Bohg16] {which} (mean ± std; queries in brackets)", fontsize=9)
     fig.tight_layout()
     return fig
 

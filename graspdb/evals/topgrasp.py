@@ -1,13 +1,13 @@
-"""``graspdb eval topgrasp``: success of the top classified grasp on unseen objects (seed-000 eq. 3).
+"""``graspdb eval topgrasp``: success of the top classified grasp on unseen objects ([Bohg16] eq. 3).
 
 The end-to-end check of the classifier as the service runs it. Forests (one per stand-off,
-:data:`workers.forest.FOREST_PARAMS`) are trained on the *train* split of every set. Each test
+:data:`workers.classify.forest.FOREST_PARAMS`) are trained on the *train* split of every set. Each test
 object is dropped on the table in its most probable resting poses and rendered from new
-viewpoints with the store's sensor model (:func:`models_store.sensor.render_view`); the cloud
-goes through the classify pipeline (:func:`workers.classify.score_scene`: table RANSAC,
+viewpoints with the store's sensor model (:func:`models_store.build.sensor.render_view`); the cloud
+goes through the classify pipeline (:func:`workers.classify.service.score_scene`: table RANSAC,
 DBSCAN, candidate sampling, templates, forest probability). Every candidate grasp is then
 judged on the full mesh in its resting pose by the store's labeller
-(:class:`models_store.labeller.GraspLabeller`, same parameters and robustness test as the
+(:class:`models_store.build.labeller.GraspLabeller`, same parameters and robustness test as the
 labels the forests learnt from).
 
 Reported per scene, averaged per set and overall:
@@ -22,7 +22,7 @@ Reported per scene, averaged per set and overall:
   ``score`` (calibrated) and of the raw vote share over the 20 best-ranked candidates of every
   scene, pooled (issue 8's measure), with ``topgrasp_reliability.png``.
 
-Each scene samples :data:`workers.classify.DEFAULT_CANDIDATES` template origins, what a
+Each scene samples :data:`graspdb.defaults.DEFAULT_CANDIDATES` template origins, what a
 classify request without ``max_candidates`` gets. Every candidate is judged in its sampled
 order, before ranking, so its label does not depend on the ranker (two rankers are compared on
 the same labels). Scenes whose segmentation finds no object are counted and skipped. Writes
@@ -34,11 +34,11 @@ better: the candidates are ranked by the gradient-boosted baseline of ``graspdb 
 split; its own probability, not calibrated) instead of the served score; the scenes, the
 candidates and their labels are the forest run's, so the two reports pair scene by scene. The
 outputs are ``topgrasp_booster.*``. This is a measurement for planning, not the served model:
-DESIGN.md's classifier is seed-000's forest.
+DESIGN.md's classifier is [Bohg16]'s forest.
 
 ``--pad-compliance M`` asks what another contact model would give without building a store
 with it: the exemplars are labelled again in memory with pads of compliance ``M`` metres, 0 for
-rigid ones (:func:`graspdb.evals._common.relabelled`, :class:`models_store.labeller.LabelParams`
+rigid ones (:func:`graspdb.evals._common.relabelled`, :class:`models_store.build.labeller.LabelParams`
 ``pad_compliance``), the forests and calibrations learn from those labels, and the scenes are
 judged with the same pads; the outputs are ``topgrasp_pads<mm>mm.*`` (``topgrasp_rigid.*``),
 beside the store's own.
@@ -52,17 +52,19 @@ import numpy as np
 from scipy.stats import binomtest
 from tqdm import tqdm
 
+from graspdb.defaults import DEFAULT_CANDIDATES
 from graspdb.evals import _common as common
 from graspdb.evals.calibration import reliability_plot
 from graspdb.evals.classify import BOOSTER_PARAMS, booster_params_of, booster_scorer
-from models_store.catalog import SETS
+from models_store.build.forests import fit_forest
+from models_store.build.labeller import GraspLabeller
 from models_store.errors import InputError
-from models_store.labeller import GraspLabeller, LabelParams, pads_name
-from workers.calibration import expected_calibration_error
-from workers.classify import DEFAULT_CANDIDATES, ScoredGrasps, TemplateClassifier, assemble_classifier, score_scene
-from workers.forest import fit_forest
-from workers.leaf_index import build_leaf_index
-from workers.templates import TemplateSpec
+from models_store.labels import LabelParams, pads_name
+from models_store.sets import SETS
+from workers.classify.calibration import expected_calibration_error
+from workers.classify.leaf_index import build_leaf_index
+from workers.classify.service import ScoredGrasps, TemplateClassifier, assemble_classifier, score_scene
+from workers.classify.templates import TemplateSpec
 
 TOP_K = (1, 5, 10)
 DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
@@ -76,6 +78,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_candidates_argument(parser, DEFAULT_CANDIDATES)
     common.add_pad_compliance_argument(parser, "topgrasp")
     common.add_ranker_argument(parser, "topgrasp")
+    parser.add_argument("--judge", choices=("labeller", "physics"), default="labeller",
+                        help="physics: also run the served first grasp of every scene as a MuJoCo trial "
+                             "(graspdb eval physics) and report its success beside the labeller's (topgrasp_physics.*)")
     parser.set_defaults(func=run)
 
 
@@ -141,6 +146,8 @@ class SceneResult:
         Labeller success probability, same order.
     served_top1 : int
         Label of the candidate the served score ranks first (``label[0]`` unless another ranker ranked).
+    physics_top1 : str or None
+        Outcome of the first-ranked candidate in the MuJoCo trial (``--judge physics``), else None.
     """
 
     object_id: str
@@ -150,6 +157,7 @@ class SceneResult:
     label: np.ndarray
     robust: np.ndarray
     served_top1: int
+    physics_top1: str | None = None
 
     def precision(self, k: int) -> float:
         """Success fraction of the ``k`` best-ranked candidates."""
@@ -168,12 +176,14 @@ class RenderedScene:
     Attributes
     ----------
     object_id, object_set : str
-    view : models_store.sensor.View
+    view : models_store.build.sensor.View
         The noisy cloud (table frame) and its viewpoint.
     labeller : GraspLabeller
         The object's labeller in this resting pose (full mesh, store parameters).
     pose : int
         Rank of the resting pose (0: the object's most probable).
+    T_table_object : (4, 4) float
+        That resting pose.
     """
 
     object_id: str
@@ -181,6 +191,7 @@ class RenderedScene:
     view: object
     labeller: GraspLabeller
     pose: int
+    T_table_object: np.ndarray | None = None
 
 
 def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np.random.Generator,
@@ -194,7 +205,8 @@ def rendered_scenes(store, table, spec: TemplateSpec, object_index: int, rng: np
     """
     object_id = str(table.object_ids[object_index])
     for scene in common.rendered_scenes(store, object_id, rng, poses, views, spec.diameter / 2 + 0.02):
-        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller, scene.pose)
+        yield RenderedScene(object_id, str(table.object_set[object_index]), scene.view, scene.labeller, scene.pose,
+                            scene.T_table_object)
 
 
 def scene_object_rng(seed: int, object_index: int) -> np.random.Generator:
@@ -212,12 +224,13 @@ def judge_rng(seed: int, object_index: int) -> np.random.Generator:
 
 
 def classify_scene(model: TemplateClassifier, scene: RenderedScene, seed: int, judge: np.random.Generator,
-                   candidates: int, ranker: BoosterRanker | None = None) -> SceneResult:
+                   candidates: int, ranker: BoosterRanker | None = None, physics=None) -> SceneResult:
     """Classify one rendered scene (segmentation and sampling ``seed``) and judge every candidate
     with perturbations from ``judge`` (InputError when nothing segments).
 
     The candidates are judged in their sampled order and then ranked, by the served score or,
     given ``ranker``, by its probability (which then stands in the result's ``probability``).
+    ``physics`` (a :class:`graspdb.evals.physics.Judge`) also runs the first-ranked one as a MuJoCo trial.
     """
     view = scene.view
     scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=seed)
@@ -226,13 +239,15 @@ def classify_scene(model: TemplateClassifier, scene: RenderedScene, seed: int, j
     if ranker is not None:
         scored = replace(scored, probability=ranker(scored))
         order = scored.ranked()
+    trial = None if physics is None else physics.scene(scene.object_id, scene.T_table_object, scored.poses[order[0]],
+                                                        float(scored.depth[order[0]])).outcome
     return SceneResult(scene.object_id, scene.object_set, scored.probability[order], scored.forest_probability[order],
-                       label[order], robust[order], int(label[served[0]]))
+                       label[order], robust[order], int(label[served[0]]), trial)
 
 
 def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, poses: int, views: int,
                   candidates: int, params: LabelParams | None = None,
-                  ranker: BoosterRanker | None = None) -> tuple[list[SceneResult], int]:
+                  ranker: BoosterRanker | None = None, physics=None) -> tuple[list[SceneResult], int]:
     """Render, classify and judge every scene of one object (with labeller ``params``, default the
     store's; ranked as :func:`classify_scene` ranks with ``ranker``).
 
@@ -248,7 +263,7 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
         if params is not None:
             scene = replace(scene, labeller=scene.labeller.with_params(params))
         try:
-            out.append(classify_scene(model, scene, int(rng.integers(2**31)), judge, candidates, ranker))
+            out.append(classify_scene(model, scene, int(rng.integers(2**31)), judge, candidates, ranker, physics))
         except InputError:
             skipped += 1
     return out, skipped
@@ -256,7 +271,7 @@ def object_scenes(model: TemplateClassifier, object_index: int, *, seed: int, po
 
 def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views: int = DEFAULT_VIEWS,
              candidates: int = DEFAULT_CANDIDATES, progress: bool = True, params: LabelParams | None = None,
-             ranker: BoosterRanker | None = None) -> dict:
+             ranker: BoosterRanker | None = None, physics=None) -> dict:
     """Every test object's scenes: ``{"scenes": [SceneResult], "skipped": int, "objects": int}``,
     judged with labeller ``params`` (default: the store's, which ``data``'s labels should match)
     and ranked by ``ranker`` (default: the served score)."""
@@ -265,7 +280,7 @@ def evaluate(data: common.Data, *, seed: int, poses: int = DEFAULT_POSES, views:
     scenes, skipped = [], 0
     for i in tqdm(test, desc="eval topgrasp: test objects", unit="obj", disable=not progress):
         s, k = object_scenes(model, int(i), seed=seed, poses=poses, views=views, candidates=candidates, params=params,
-                             ranker=ranker)
+                             ranker=ranker, physics=physics)
         scenes += s
         skipped += k
     return {"scenes": scenes, "skipped": skipped, "objects": len(test)}
@@ -339,14 +354,14 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
     served = ranker == "forest"
     score = "score" if served else "booster p"
     return "\n".join([
-        "# Top-grasp success on unseen test objects (seed-000 eq. 3, judged by the labeller)",
+        "# Top-grasp success on unseen test objects ([Bohg16] eq. 3, judged by the labeller)",
         "",
         common.store_line(data.store),
         "",
         *common.pads_note(data, compliance, "topgrasp"),
         f"Forests trained on the train split of every set (seed {seed}); {result['objects']} test objects × "
         f"{poses} resting poses × {views} new viewpoints rendered with the store's sensor model; "
-        f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.score_scene`"
+        f"{candidates} template origins × 8 rolls × 2 stand-offs per scene through `workers.classify.service.score_scene`"
         f"{' (the classify default)' if candidates == DEFAULT_CANDIDATES else ''}; "
         "every candidate judged on the full mesh by `GraspLabeller` (robust label, store parameters"
         f"{'' if compliance is None else f' but {pads_name(compliance)}'}), in sampled order, before ranking. "
@@ -357,7 +372,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
             "`graspdb eval classify` (one per stand-off, same train split, same features) ranks the candidates by "
             "its own probability (*booster p*, not calibrated). Scenes, candidates and labels are those of "
             f"`{common.output_name('topgrasp', compliance)}.md`, so the two reports pair scene by scene. "
-            "A measurement for planning: the service ranks by seed-000's forest.", "",
+            "A measurement for planning: the service ranks by [Bohg16]'s forest.", "",
             *paired_lines(result["scenes"]), ""]),
         common.markdown_table(
             ["set", "objects", "scenes", "candidates / scene", "top-1 success", "± s.e.", "top-5 precision",
@@ -373,7 +388,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
         "scene pooled, for the raw vote share and for "
         + ("the served `score` (isotonic map cross-fitted on the train and validation objects, "
-           "`workers.forest_stage.cross_fitted_calibration`)." if served else "the booster's own probability."),
+           "`workers.classify.artifacts.cross_fitted_calibration`)." if served else "the booster's own probability."),
         "",
         f"Figures: `{name}.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
         f"`{name}_reliability.png` (reliability of the top-20 candidates' scores).",
@@ -410,9 +425,18 @@ def run(args: argparse.Namespace) -> int:
     name = common.output_name("topgrasp", args.pad_compliance, args.ranker)
     data, params = common.with_pads(data, args.pad_compliance, args.seed)
     ranker = None if args.ranker == "forest" else BoosterRanker.fit(data, booster_params_of(args))
+    physics = None
+    if args.judge == "physics":
+        from graspdb.evals.physics import scene_judge
+
+        physics, name = scene_judge(data.store, args.quick), f"{name}_physics"
     result = evaluate(data, seed=args.seed, poses=poses, views=views, candidates=candidates, params=params,
-                      ranker=ranker)
+                      ranker=ranker, physics=physics)
     report = render(result, data, args.seed, poses, views, candidates, args.pad_compliance, args.ranker)
+    if physics is not None:
+        from graspdb.evals.physics import first_grasp_lines
+
+        report += "\n" + "\n".join(first_grasp_lines(result["scenes"], SETS)) + "\n"
     paths = common.write_outputs(args.out, name, report,
                                  {name: plot(result),
                                   f"{name}_reliability": reliability_plot(
@@ -425,5 +449,6 @@ def run(args: argparse.Namespace) -> int:
            "summary": by_set(result["scenes"]),
            "scenes": [{"object_id": s.object_id, "set": s.object_set, "top1": int(s.label[0]),
                        "random": s.random, "candidates": int(len(s.label)),
-                       **({} if ranker is None else {"served_top1": s.served_top1})} for s in result["scenes"]]}
+                       **({} if ranker is None else {"served_top1": s.served_top1}),
+                       **({} if physics is None else {"physics_top1": s.physics_top1})} for s in result["scenes"]]}
     return common.printed([*paths, common.write_json(args.out, name, doc)])

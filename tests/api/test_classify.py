@@ -75,11 +75,11 @@ def test_both_endpoints_and_kinds_are_in_the_openapi_contract(client):
 
 @pytest.mark.parametrize("request_model", ["ClassifyRequest", "RetrieveRequest"])
 def test_unasked_candidate_count_is_the_one_the_evaluations_judge(request_model):
-    # the API keeps its own literal (it does not import the workers' numerics); eval topgrasp
-    # and coverage judge workers.classify.DEFAULT_CANDIDATES as "what a robot gets unasked"
+    # one source (graspdb.defaults) for the API, the CLI, the workers and the evaluations, which
+    # judge DEFAULT_CANDIDATES as "what a robot gets unasked"
     import api.classify
     import api.retrieve
-    from workers.classify import DEFAULT_CANDIDATES
+    from graspdb.defaults import DEFAULT_CANDIDATES
 
     model = getattr(api.classify, request_model, None) or getattr(api.retrieve, request_model)
     assert model.model_fields["max_candidates"].default == DEFAULT_CANDIDATES == 200

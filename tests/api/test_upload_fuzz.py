@@ -76,7 +76,7 @@ def write_ply(points: np.ndarray, fmt: str, extras: list[str], xyz_type: str, fa
     names = ["x", "y", "z"] + [f"extra{i}" for i in range(len(extras))]
     types = [xyz_type] * 3 + extras
     order = {"ascii": "=", "binary_little_endian": "<", "binary_big_endian": ">"}[fmt]
-    header = [f"ply", f"format {fmt} 1.0", "comment written by the fuzz test", f"element vertex {len(points)}"]
+    header = ["ply", f"format {fmt} 1.0", "comment written by the fuzz test", f"element vertex {len(points)}"]
     header += [f"property {t} {n}" for t, n in zip(types, names)]
     header += [f"element face {faces}", "property list uchar int vertex_indices", "end_header"]
     table = np.zeros(len(points), dtype=[(n, order + PLY_TYPES[t]) for n, t in zip(names, types)])

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from graspdb.cli import main
-from models_store.suction import SHAPES
-from workers.affordance.artifacts import write_affordance_artifacts
+from models_store.build.affordance import write_affordance_artifacts
+from models_store.build.suction import SHAPES
 
 POINTS = SHAPES["square"].top_points()
 

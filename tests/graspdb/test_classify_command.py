@@ -9,7 +9,7 @@ import pytest
 from graspdb.cli import build_parser, glue_negative_values, main
 from models_store.store import Store
 from tests.scenes import box_view
-from workers.classify import classify_cloud, load_classifier
+from workers.classify.service import classify_cloud, load_classifier
 
 
 @pytest.fixture(scope="module")

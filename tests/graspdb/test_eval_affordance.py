@@ -6,15 +6,15 @@ import pytest
 
 from graspdb.evals.affordance import (
     K_EVAL,
-    find_config,
     explore,
+    find_config,
     make_target,
     object_folds,
     stratified_folds,
 )
-from models_store.suction import SHAPE_NAMES, simulate_dataset
+from models_store.build.affordance import config_frame, fit_affordance_model
+from models_store.build.suction import SHAPE_NAMES, simulate_dataset
 from workers.affordance.model import BOOSTER_PARAMS
-from workers.affordance.training import config_frame, fit_affordance_model
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import pytest
 
 from graspdb.evals import fusion
 from models_store.store import Store
+from tests.store_views import object_of, stored_view
 from workers.fusion.model import load_fusion_model
 from workers.fusion.observation import observe
-from tests.store_views import object_of, stored_view
 
 
 def test_precision_at_the_cutoff_counts_only_confident_grasps():

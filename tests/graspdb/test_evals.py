@@ -1,4 +1,4 @@
-"""The seed-000 evaluations' core functions: metrics, grid, classify, shape retrieval, top grasp."""
+"""The [Bohg16] evaluations' core functions: metrics, grid, classify, shape retrieval, top grasp."""
 from __future__ import annotations
 
 import argparse
@@ -11,14 +11,16 @@ from scipy.spatial import cKDTree
 
 from graspdb.evals import _common as common
 from graspdb.evals import calibration, classify, coverage, grid, shape, topgrasp
-from models_store.build import PAD_COMPLIANCE
-from models_store.labeller import FAILURES, LabelParams
+from models_store.build.forests import fit_forest
+from models_store.build.labeller import FAILURES
+from models_store.build.pipeline import PAD_COMPLIANCE
+from models_store.labels import LabelParams
 from models_store.store import Store
-from workers.calibration import expected_calibration_error
-from workers.classify import score_scene
-from workers.forest import fit_forest, positive_probability
-from workers.geometry import frames_from_normals, grasp_poses
-from workers.leaf_index import build_leaf_index
+from workers.classify.calibration import expected_calibration_error
+from workers.classify.forest import positive_probability
+from workers.classify.leaf_index import build_leaf_index
+from workers.classify.service import score_scene
+from workers.shared.geometry import frames_from_normals, grasp_poses
 
 
 @pytest.fixture(scope="module")

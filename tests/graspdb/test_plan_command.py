@@ -8,10 +8,9 @@ import pytest
 
 from graspdb.cli import main
 from models_store.store import Store
+from tests.store_views import object_of, stored_view
 from workers.fusion.model import load_fusion_model
 from workers.fusion.planner import plan_cloud
-from tests.store_views import object_of, stored_view
-
 
 
 @pytest.fixture(scope="module")

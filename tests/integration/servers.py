@@ -38,7 +38,7 @@ def alive(pid: int) -> bool:
 
 def store_is_current(path: Path) -> bool:
     """Sound, built by this code revision and holding every model the current build stages make."""
-    from models_store.build import BUILD_REVISION, model_stages
+    from models_store.build.pipeline import BUILD_REVISION, model_stages
 
     try:
         store = Store.open(path, verify=True)
@@ -55,7 +55,7 @@ def tiny_store_path() -> Path:
     with open(path.parent / ".tiny.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not store_is_current(path):
-            from models_store.build import build_store
+            from models_store.build.pipeline import build_store
 
             build_store(path, "tiny", workers=2, progress=False)
     return path

@@ -7,8 +7,8 @@ import pytest
 from api.clouds import encode_b64_points
 from models_store.store import Store
 from tests.scenes import box_view
-from workers.classify import classify_cloud, load_classifier
-from workers.retrieval import retrieve_cloud
+from workers.classify.retrieval import retrieve_cloud
+from workers.classify.service import classify_cloud, load_classifier
 
 pytestmark = pytest.mark.integration
 

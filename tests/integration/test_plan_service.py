@@ -6,9 +6,9 @@ import pytest
 
 from api.clouds import encode_b64_points
 from models_store.store import Store
+from tests.store_views import object_of, stored_view
 from workers.fusion.model import load_fusion_model
 from workers.fusion.planner import plan_cloud
-from tests.store_views import object_of, stored_view
 
 pytestmark = pytest.mark.integration
 

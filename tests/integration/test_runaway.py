@@ -19,8 +19,7 @@ from fastapi.testclient import TestClient
 
 from api.affordance import KIND, AffordanceRequest
 from api.app import create_app
-from api.classify import MAX_CANDIDATES
-from api.retrieve import MAX_EXEMPLARS, MAX_SAMPLE_POINTS
+from graspdb.defaults import MAX_CANDIDATES, MAX_EXEMPLARS, MAX_SAMPLE_POINTS
 from graspdb.settings import Settings
 from graspdb.wire import encode_b64_points
 from tests.integration.servers import wait_job

@@ -5,7 +5,15 @@ import numpy as np
 import pytest
 
 from models_store.errors import StoreError
-from models_store.store import FORMAT_VERSION, MANIFEST, Store, checksum_tree, save_arrays, verify_store, write_json_atomic
+from models_store.store import (
+    FORMAT_VERSION,
+    MANIFEST,
+    Store,
+    checksum_tree,
+    save_arrays,
+    verify_store,
+    write_json_atomic,
+)
 
 
 def make_store(root):

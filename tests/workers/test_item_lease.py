@@ -4,7 +4,6 @@ from __future__ import annotations
 import time
 import uuid
 
-
 from workers.item_lease import ItemLease, lease_key
 
 

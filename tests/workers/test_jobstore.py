@@ -11,11 +11,18 @@ import pytest
 import redis
 
 from graspdb.embedded_redis import EmbeddedRedis
+from workers.item_lease import ItemLease, lease_key
 from workers.jobstore import (
-    ACTIVE, QUEUE_DEPTH, IdempotencyConflict, JobStore, QueueFull, events_channel, is_error_result, job_key,
+    ACTIVE,
+    QUEUE_DEPTH,
+    IdempotencyConflict,
+    JobStore,
+    QueueFull,
+    events_channel,
+    is_error_result,
+    job_key,
     results_key,
 )
-from workers.item_lease import ItemLease, lease_key
 from workers.payloads import unpack_loaded
 
 

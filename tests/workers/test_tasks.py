@@ -12,8 +12,8 @@ import workers.resources
 import workers.tasks as tasks
 from graspdb.embedded_redis import EmbeddedRedis
 from models_store.errors import InputError, StoreError
-from tests.scenes import box_view
 from models_store.store import Store
+from tests.scenes import box_view
 from workers.jobstore import JobStore
 from workers.resources import Resources
 

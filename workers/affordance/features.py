@@ -33,6 +33,8 @@ from scipy.spatial import cKDTree
 from workers.affordance.com import GRAVITY, ComEstimate, PhysicsPrior, estimate_com, usable_lifts
 from workers.affordance.history import HistoryBatch
 
+#: Pitch of the resampled top surface every affordance observation is made of, metres.
+OBSERVATION_PITCH = 0.004
 BOUNDARY_RADIUS_SPACINGS = 2.5
 BOUNDARY_GAP = np.deg2rad(120.0)
 # half a millimetre off the grid: on a regular (4 mm, or any whole-mm) grid, points exactly at

@@ -39,7 +39,7 @@ finds it); the learner still decides how much to trust it.
 Learner: scikit-learn's HistGradientBoostingClassifier, binary cross-entropy (seed-001
 eq. 1, ``loss="log_loss"``), explicit ``random_state`` and no early stopping, so a fit is
 reproducible. seed-001 trains at k = 5; here each training row draws k ∈ {0…8}
-(:mod:`workers.affordance.training`), so one model serves every k and k = 0 falls back to
+(:mod:`models_store.build.affordance`), so one model serves every k and k = 0 falls back to
 the learned shape prior (seed-001's Fig. 8 zeroes the support representations instead).
 
 Variants (seed-001 §IV-C): ``baseline`` — query features only (no history);
@@ -62,8 +62,8 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
-import skops.io as sio
 import sklearn
+import skops.io as sio
 from sklearn.ensemble import HistGradientBoostingClassifier
 from threadpoolctl import ThreadpoolController
 

@@ -23,8 +23,7 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.affordance.com import estimate_com
-from models_store.suction import OBSERVATION_PITCH
-from workers.affordance.features import Observation, resample_surface, voxel_groups
+from workers.affordance.features import OBSERVATION_PITCH, Observation, resample_surface, voxel_groups
 from workers.affordance.history import History, HistoryBatch
 from workers.affordance.model import AffordanceModel
 from workers.affordance.next_best import next_best

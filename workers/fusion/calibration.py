@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from models_store.errors import StoreError
-from workers.calibration import object_folds
+from workers.classify.calibration import object_folds
 
 N_BINS = 25
 #: Bound on the logistic's coefficients (in standardised score units): keeps a fit on

@@ -42,8 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from workers.geometry import compose
-from workers.gripper import Gripper
+from workers.shared.geometry import compose
+from workers.shared.gripper import Gripper
 
 TOP_DEPTHS = (0.01, 0.02, 0.035)
 SIDE_DEPTHS = (0.015, 0.0225)

@@ -1,7 +1,7 @@
 """What the collaborative planner serves from: the store's models, grasps and fitted calibrations.
 
 Loaded once per worker (``Resources.model("fusion", load_fusion_model)``) from the store and
-its ``fusion`` stage (:mod:`workers.fusion.stage`): the recognition and cluster calibration
+its ``fusion`` stage (:mod:`models_store.build.fusion`): the recognition and cluster calibration
 curves and the representations' confidences. The template classifier, the prototype
 dictionary and the affordance model are loaded on first use, from their own stages.
 """
@@ -13,13 +13,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models_store.errors import StoreError
-from models_store.labeller import LabelParams
+from models_store.labels import LabelParams
 from models_store.store import Store
+from workers.affordance.artifacts import load_affordance_model
+from workers.classify.service import load_classifier
 from workers.fusion.calibration import BinnedLogistic
 from workers.fusion.database import ModelGrasps, load_grasps
 from workers.fusion.recognition import ModelEntry, load_models
 from workers.fusion.robustness import DELTA
-from workers.gripper import Gripper
+from workers.prototypes.artifacts import load_prototype_model
+from workers.shared.gripper import Gripper
 
 STAGE = "fusion"
 CALIBRATION_FILE = "calibration.json"
@@ -75,7 +78,6 @@ class FusionModel:
     def classifier(self):
         """The served template classifier (seed-000), loaded on first use."""
         if self._classifier is None:
-            from workers.classify import load_classifier
 
             self._classifier = load_classifier(self.store)
         return self._classifier
@@ -83,7 +85,6 @@ class FusionModel:
     def prototypes(self):
         """The served prototype dictionary (seed-002), loaded on first use."""
         if self._prototypes is None:
-            from workers.prototypes.artifacts import load_prototype_model
 
             self._prototypes = load_prototype_model(self.store)
         return self._prototypes
@@ -91,7 +92,6 @@ class FusionModel:
     def affordance(self):
         """The served exploration-history model (seed-001), loaded on first use."""
         if self._affordance is None:
-            from workers.affordance.artifacts import load_affordance_model
 
             self._affordance = load_affordance_model(self.store.path)
         return self._affordance

@@ -5,5 +5,3 @@ builds (a test keeps the two equal): a new representation is one name here and o
 there.
 """
 REPRESENTATIONS: tuple[str, ...] = ("cluster", "recognition", "classify", "prototypes", "history")
-#: Most grasps one plan returns.
-MAX_TOP_K = 1000

@@ -1,7 +1,7 @@
 """The observed object in the table frame: what every fusion representation reasons about.
 
 seed-003 §II assumes "the segmentation problem is solved": planar segmentation and Euclidean
-clustering separate the object from its support. Here :func:`workers.scene.segment_scene`
+clustering separate the object from its support. Here :func:`workers.shared.scene.segment_scene`
 (RANSAC table + DBSCAN) does it, the largest cluster is the target, and a *table frame* is
 built on the fitted plane: +z the plane normal (towards the sensor), origin the cluster's
 centroid dropped onto the plane, +x the horizontal direction away from the viewpoint. Store
@@ -15,14 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from models_store.errors import InputError
-from workers.geometry import invert, normalize, transform_points
-from workers.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene
+from workers.shared.geometry import invert, normalize, transform_points
+from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene
 
 #: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
 MIN_CLUSTER_POINTS = 50
 #: Cell of the thinning before segmentation, metres.
 VOXEL = 0.004
-#: The segmentation of :mod:`workers.scene`, its RANSAC hypotheses scored on 5,000 points
+#: The segmentation of :mod:`workers.shared.scene`, its RANSAC hypotheses scored on 5,000 points
 #: (the thinned table holds a few thousand; more samples only cost time).
 SEGMENTATION = SceneParams(ransac_sample=5000)
 
@@ -129,7 +129,7 @@ def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observa
     Raises
     ------
     InputError
-        ``cloud`` / ``cloud.viewpoint`` (see :func:`workers.scene.segment_scene`), or
+        ``cloud`` / ``cloud.viewpoint`` (see :func:`workers.shared.scene.segment_scene`), or
         ``cloud`` when the object cluster has fewer than :data:`MIN_CLUSTER_POINTS` points.
     """
     points, viewpoint = check_cloud(points, viewpoint)

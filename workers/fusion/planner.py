@@ -20,14 +20,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from graspdb.defaults import DEFAULT_SEED, DEFAULT_TOP_K, MAX_PLAN_TOP_K
 from models_store.errors import InputError
-from workers.classify import pose_doc
+from workers.affordance.history import History
+from workers.affordance.service import parse_history
 from workers.fusion.fusion import Candidates, Fused, fuse
 from workers.fusion.model import FusionModel
-from workers.fusion.names import MAX_TOP_K
 from workers.fusion.observation import observe
 from workers.fusion.representations import BUILDERS, PlanInputs, default_names, executed
-from workers.geometry import invert
+from workers.shared.geometry import invert
+from workers.shared.grasp import AnswerGrasp, pose_doc
 
 NAIVE_QUALITY = 0.9
 
@@ -50,8 +52,6 @@ def check_names(names, model: FusionModel, exclude) -> tuple[list[str], set[str]
 
 def table_history(history, obs):
     """The request's attempts validated on the cloud and expressed in the observation's table frame."""
-    from workers.affordance.history import History
-    from workers.affordance.service import parse_history
 
     parsed = parse_history(history, obs.cloud_points)
     if not len(parsed):
@@ -74,16 +74,12 @@ def grasp_docs(model: FusionModel, obs, fused: Fused, top_k: int) -> list[dict]:
         pose = obs.T_cloud_table @ fused.poses[i]
         hyp = {k.split(":", 1)[1]: float(fused.weights[k] * v[i]) for k, v in fused.evaluations.items()
                if k.startswith("recognition:")}
-        out.append({
-            "pose": pose_doc(pose),
-            "pregrasp": pose_doc(model.gripper.pregrasp(pose, fused.depth[i])),
-            "width": model.gripper.max_aperture,
-            "score": float(fused.confidence[i]),
+        out.append(AnswerGrasp(pose, fused.depth[i], fused.confidence[i], {
             "confidence": float(fused.confidence[i]),
             "contributions": {k: float(v[i]) for k, v in fused.contributions.items()},
             "source": fused.sources[i],
             "hypotheses": hyp,
-        })
+        }).doc(model.gripper))
     return out
 
 
@@ -105,18 +101,17 @@ def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
         r = source["grasp"]
         pose = inputs.obs.T_cloud_table @ T
         q = float(grasps.quality[r])
-        docs.append({"pose": pose_doc(pose), "pregrasp": pose_doc(model.gripper.pregrasp(pose, depth)),
-                     "width": model.gripper.max_aperture, "score": q, "confidence": q,
-                     "contributions": {"recognition": q},
-                     "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},
-                     "hypotheses": {best.object_id: q}})
+        docs.append(AnswerGrasp(pose, depth, q, {
+            "confidence": q, "contributions": {"recognition": q},
+            "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},
+            "hypotheses": {best.object_id: q}}).doc(model.gripper))
     return {"grasps": docs, "hypotheses": [hypothesis_doc(inputs.obs, m, p) for m, p in zip(top, probability)],
             "confidences": {f"recognition:{best.object_id}": 1.0},
             "reason": None if docs else f"the top hypothesis {best.object_id} has no store grasp above {NAIVE_QUALITY}"}
 
 
 def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *, representations=None,
-               naive: bool = False, exclude_objects=None, history=None, top_k: int = 10, seed: int = 0,
+               naive: bool = False, exclude_objects=None, history=None, top_k: int = DEFAULT_TOP_K, seed: int = DEFAULT_SEED,
                frame_id: str = "") -> dict:
     """Plan grasps for the object in a cloud (module text).
 
@@ -148,8 +143,8 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
         ``exclude_objects[i]`` / ``exclude_objects`` (naive with every model excluded),
         ``history[i].<key>``, ``top_k``.
     """
-    if not 1 <= int(top_k) <= MAX_TOP_K:
-        raise InputError("top_k", f"must be in 1…{MAX_TOP_K}, got {top_k}")
+    if not 1 <= int(top_k) <= MAX_PLAN_TOP_K:
+        raise InputError("top_k", f"must be in 1…{MAX_PLAN_TOP_K}, got {top_k}")
     names, exclude = check_names(representations, model, exclude_objects)
     if naive and exclude >= set(model.object_ids):
         raise InputError("exclude_objects", "excludes every store model: the naive planner has nothing to recognise")

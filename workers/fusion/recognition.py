@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import open3d as o3d
 
-from models_store.sensor import stable_poses
 from models_store.store import Store
 from workers.fusion.cluster_planner import bounding_box
-from workers.geometry import invert
+from workers.shared.geometry import invert
+from workers.shared.resting import stable_poses
 
 N_YAWS = 12
 MAX_MODELS = 8
@@ -111,7 +111,7 @@ def _footprint(points: np.ndarray) -> np.ndarray:
 def resting_transforms(mesh, n_poses: int = N_RESTING, seed: int = 0) -> np.ndarray:
     """``(k, 4, 4)`` canonical ``T_rest`` of the ``n_poses`` most probable resting poses of ``mesh``.
 
-    :func:`models_store.sensor.stable_poses` (quasi-static toppling), with the yaw removed and
+    :func:`models_store.build.sensor.stable_poses` (quasi-static toppling), with the yaw removed and
     the centre of mass above the origin. More than the store's own views use: a cluster may
     show the object in a resting pose the store did not render (mirror-image poses of a
     hammer are equally probable and the store keeps one).

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from workers.geometry import matrix_quaternions
+from workers.shared.geometry import matrix_quaternions
 
 SIGMA_POSITION = 0.01
 SIGMA_ROTATION_DEG = 26.0

@@ -11,12 +11,12 @@ name in :data:`workers.fusion.names.REPRESENTATIONS`.
   registrations (:mod:`workers.fusion.recognition`): proposes the model's good store grasps
   placed by the hypothesis pose; scores any grasp by the regression over the model's grasps
   (eq. 2–3) made robust by eq. 4; confidence eq. 6.
-* ``classify`` — the template classifier (seed-000, :func:`workers.classify.score_scene`) on
+* ``classify`` — the template classifier (seed-000, :func:`workers.classify.service.score_scene`) on
   the whole cloud: proposes its best grasps; scores any grasp by the regression of eq. 2–3
   over its own scored candidates (seed-003 §IV-D: a planner's grasps "can be evaluated …
   either explicitly or by using the regression method"; here because extracting a template
   per pooled candidate would cost more than the whole plan); confidence = its Brier skill on
-  held-out store objects (:mod:`workers.fusion.stage`).
+  held-out store objects (:mod:`models_store.build.fusion`).
 * ``prototypes`` — the prototype fit (seed-002, :mod:`workers.prototypes`): every prototype
   fitted to the cloud by the served fit; proposes each fit's grasp; its fit score s*·R mapped
   to a success probability by a calibration the ``fusion`` stage fits on *validation* objects'
@@ -28,7 +28,7 @@ name in :data:`workers.fusion.names.REPRESENTATIONS`.
   attempts (the model's map is for a top-down suction cup: named simplification, the
   attempts' information about where the object holds — its centre of mass — is what carries
   over to a parallel-jaw grasp); proposes nothing; confidence = its Brier skill on the
-  store's suction dataset at that history length (:mod:`workers.fusion.stage`).
+  store's suction dataset at that history length (:mod:`models_store.build.fusion`).
 """
 from __future__ import annotations
 
@@ -38,15 +38,21 @@ from typing import Callable
 import numpy as np
 
 from models_store.errors import InputError
+from workers.affordance.features import OBSERVATION_PITCH, resample_surface
+from workers.affordance.features import Observation as TopSurface
+from workers.classify.service import score_scene
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
 from workers.fusion.fusion import Candidates, Representation
 from workers.fusion.hypotheses import confidences
 from workers.fusion.names import REPRESENTATIONS
 from workers.fusion.observation import Observation
 from workers.fusion.recognition import Match, recognise
+from workers.fusion.regression import GraspRegressor
 from workers.fusion.robustness import robust
-from workers.execution import guarded_stop
-from workers.geometry import invert
+from workers.prototypes.fit import FitParams, prepare_snapshot, reachability
+from workers.prototypes.service import fit_all
+from workers.shared.execution import guarded_stop
+from workers.shared.geometry import invert
 
 #: Good store grasps a recognition hypothesis proposes (best first, quality above PROPOSE_QUALITY).
 PROPOSE_PER_HYPOTHESIS = 24
@@ -57,7 +63,7 @@ CLASSIFY_CANDIDATES = 24
 
 
 def executed(model, candidates: Candidates) -> Candidates:
-    """Where each proposal's guarded approach stops above the table (:mod:`workers.execution`).
+    """Where each proposal's guarded approach stops above the table (:mod:`workers.shared.execution`).
 
     The observation's table is z = 0 of its frame; proposals whose stop leaves the surface
     outside the finger pads are dropped, the rest are served (and judged) at the stop, so a
@@ -188,7 +194,6 @@ class ScoredSetRepresentation:
         return Candidates(self.poses[best], self.depth[best], [self.sources[i] for i in best])
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
-        from workers.fusion.regression import GraspRegressor
 
         return GraspRegressor(self.poses, self.probability).predict(poses)
 
@@ -206,9 +211,6 @@ class HistoryRepresentation:
         return Candidates.empty()
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
-        from models_store.suction import OBSERVATION_PITCH
-        from workers.affordance.features import Observation as TopSurface
-        from workers.affordance.features import resample_surface
 
         top = TopSurface(resample_surface(self.obs.cluster, OBSERVATION_PITCH))
         return self.affordance.predict(top, self.history, poses[:, :2, 3])
@@ -233,7 +235,6 @@ def build_recognition(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def build_classify(model, inputs: PlanInputs) -> list[Representation]:
-    from workers.classify import score_scene
 
     scored = score_scene(model.classifier(), inputs.obs.cloud_points, inputs.obs.cloud_viewpoint,
                          max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed, segmentation=inputs.segmentation())
@@ -267,8 +268,6 @@ def prototype_fits(prototypes, obs: Observation, seed: int, segmentation):
     collision-free reachable pose (score > 0), or None when the snapshot has too few object
     points for a part (the prototype fit cannot speak; the other representations still plan).
     """
-    from workers.prototypes.fit import FitParams, prepare_snapshot, reachability
-    from workers.prototypes.service import fit_all
 
     params = FitParams()
     try:

@@ -1,164 +1,30 @@
-"""Store stage ``prototypes``: learn the seed-002 dictionary from the store's grasps, and load it back.
+"""What the store stage ``prototypes`` wrote, and how a worker loads it ([Detry13]).
 
-:func:`prototypes_stage` (the ``"prototypes"`` entry of ``models_store.stages.STAGES``) runs
-:func:`learn_dictionary`: grasp examples (:mod:`.examples`, ``Profile.prototype_examples`` per
-preshape) → part candidates (:mod:`.parts`) → D per preshape (:mod:`.similarity`, eq. 4) →
-clustering (:mod:`.dictionary`) → prototypes (:mod:`.model`). Files, under ``<store>/prototypes/``:
-
-* ``dictionary.npz`` + ``dictionary.json`` — the prototypes (:class:`PrototypeDictionary`);
-* ``candidates.npz`` — every candidate's example, ROI and preshape, each preshape's D, labels,
-  2-D embedding and criterion curve (what ``graspdb eval prototypes`` plots).
-
-The manifest entry records the ROIs, the part, similarity parameters and the counts.
-Reproducible: a seed gives identical arrays.
+Files under ``<store>/prototypes/``: ``dictionary.npz`` + ``dictionary.json``, the prototypes
+(PrototypeDictionary); ``candidates.npz``, every candidate's example, ROI and preshape, each
+preshape's dissimilarity matrix, labels, 2-D embedding and criterion curve (what ``graspdb eval
+prototypes`` plots). The stage that learns them: models_store.build.prototypes.
 """
 from __future__ import annotations
 
-import time
-from pathlib import Path
-
 import numpy as np
-from tqdm import tqdm
 
 from models_store.errors import StoreError
 from models_store.store import Store
-from workers.gripper import Gripper
-from workers.prototypes.dictionary import Clustering, cluster_parts
-from workers.prototypes.examples import GraspExamples, select_examples
 from workers.prototypes.model import PrototypeDictionary, PrototypeModel
-from workers.prototypes.parts import ROI_NAMES, Part, PartParams, cut_parts, default_rois, sample_surface
-from workers.prototypes.similarity import SimilarityParams, density, dissimilarity_matrix
+from workers.prototypes.similarity import SimilarityParams
+from workers.shared.gripper import Gripper
 
 STAGE = "prototypes"
 CANDIDATES_FILE = "candidates.npz"
 
 
-def part_candidates(store: Store, examples: GraspExamples, rois: np.ndarray, params: PartParams,
-                    rng: np.random.Generator) -> list[Part]:
-    """Every example's parts (each object's surface sampled once), example order."""
-    surfaces: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    parts = []
-    for i, object_id in enumerate(examples.object_id):
-        if object_id not in surfaces:
-            surfaces[object_id] = sample_surface(store.load_mesh(str(object_id)), params.spacing, rng)
-        parts += cut_parts(i, *surfaces[object_id], examples.T_object_hand[i], rois, params, rng)
-    return parts
 
 
-def prototypes_of(parts: list[Part], clustering: Clustering, densities: list, gripper: Gripper,
-                  rois: np.ndarray, standoff: float) -> list[dict]:
-    """One prototype record per cluster centre (part frame = hand axes at the part centroid)."""
-    out = []
-    for c, centre in enumerate(clustering.centres):
-        part = parts[centre]
-        centroid = part.points.mean(axis=0)
-        T_part_hand = np.eye(4)
-        T_part_hand[:3, 3] = -centroid
-        out.append({
-            "cluster": c, "roi": part.roi, "points": part.points - centroid, "normals": part.normals,
-            "T_part_hand": T_part_hand, "hand_boxes": gripper.boxes(), "roi_box": rois[part.roi],
-            "self_overlap": densities[centre].self_overlap, "standoff": standoff,
-            "members": sorted({int(parts[j].example) for j in np.flatnonzero(clustering.labels == c)}),
-            "size": int((clustering.labels == c).sum()),
-        })
-    return out
 
 
-def learn_dictionary(store: Store, n_per_preshape: int, seed: int, *, sim: SimilarityParams = SimilarityParams(),
-                     part_params: PartParams = PartParams(), n_jobs: int = 2,
-                     progress: bool = False) -> tuple[PrototypeDictionary, dict[str, np.ndarray]]:
-    """The dictionary of a store and the candidate arrays (module docstring).
-
-    Returns
-    -------
-    dictionary : PrototypeDictionary
-    candidates : dict of arrays
-        ``example``, ``roi``, ``preshape`` (c,) int; per preshape s: ``D_<s>`` (c_s, c_s),
-        ``labels_<s>``, ``embedding_<s>`` (c_s, 2), ``centres_<s>``, ``index_<s>`` (rows of the
-        candidate arrays), ``k_<s>``, ``eigengap_<s>``, ``silhouette_<s>``.
-    """
-    gripper = Gripper.from_dict(store.manifest["gripper"])
-    rois = default_rois(gripper)
-    examples = select_examples(store, n_per_preshape, seed)
-    if not len(examples):
-        raise StoreError(f"{store.path}: no positive grasp of probability ≥ 0.9 on a train object: no examples")
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 9, 2]))
-    parts = part_candidates(store, examples, rois, part_params, rng)
-    densities = [density(p.points, sim, rng) for p in parts]
-    preshape = np.array([examples.preshape[p.example] for p in parts], dtype=np.int64)
-    candidates = {"example": np.array([p.example for p in parts], dtype=np.int64),
-                  "roi": np.array([p.roi for p in parts], dtype=np.int64), "preshape": preshape}
-    records, curves = [], {}
-    standoffs = np.asarray(store.manifest["standoffs"], dtype=np.float64)
-    for s in tqdm(np.unique(preshape), desc="store: prototypes", unit="preshape", disable=not progress):
-        index = np.flatnonzero(preshape == s)
-        mine = [parts[j] for j in index]
-        D = dissimilarity_matrix([densities[j] for j in index], sim, seed=seed + int(s), n_jobs=n_jobs)
-        clustering = cluster_parts(D, seed)
-        for r in prototypes_of(mine, clustering, [densities[j] for j in index], gripper, rois, float(standoffs[s])):
-            records.append(r | {"preshape": int(s)})
-        candidates |= {f"D_{s}": D, f"labels_{s}": clustering.labels, f"embedding_{s}": clustering.embedding[:, :2],
-                       f"centres_{s}": clustering.centres, f"index_{s}": index, f"k_{s}": clustering.candidates_k,
-                       f"eigengap_{s}": clustering.eigengap, f"silhouette_{s}": clustering.silhouette,
-                       f"eigenvalues_{s}": clustering.eigenvalues}
-        curves[examples.preshape_names[s]] = {"k": clustering.candidates_k.tolist(),
-                                              "eigengap": clustering.eigengap.tolist(),
-                                              "chosen": clustering.n_clusters}
-    sizes = [len(r["points"]) for r in records]
-    dictionary = PrototypeDictionary(
-        ids=[f"{examples.preshape_names[r['preshape']]}/{r['cluster']}" for r in records],
-        preshape_names=list(examples.preshape_names),
-        preshape=np.array([r["preshape"] for r in records], dtype=np.int64),
-        roi=np.array([r["roi"] for r in records], dtype=np.int64),
-        standoff=np.array([r["standoff"] for r in records]),
-        points=np.concatenate([r["points"] for r in records]),
-        normals=np.concatenate([r["normals"] for r in records]),
-        offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-        T_part_hand=np.stack([r["T_part_hand"] for r in records]),
-        hand_boxes=np.stack([r["hand_boxes"] for r in records]),
-        roi_box=np.stack([r["roi_box"] for r in records]),
-        self_overlap=np.array([r["self_overlap"] for r in records]),
-        cluster_size=np.array([r["size"] for r in records], dtype=np.int64),
-        members=[r["members"] for r in records],
-        info={"examples": {"row": examples.row.tolist(), "object_id": examples.object_id.tolist(),
-                           "category": examples.category.tolist(), "preshape": examples.preshape.tolist()},
-              "criterion": "eigengap of the normalised Laplacian", "curves": curves,
-              "similarity": sim.to_dict(), "parts": part_params.to_dict(),
-              "rois": {name: {"min": rois[k, 0].tolist(), "max": rois[k, 1].tolist()} for k, name in enumerate(ROI_NAMES)}},
-    )
-    return dictionary, candidates
 
 
-def prototypes_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
-    """The store-build stage (``models_store.build.Stage``): learn and write the dictionary.
-
-    Returns
-    -------
-    dict
-        The manifest's ``models.prototypes`` entry: examples, candidates and prototypes per
-        preshape, ROIs per preshape, part / similarity parameters, criterion, seconds, files.
-    """
-    t0 = time.time()
-    store = Store(root, manifest)
-    dictionary, candidates = learn_dictionary(store, config.profile.prototype_examples, config.seed,
-                                              progress=progress)
-    out = Path(root) / STAGE
-    written = dictionary.save(out)
-    np.savez(out / CANDIDATES_FILE, **candidates)
-    names = dictionary.preshape_names
-    info = dictionary.info
-    return {
-        "examples_per_preshape": {n: int(np.sum(np.asarray(info["examples"]["preshape"]) == s)) for s, n in enumerate(names)},
-        "candidates_per_preshape": {n: int(np.sum(candidates["preshape"] == s)) for s, n in enumerate(names)},
-        "prototypes_per_preshape": {n: int(np.sum(dictionary.preshape == s)) for s, n in enumerate(names)},
-        "preshapes": names,
-        "rois": {n: info["rois"] for n in names},
-        "parts": info["parts"],
-        "similarity": info["similarity"],
-        "criterion": info["criterion"],
-        "seconds": round(time.time() - t0, 1),
-        "files": sorted(p.relative_to(root).as_posix() for p in [*written, out / CANDIDATES_FILE]),
-    }
 
 
 def load_prototype_model(store: Store) -> PrototypeModel:

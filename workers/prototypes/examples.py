@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models_store.exemplars import ExemplarTable, exemplar_table
 from models_store.store import Store
-from workers.forest import ExemplarTable, exemplar_table
 
 #: Robust success probability an example needs (the labeller's 8 perturbations + nominal:
 #: 0.9 means at most one of nine poses failed).

@@ -4,7 +4,7 @@ For a prototype P (points in its part frame) and a snapshot S (the observed clou
 the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)`` (eq. 7):
 
 * **s*** (eq. 1–2): Monte-Carlo samples drawn from φ_S — the snapshot's *object* points (the
-  table segmented away by RANSAC and DBSCAN exactly as classify does, :func:`workers.scene.segment_scene`)
+  table segmented away by RANSAC and DBSCAN exactly as classify does, :func:`workers.shared.scene.segment_scene`)
   — evaluated on the prototype's kernel sum, normalised by its self-overlap:
   ``mean_k f_P(T⁻¹ x_k) / E_{φ_P}[f_P]``, the fraction of the observed surface the placed
   prototype explains. The search maximises it unclipped — it can pass 1 where the snapshot
@@ -13,7 +13,7 @@ the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)
   the cosine would charge a prototype for its unseen back.)
 * **R** (eq. 6) is 0 when the hand cannot be placed: the grasp is executed as a guarded
   approach that stops where the open hand comes within the store's ``table_clearance`` of the
-  RANSAC table plane (:func:`workers.execution.guarded_stop`, the labeller's and classify's stop),
+  RANSAC table plane (:func:`workers.shared.execution.guarded_stop`, the labeller's and classify's stop),
   and R = 0 where that stop leaves the aimed-at surface outside the pads; at the stop, when a box
   of B — the open hand's fingers and palm, swept back along the approach to the pre-grasp as the
   labeller checks it — contains an observed object point or reaches below the table plane, or
@@ -23,7 +23,7 @@ the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)
   an approach that is not from below (cone axis = −table normal, 90°).
 * **visibility** (optional, beyond the paper: §IV's remedy for Fig. 5g): the prototype points
   the sensor should have seen — facing the viewpoint and not hidden behind the observed surface
-  (:class:`workers.visibility.Visibility`) — must be explained by observed points: the score is
+  (:class:`workers.shared.visibility.Visibility`) — must be explained by observed points: the score is
   multiplied by the fraction of them with an observed point within ``explained_radius``.
 
 Search: simulated annealing on ``n_chains`` Markov chains whose invariant distribution is
@@ -46,15 +46,15 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from models_store.errors import InputError
-from workers.cloud import estimate_normals
-from workers.geometry import compose, normalize, random_rotations_small
-from workers.execution import Stop, box_corners, guarded_stop
-from workers.gripper import Gripper
 from workers.prototypes.model import PrototypeModel
 from workers.prototypes.parts import in_box
 from workers.prototypes.similarity import SimilarityParams, draw_samples, kernel_sum
-from workers.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
-from workers.visibility import Visibility
+from workers.shared.execution import Stop, box_corners, guarded_stop
+from workers.shared.geometry import compose, normalize, random_rotations_small
+from workers.shared.gripper import Gripper
+from workers.shared.normals import estimate_normals
+from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
+from workers.shared.visibility import Visibility
 
 
 @dataclass(frozen=True)
@@ -214,8 +214,8 @@ def prepare_snapshot(points: np.ndarray, viewpoint: np.ndarray, *, min_points: i
     Raises
     ------
     InputError
-        ``cloud`` / ``cloud.viewpoint`` (:func:`workers.scene.check_cloud`,
-        :func:`workers.scene.segment_scene`); ``cloud`` when most points off the table plane lie
+        ``cloud`` / ``cloud.viewpoint`` (:func:`workers.shared.scene.check_cloud`,
+        :func:`workers.shared.scene.segment_scene`); ``cloud`` when most points off the table plane lie
         below it (on the far side from the viewpoint) or the objects have fewer points than a
         prototype part needs (``min_points``).
     """

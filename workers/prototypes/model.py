@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from models_store.errors import StoreError
-from workers.gripper import Gripper
 from workers.prototypes.similarity import SimilarityParams
+from workers.shared.geometry import matrix_to_pose
+from workers.shared.gripper import Gripper
 
 ARRAYS = ("preshape", "roi", "standoff", "points", "normals", "offsets", "T_part_hand", "hand_boxes", "roi_box",
           "self_overlap", "cluster_size")
@@ -44,7 +45,7 @@ class PrototypeDictionary:
     T_part_hand : (k, 4, 4) float
         The grasp relative to the part.
     hand_boxes : (k, 3, 2, 3) float, metres, hand frame
-        Fingers and palm of the open hand (B of eq. 6), :meth:`workers.gripper.Gripper.boxes`.
+        Fingers and palm of the open hand (B of eq. 6), :meth:`workers.shared.gripper.Gripper.boxes`.
     roi_box : (k, 2, 3) float, metres, hand frame
         The ROI that cut the part.
     self_overlap : (k,) float
@@ -105,7 +106,6 @@ class PrototypeDictionary:
 
     def describe(self, i: int) -> dict:
         """The ``GET /v1/prototypes`` entry of prototype ``i`` (grasp as a pose in the part frame)."""
-        from workers.geometry import matrix_to_pose
 
         position, orientation = matrix_to_pose(self.T_part_hand[i])
         points, _ = self.part(i)

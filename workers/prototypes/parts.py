@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import trimesh
 
-from workers.geometry import invert, transform_points
-from workers.gripper import Gripper
+from workers.shared.geometry import invert, transform_points
+from workers.shared.gripper import Gripper
 
 ROI_NAMES = ("small", "medium", "long")
 

@@ -5,9 +5,9 @@ worker task and ``POST /v1/prototypes/fit``. Each fit's ``grasp`` has the classi
 shape (``pose``, ``pregrasp``, ``width``, ``score``, ``forest_probability``, ``depth``,
 ``standoff``, ``roll``) so a client executes either the same way: ``pose`` is the prototype's
 hand frame at closing placed by the fitted part pose, where the guarded approach stops above the
-RANSAC table plane (:func:`workers.execution.guarded_stop`, as classify and the labeller stop it),
+RANSAC table plane (:func:`workers.shared.execution.guarded_stop`, as classify and the labeller stop it),
 ``depth`` the TCP depth behind the surface there (the learnt stand-off, less where the table
-stopped the hand), ``pregrasp`` backs the pose off along −z (:meth:`workers.gripper.Gripper.pregrasp`),
+stopped the hand), ``pregrasp`` backs the pose off along −z (:meth:`workers.shared.gripper.Gripper.pregrasp`),
 ``width`` is the full aperture (the learnt grasps close from the open hand), ``forest_probability``
 null (no forest scored it), ``standoff`` the preshape index and ``roll`` null (the pose carries
 its own roll).
@@ -23,12 +23,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from graspdb.defaults import DEFAULT_PROTOTYPES_TOP_K
 from models_store.errors import InputError
-from workers.classify import pose_doc
-from workers.prototypes.fit import (FitParams, FitResult, Snapshot, anneal, objective, prepare_snapshot,
-                                    reachability)
+from workers.prototypes.fit import FitParams, FitResult, Snapshot, anneal, objective, prepare_snapshot, reachability
 from workers.prototypes.model import PrototypeModel
-
+from workers.shared.grasp import AnswerGrasp, pose_doc
 
 #: Threads the prototypes are fitted on (the machine's 2 cores).
 FIT_THREADS = 2
@@ -58,20 +57,16 @@ def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
         "preshape": d.preshape_names[int(d.preshape[i])],
         "score": min(1.0, fit.score),
         "fitted_pose": pose_doc(fit.T_cloud_part),
-        "grasp": {
-            "pose": pose_doc(fit.T_cloud_hand),
-            "pregrasp": pose_doc(model.gripper.pregrasp(fit.T_cloud_hand, fit.depth)),
-            "width": model.gripper.max_aperture,
-            "score": min(1.0, fit.score),
+        "grasp": AnswerGrasp(fit.T_cloud_hand, fit.depth, min(1.0, fit.score), {
             "forest_probability": None,
             "depth": fit.depth,
             "standoff": int(d.preshape[i]),
             "roll": None,
-        },
+        }).doc(model.gripper),
     }
 
 
-def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = 5,
+def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = DEFAULT_PROTOTYPES_TOP_K,
               workspace: dict | None = None, approach_cone: dict | None = None, seed: int = 0,
               visibility: bool = False, frame_id: str = "", params: FitParams | None = None) -> dict:
     """Fit every prototype to a snapshot; the ``top_k`` best fits with their grasps (seed-002 eq. 7).

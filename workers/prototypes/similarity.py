@@ -44,7 +44,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from scipy.stats import vonmises_fisher
 
-from workers.geometry import compose
+from workers.shared.geometry import compose
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 // The parallel-jaw hand as a wireframe, built from the store's gripper parameters
-// (manifest `gripper`, metres) exactly as workers/gripper.py `Gripper.boxes` lays it out in the
+// (manifest `gripper`, metres) exactly as workers/shared/gripper.py `Gripper.boxes` lays it out in the
 // hand frame: TCP at the origin, +z approach, +x closing; fingers' inner faces at x = ±width/2
 // spanning z ∈ [−length/2, +length/2], the palm box behind them, and an approach stem behind that.
 import * as THREE from 'three';

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models_store.suction import SHAPE_NAMES, SuctionDataset, simulate_dataset
+from models_store.build.affordance import fit_affordance_model
+from models_store.build.suction import SHAPE_NAMES, SuctionDataset, simulate_dataset
 from workers.affordance.model import BOOSTER_PARAMS, AffordanceModel
-from workers.affordance.training import fit_affordance_model
 
 HELD_OUT_SHAPE = "T"
 

@@ -6,16 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from models_store.build import BuildConfig
+from models_store.build.affordance import affordance_stage, load_affordance_dataset, write_affordance_artifacts
+from models_store.build.pipeline import BuildConfig
+from models_store.build.profiles import get_profile
+from models_store.build.stages import STAGES
 from models_store.errors import StoreError
-from models_store.profiles import get_profile
-from models_store.stages import STAGES
-from workers.affordance.artifacts import (
-    affordance_stage,
-    load_affordance_dataset,
-    load_affordance_model,
-    write_affordance_artifacts,
-)
+from workers.affordance.artifacts import load_affordance_model
 from workers.affordance.features import Observation
 from workers.affordance.history import History
 

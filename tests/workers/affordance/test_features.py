@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models_store.suction import SHAPES, yaw_matrices
+from models_store.build.suction import SHAPES, yaw_matrices
 from workers.affordance.com import PhysicsPrior
 from workers.affordance.features import (
     GROUPS,

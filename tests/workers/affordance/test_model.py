@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from sklearn.metrics import roc_auc_score
 
+from models_store.build.affordance import config_frame, frame_features, nested_supports
 from models_store.errors import StoreError
 from workers.affordance.features import Observation
 from workers.affordance.history import History
 from workers.affordance.model import VARIANTS, AffordanceModel, n_columns
-from workers.affordance.training import config_frame, frame_features, nested_supports
 
 
 def held_out_auroc(model, dataset, configs, k: int) -> float:

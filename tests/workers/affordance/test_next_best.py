@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from models_store.build.affordance import config_frame
 from workers.affordance.com import GRAVITY, estimate_com
 from workers.affordance.history import History, HistoryBatch
 from workers.affordance.next_best import (
@@ -12,7 +13,6 @@ from workers.affordance.next_best import (
     farthest_point_order,
     next_best,
 )
-from workers.affordance.training import config_frame
 
 
 def test_binary_entropy_known_values():

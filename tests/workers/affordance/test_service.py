@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from models_store.build.suction import GRAVITY, SHAPES
 from models_store.errors import InputError
-from models_store.suction import GRAVITY, SHAPES
 from workers.affordance.service import predict_affordance
 
 POINTS = SHAPES["L"].top_points() + np.array([0.3, -0.1, 0.0])  # on the table, z = 40 mm

@@ -6,8 +6,8 @@ import pytest
 import trimesh
 
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores
-from workers.geometry import compose
-from workers.gripper import Gripper
+from workers.shared.geometry import compose
+from workers.shared.gripper import Gripper
 
 
 def box_cluster(extents=(0.05, 0.12, 0.10), yaw=0.4, n=3000) -> np.ndarray:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from workers.fusion.fusion import Candidates, fuse, normalised_weights
-from workers.geometry import compose
+from workers.shared.geometry import compose
 
 
 def poses(xs) -> np.ndarray:

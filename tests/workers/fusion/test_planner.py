@@ -6,12 +6,11 @@ import pytest
 
 from models_store.errors import InputError
 from models_store.store import Store
-from workers.fusion.model import load_fusion_model
-from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
-from workers.fusion.names import REPRESENTATIONS
-from workers.fusion.representations import BUILDERS
 from tests.store_views import object_of, stored_view
-
+from workers.fusion.model import load_fusion_model
+from workers.fusion.names import REPRESENTATIONS
+from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
+from workers.fusion.representations import BUILDERS
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,13 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from models_store.sensor import NoiseModel, render_view, sample_viewpoints, stable_poses
+from models_store.build.sensor import NoiseModel, render_view, sample_viewpoints
 from models_store.store import Store
-from workers.fusion.observation import observe
-from workers.fusion.model import load_resting
 from tests.store_views import object_of
+from workers.fusion.model import load_resting
+from workers.fusion.observation import observe
 from workers.fusion.recognition import load_models, mean_distance, prune, recognise
+from workers.shared.resting import stable_poses
 
 
 @pytest.fixture(scope="module")

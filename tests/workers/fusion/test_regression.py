@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from workers.fusion.regression import SIGMA_POSITION, GraspRegressor, watson_concentration
-from workers.geometry import compose
+from workers.shared.geometry import compose
 
 
 def pose(position, rotvec=(0.0, 0.0, 0.0)) -> np.ndarray:

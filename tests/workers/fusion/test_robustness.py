@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from workers.fusion.robustness import perturb, perturbation_set, robust
-from workers.geometry import compose
+from workers.shared.geometry import compose
 
 
 def test_seven_points_plus_minus_each_axis_with_weights_3_9_and_1_9():

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from models_store.stages import STAGES
+from models_store.build.prototypes import prototypes_stage
+from models_store.build.stages import STAGES
 from models_store.store import Store
-from workers.prototypes.artifacts import STAGE, load_candidates, load_prototype_model, prototypes_stage
+from workers.prototypes.artifacts import STAGE, load_candidates, load_prototype_model
 
 
 def test_the_store_build_runs_the_prototypes_stage():

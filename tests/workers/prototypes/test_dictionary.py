@@ -1,4 +1,4 @@
-"""Double centring, the PSD approximation (seed-002 eq. 5) and the spectral clustering of parts."""
+"""Double centring, the PSD approximation ([Detry13] eq. 5) and the spectral clustering of parts."""
 from __future__ import annotations
 
 import numpy as np

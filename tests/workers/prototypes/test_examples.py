@@ -1,10 +1,10 @@
-"""Grasp examples: stratified over categories, positive, train only (seed-002 §III-A)."""
+"""Grasp examples: stratified over categories, positive, train only ([Detry13] §III-A)."""
 from __future__ import annotations
 
 import numpy as np
 
+from models_store.exemplars import exemplar_table
 from models_store.store import Store
-from workers.forest import exemplar_table
 from workers.prototypes.examples import MIN_PROBABILITY, select_examples, stratified_order
 
 

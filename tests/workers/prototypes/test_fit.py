@@ -1,4 +1,4 @@
-"""The prototype fit (seed-002 eq. 6–7) on a synthetic box with a known pose, and its refusals."""
+"""The prototype fit ([Detry13] eq. 6–7) on a synthetic box with a known pose, and its refusals."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,13 +8,13 @@ from scipy.spatial.transform import Rotation
 
 from models_store.errors import InputError
 from tests.scenes import observe
-from workers.geometry import compose, invert, pose_to_matrix, transform_points
-from workers.gripper import Gripper
 from workers.prototypes.fit import FitParams, Objective, objective, prepare_snapshot, reachability
 from workers.prototypes.model import PrototypeDictionary, PrototypeModel
 from workers.prototypes.parts import PartParams, cut_parts, default_rois, in_box, sample_surface
 from workers.prototypes.service import fit_cloud
 from workers.prototypes.similarity import SimilarityParams, density
+from workers.shared.geometry import compose, invert, pose_to_matrix, transform_points
+from workers.shared.gripper import Gripper
 
 EXTENTS = (0.04, 0.06, 0.08)
 EYE = np.array([0.45, 0.25, 0.45])

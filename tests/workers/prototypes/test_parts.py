@@ -1,12 +1,12 @@
-"""Part candidates: ROIs sized from the gripper, surface cut in the hand frame (seed-002 §III-B)."""
+"""Part candidates: ROIs sized from the gripper, surface cut in the hand frame ([Detry13] §III-B)."""
 from __future__ import annotations
 
 import numpy as np
 import trimesh
 
-from workers.geometry import compose
-from workers.gripper import Gripper
 from workers.prototypes.parts import PartParams, cut_parts, default_rois, in_box, sample_surface
+from workers.shared.geometry import compose
+from workers.shared.gripper import Gripper
 
 
 def test_default_rois_grow_and_are_sized_from_the_gripper():

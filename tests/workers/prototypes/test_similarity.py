@@ -1,13 +1,21 @@
-"""s* (seed-002 eq. 1–2) and d (eq. 3–4) on known geometry."""
+"""s* ([Detry13] eq. 1–2) and d (eq. 3–4) on known geometry."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from workers.geometry import compose, transform_points
-from workers.prototypes.similarity import (SimilarityParams, density, dissimilarity_matrix, dissimilarity_row,
-                                           kappa_for_angle, kernel_sum, perturbations, similarity)
+from workers.prototypes.similarity import (
+    SimilarityParams,
+    density,
+    dissimilarity_matrix,
+    dissimilarity_row,
+    kappa_for_angle,
+    kernel_sum,
+    perturbations,
+    similarity,
+)
+from workers.shared.geometry import compose, transform_points
 
 PARAMS = SimilarityParams()
 

@@ -1,4 +1,4 @@
-// POST /v1/affordance (seed-001): the success probability of a top-down suction grasp at every
+// POST /v1/affordance ([Veres20]): the success probability of a top-down suction grasp at every
 // object point as a colour map, the estimated centre of mass with its 2σ ellipsoid, the earlier
 // attempts as markers (green held, red dropped) and the next-best attempt highlighted.
 import * as THREE from 'three';

@@ -1,4 +1,4 @@
-// POST /v1/grasps/plan (seed-003): every fused grasp as the hand coloured by score, its
+// POST /v1/grasps/plan ([Brook11]): every fused grasp as the hand coloured by score, its
 // per-representation contributions C(r|o)·C(s|g,r) as a stacked bar (and numbers) in the list, the
 // representation confidences C(r|o) charted in the same colours, and the top recognition
 // hypotheses' store meshes as translucent overlays placed by their poses (opacity by probability).

@@ -1,4 +1,4 @@
-// POST /v1/prototypes/fit (seed-002): each fit's grasp as the hand coloured by fit score, the fitted
+// POST /v1/prototypes/fit ([Detry13]): each fit's grasp as the hand coloured by fit score, the fitted
 // prototype's part (GET /v1/prototypes, part frame) placed by `fitted_pose` in the grasp's colour,
 // listed with prototype id, preshape and score.
 import * as THREE from 'three';

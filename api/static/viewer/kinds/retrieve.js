@@ -1,4 +1,4 @@
-// POST /v1/shapes/retrieve (seed-000 §IV-D): per grasp, the store objects whose local shape
+// POST /v1/shapes/retrieve ([Bohg16] §IV-D): per grasp, the store objects whose local shape
 // matched, each mesh placed by its transform as a translucent overlay (opacity by leaf weight,
 // colour by category), and the category distribution as a bar chart.
 import { registerKind } from './registry.js';

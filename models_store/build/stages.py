@@ -1,0 +1,18 @@
+"""The model stages of a store build, run in order after the exemplars are consolidated.
+
+Each stage fits what one capability serves from and writes it under its own sub-directory of
+the store; :func:`models_store.build.pipeline.build_store` checksums those files into the manifest.
+"""
+from __future__ import annotations
+
+from models_store.build.affordance import affordance_stage
+from models_store.build.forests import forests_stage
+from models_store.build.fusion import fusion_stage
+from models_store.build.prototypes import prototypes_stage
+
+STAGES: list = [
+    ("affordance", affordance_stage),
+    ("forests", forests_stage),
+    ("prototypes", prototypes_stage),
+    ("fusion", fusion_stage),
+]

@@ -1,0 +1,96 @@
+"""Store build pipeline: determinism, per-object resume, refusal of half-written stores."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from models_store.build.catalog import make_catalog
+from models_store.build.labeller import FAILURES
+from models_store.build.pipeline import PAD_COMPLIANCE, BuildConfig, build_object, build_store
+from models_store.build.profiles import get_profile
+from models_store.errors import GripperError, MeshImportError, StoreError
+from models_store.store import MANIFEST, Store
+from workers.shared.execution import box_corners
+
+
+def test_one_object_builds_identically_twice_for_a_seed():
+    config = BuildConfig(profile=get_profile("tiny"))
+    obj = make_catalog(4, seed=0)[3]
+    first, second = build_object(obj, 3, config), build_object(obj, 3, config)
+    assert first.keys() == second.keys()
+    for name in first:
+        np.testing.assert_array_equal(first[name], second[name], err_msg=name)
+
+
+def test_grasps_sit_on_the_template_axis_where_the_guarded_approach_stops():
+    config = BuildConfig(profile=get_profile("tiny"))
+    arrays = build_object(make_catalog(1, seed=0)[0], 0, config)
+    pose = arrays["view_pose"][arrays["view_pose_index"][arrays["template_view"]]]  # (p, 4, 4) table<-object
+    grasp_table = np.einsum("pij,prsjk->prsik", pose, arrays["grasp_matrix"].astype(np.float64))
+    tcp_table = grasp_table[..., :3, 3]
+    offset = tcp_table - arrays["template_origin"][:, None, None]
+    depth = np.einsum("prsi,pi->prs", offset, arrays["template_frame"][..., 2])  # template z = approach = -normal
+    reachable = np.isfinite(arrays["grasp_depth"])
+    # on the template's z axis, at the stored depth: the stand-off, or less where the table stopped it
+    np.testing.assert_allclose(depth[reachable], arrays["grasp_depth"][reachable], atol=1e-5)
+    standoff = np.broadcast_to(np.asarray(config.standoffs), depth.shape)
+    assert np.all(arrays["grasp_depth"][reachable] <= standoff[reachable] + 1e-6)
+    lateral = offset - depth[..., None] * arrays["template_frame"][:, None, None, :, 2]
+    assert np.abs(lateral[reachable]).max() < 1e-5
+    # every executed hand clears the table by the clearance, and the stops were needed somewhere
+    corners = box_corners(config.gripper.boxes())
+    height = np.einsum("prsij,cj->prsci", grasp_table[..., :3, :3], corners)[..., 2] + tcp_table[..., None, 2]
+    assert height[reachable].min() >= config.labeller.table_clearance - 1e-5
+    assert set(np.unique(arrays["grasp_label"])) <= {0, 1}
+    assert np.all(arrays["grasp_failure"][~reachable] == FAILURES.index("unreachable"))
+    assert np.all(arrays["grasp_label"][~reachable] == 0)
+
+
+def test_resume_rebuilds_only_the_missing_object_and_gives_the_same_store(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy)
+    before = json.loads((copy / MANIFEST).read_text())["files"]
+    victim = Store.open(copy).object_ids[2]
+    shutil.rmtree(copy / "objects" / victim)
+    (copy / MANIFEST).unlink()  # as if the build had been killed: the store is refused ...
+    with pytest.raises(StoreError):
+        Store.open(copy)
+    untouched = (copy / "objects" / Store.open(tiny_store).object_ids[0] / "done.json").stat().st_mtime_ns
+    build_store(copy, "tiny", progress=False)  # ... and the next build resumes it
+    after = json.loads((copy / MANIFEST).read_text())["files"]
+    assert after == before
+    assert (copy / "objects" / Store.open(tiny_store).object_ids[0] / "done.json").stat().st_mtime_ns == untouched
+
+
+def test_a_bad_gripper_file_stops_the_build_before_anything_is_written(tmp_path):
+    hand = tmp_path / "hand.json"
+    hand.write_text(json.dumps({"max_aperture": 0.085}))
+    with pytest.raises(GripperError, match="missing gripper dimension"):
+        build_store(tmp_path / "store", "tiny", gripper=hand, progress=False)
+    assert not (tmp_path / "store" / "objects").exists()
+
+
+def test_a_bad_user_mesh_is_refused_and_the_existing_store_stays_usable(tiny_store, tmp_path):
+    copy = tmp_path / "store"
+    shutil.copytree(tiny_store, copy)
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    half_sphere = trimesh.creation.icosphere(2, radius=0.05)
+    half_sphere.update_faces(np.arange(len(half_sphere.faces) // 2))  # a hole too big to repair
+    half_sphere.export(meshes / "open.stl")
+    with pytest.raises(MeshImportError, match="open.stl"):
+        build_store(copy, "tiny", meshes_dir=meshes, progress=False)
+    assert Store.open(copy).object_ids == Store.open(tiny_store).object_ids
+
+
+def test_a_profiles_perturbation_count_and_the_stores_pads_reach_the_labeller():
+    from dataclasses import replace
+
+    config = BuildConfig.of(replace(get_profile("tiny"), n_perturbations=3))
+    assert config.labeller.n_perturbations == 3 and config.to_dict()["labeller"]["n_perturbations"] == 3
+    assert BuildConfig.of(get_profile("small")).labeller == BuildConfig(profile=get_profile("small")).labeller
+    assert config.labeller.pad_compliance == PAD_COMPLIANCE  # the stores' compliant pads

@@ -1,0 +1,1 @@
+"""Template classification and shape retrieval [Bohg16]."""

@@ -1,0 +1,1 @@
+"""Geometry every method shares: transforms, the hand and its guarded stop, normals, segmentation, visibility."""

@@ -1,21 +1,12 @@
 """PLY and PCD point-cloud files: the vertex positions, or an InputError that says what is wrong.
 
-Both readers bound their work by what the file holds before they allocate: a header that
-declares more points than ``max_points``, or more rows than its body has bytes for, is refused
-without reading the body, so a 100-byte upload cannot ask for a terabyte.
-
-PLY is parsed by ``plyfile`` (header grammar, ascii rows, list properties, every error message
-naming the line or row). Two of its private helpers are used, which pins its major version in
-pyproject.toml: ``PlyData._parse_header`` so the element counts can be checked before any
-element is read, and ``PlyElement._read`` so reading stops after the ``vertex`` element
-(``PlyData.read`` would also read every face, row by row in Python). A binary vertex element
-without list properties is read with one ``np.frombuffer`` of plyfile's own dtype, which is
-what plyfile does itself when it can memory-map a file (an upload is bytes, not a file).
-
-PCD is parsed here. ``pypcd4`` (the maintained PCD library on PyPI) was tried and not taken:
-it returns fewer points than ``POINTS`` from a truncated binary body without a word, raises a
-bare ``IndexError`` when ``SIZE`` is shorter than ``FIELDS``, and would need every check below
-in front of it anyway; its one gain, ``binary_compressed`` (LZF), is refused here with advice.
+Both readers bound their work by what the file holds before they allocate: a header declaring
+more points than ``max_points``, or more rows than its body has bytes for, is refused without
+reading the body. PLY is parsed by ``plyfile`` (two private helpers, which pins its major
+version: ``PlyData._parse_header`` and ``PlyElement._read``); PCD is parsed here
+(``binary_compressed`` is refused with advice). Positions are float32 (n, 3), in the file's
+units (metres on the wire). Why these choices, and why not ``pypcd4``:
+docs/methods/api.md "PLY and PCD uploads".
 """
 from __future__ import annotations
 

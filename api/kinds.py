@@ -30,8 +30,8 @@ from api.context import Context, context
 from api.errors import error_response, field_loc
 from api.waiter import Watch
 from models_store.errors import InputError
-from workers.broker import task_messages
-from workers.celery_app import QUEUE, enqueue
+from workers.broker import QUEUE, task_messages
+from workers.celery_app import enqueue
 from workers.jobstore import JobRecord, is_error_result
 
 JobState = Literal["queued", "running", "done", "cancelled"]

@@ -3,17 +3,11 @@ by the event loop itself.
 
 A request answered inline waits for its job's completion (or ``cancelled``) message on the
 job's events channel (:func:`workers.jobstore.events_channel`); a one-item job's completion
-message is its result, so the request answers from it without reading the job again.
-Subscribing per request would cost a fresh Redis connection each time, with its handshake, on
-the path of every request; instead one task in the app's event loop holds one pattern
-subscription to every job's channel (an asyncio Redis connection) and sets the events of the
-requests waiting on that job. The loop is woken by the message's socket directly: a thread
-reading the subscription would hand each message to the loop, one more wake-up between the
-worker's result and the answer.
-
-A waiter still re-reads its job at least once a second, so a message lost while the
-subscription reconnects (Redis restarted) delays an answer by at most that second; until the
-subscription is up the requests re-read every 50 ms.
+message is its result. One task in the app's event loop holds one pattern subscription to
+every job's channel and sets the events of the requests waiting on that job. A waiter still
+re-reads its job at least once a second, so a message lost while the subscription reconnects
+delays an answer by at most that second. Why not one subscription per request or a reader
+thread: docs/methods/api.md "Waking waiting requests".
 """
 from __future__ import annotations
 

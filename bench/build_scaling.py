@@ -1,17 +1,11 @@
 """Store build throughput, local processes vs Celery workers (issue 12): ``docs/results/build_scaling.md``.
 
-In one run, on the first ``--objects`` catalog objects of a profile (default ``tiny``'s
-parameters), the per-object phase of :func:`models_store.build.pipeline.build_store` (render, templates,
-labels, written to a fresh store directory) run four ways:
-
-- ``local``, 1 and 2 processes (:func:`models_store.build.pipeline._run`, what ``--workers N`` does);
-- ``cluster``, 1 and 2 ``graspdb worker`` processes on an embedded Redis
-  (:func:`models_store.build.cluster_build.cluster_runner`, what ``--cluster --workers N`` does),
-  timed from the first task's publication, so the workers' start-up is included.
-
-Objects a minute are given over the whole phase and in the steady state (from the first object
-finished to the last). The model stages are not timed: they run once, in the building process,
-either way. Every way's object files are checked to be identical to the first way's.
+On the first ``--objects`` catalog objects of a profile, the per-object phase of
+:func:`models_store.build.pipeline.build_store` (render, templates, labels) runs four ways:
+``local`` with 1 and 2 processes, and ``cluster`` with 1 and 2 ``graspdb worker`` processes on
+an embedded Redis (worker start-up included). Objects a minute are reported over the whole
+phase and in the steady state; every way's object files must equal the first way's. Details:
+docs/methods/bench.md "bench build_scaling".
 
 Usage: ``python bench/build_scaling.py [--profile tiny] [--objects 8]``
 """

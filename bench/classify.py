@@ -1,25 +1,12 @@
 """Scene classification and shape retrieval speed (issue 3).
 
-In one run, on one noisy rendered view of a procedural object on a table (the sensor model of
-the store build), against the store's served forests:
-
-- ``served``: :func:`workers.classify.service.classify_cloud` with ``--candidates`` template origins ×
-  8 rolls × 2 stand-offs — segmentation, normals at the origins, one batched extraction of
-  the base templates, rolls by rotated probes, one batched forest call per stand-off; its
-  stages are timed separately with the same functions. Timed with the occlusion channel by
-  exact ray casts (the previous default, the reference) and by the z-buffer march (the
-  default), at ``--candidates`` and at the default request's 200; the two extractors'
-  agreement on the scene is reported per channel (cells within half a cell) and for the
-  final probabilities;
-- ``naive``: the per-template path — for every candidate and roll, extract the rolled
-  template on its own (:func:`workers.classify.templates.extract_templates` with one frame), compute
-  its features, and call each stand-off's forest on that one row. It is measured on
-  ``--naive`` candidates (all their rolls and stand-offs) and scaled linearly to
-  ``--candidates`` (the work is the same per template), so the bench stays a minute long;
-- retrieval latency per grasp (:func:`workers.classify.retrieval.retrieve_grasp`) for the top grasps,
-  without and with shape points.
-
-Prints a table, writes ``docs/results/bench_classify.md`` and ``.json``.
+On one noisy rendered view of a procedural object on a table, against the store's served
+forests: ``served`` (:func:`workers.classify.service.classify_cloud`, its stages timed
+separately, with the exact and the z-buffer occlusion extractors and their agreement) against
+``naive`` (one template, one forest call at a time, measured on ``--naive`` candidates and
+scaled linearly), and retrieval latency per grasp. Prints a table, writes
+``docs/results/bench_classify.md`` and ``.json``. What each path does:
+docs/methods/bench.md "bench classify".
 
 Usage: ``python bench/classify.py [--store DIR] [--candidates 1000] [--naive 25] [--seed 0]``
 """

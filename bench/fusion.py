@@ -1,28 +1,12 @@
 """Collaborative planning speed (issue 10): plan time per object and the regression evaluator.
 
-In one run, against the store's served fusion model (every store model a recognition
-candidate), on one new noisy rendered view of each of ``--objects`` store objects
-(:func:`graspdb.evals._common.rendered_scenes`, the evaluations' renderer):
-
-- ``plan``: :func:`workers.fusion.planner.plan_cloud` as a request naming no representation
-  gets it (:func:`workers.fusion.representations.default_names`: every one whose store-measured
-  skill reaches ``MIN_DEFAULT_SKILL``; no history is sent), wall time per plan, and the same
-  plan with every representation (cluster, recognition, classify, prototypes); its phases timed with the same
-  functions: segmentation (:func:`workers.fusion.observation.observe`), recognition
-  (:func:`workers.fusion.recognition.recognise`: prune + coarse alignment + ICP), the
-  template classifier's candidates, the prototype fit, and the fusion of eq. 1 (every
-  representation evaluating every pooled candidate, eq. 2–4 included);
-- ``recognition without the prune`` (baseline, the paper's matcher done naively: coarse
-  alignment and ICP against every (model, resting pose) of the store) against the pruned
-  recognition, on the same clusters;
-- ``regression vs explicit labelling``: the pooled candidates of each plan judged on the
-  true model in its true pose twice — by the eq. 2–3 regression over the model's stored
-  grasps, and explicitly by :class:`models_store.build.labeller.GraspLabeller` on the full mesh
-  (its robust label, 1 + 8 perturbed poses: the store's own procedure) — time per grasp
-  and agreement (Pearson r, mean absolute difference). [Brook11]: explicit GraspIt!
-  evaluation costs about 100 ms a grasp.
-
-Prints a table, writes ``docs/results/bench_fusion.md`` and ``.json``.
+On one new noisy rendered view of each of ``--objects`` store objects: the wall time of
+:func:`workers.fusion.planner.plan_cloud` with the default and with every representation, its
+phases timed apart (segmentation, recognition, classify, prototype fit, the fusion of [Brook11]
+eq. 1); recognition with and without the prune; and the eq. 2–3 regression over stored grasps
+against explicit labelling on the full mesh (time per grasp, Pearson r, mean absolute
+difference). Prints a table, writes ``docs/results/bench_fusion.md`` and ``.json``. Details and
+the paper's figure: docs/methods/bench.md "bench fusion".
 
 Usage: ``python bench/fusion.py [--store DIR] [--objects 20] [--seed 0]``
 """

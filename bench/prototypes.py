@@ -1,24 +1,14 @@
 """Prototype dictionary and fit speed (issue 9, "Must show"; [Detry13] §IV).
 
-Two measurements, each against a naive Python loop of the same maths in the same run:
-
-- **similarity matrix of 96 part candidates** ([Detry13]: 96 candidates, 25 min single-threaded
-  C++): 32 grasp examples of the store (16 per preshape, stratified, :mod:`workers.prototypes.examples`)
-  cut into part candidates, D (eq. 4) within each preshape as the store stage computes it
-  (:func:`workers.prototypes.similarity.dissimilarity_matrix`: one k-d-tree query per row, rows
-  on 2 threads). The naive loop computes d(P, Q) per pair, per perturbation, per Monte-Carlo
-  sample: brute-force distances to every point of P, the same k nearest within the cutoff. It
-  runs on ``--naive-pairs`` pairs and is extrapolated to the matrix; its values are checked
-  against the vectorised ones.
-- **fit of 5 prototypes to one snapshot** ([Detry13]: 90 s): the store's first five prototypes
-  annealed on one rendered mug view (:func:`workers.prototypes.service.fit_all`; the snapshot's
-  segmentation is timed apart). The naive objective evaluates one pose at a time, one sample at
-  a time, by brute force; it runs on ``--naive-poses`` poses and is extrapolated to the
-  evaluations the five fits make.
+Two measurements, each against a naive Python loop of the same maths in the same run: the
+dissimilarity matrix D (eq. 4) of 96 part candidates as the store stage computes it, and the
+fit of the store's first five prototypes to one rendered mug view
+(:func:`workers.prototypes.service.fit_all`). The naive loops run on ``--naive-pairs`` pairs and
+``--naive-poses`` poses and are extrapolated; their values are checked against the vectorised
+ones. Writes ``docs/results/bench_prototypes.md`` / ``.json``. Details and the paper's figures:
+docs/methods/bench.md "bench prototypes".
 
 Usage: ``python bench/prototypes.py [--store DIR] [--naive-pairs N] [--naive-poses N]``
-(default store: the settings' (``$GRASPDB_STORE``, else the default profile's, whose dictionary
-has the five prototypes the paper's measurement fits), else the tiny one). Writes ``docs/results/bench_prototypes.md`` / ``.json``.
 """
 from __future__ import annotations
 

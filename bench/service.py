@@ -1,38 +1,13 @@
 """Service fault and load test: ``python bench/service.py`` → ``docs/results/service.md`` +
 ``docs/results/bench_service.json``.
 
-Runs the real parts on loopback only: a Redis server (AOF, the default ``appendfsync``), ``graspdb
-worker`` processes (prefork, one pool process each), the API under uvicorn, the tiny store.
-
-1. **Direct call** of each kind, in-process, as the worker runs it (the endpoint's
-   ``to_payload`` decode, the handler, JSON encoding): the baseline the gateway and queue add to.
-2. **Load** (bounded: ``--requests`` per run and ``--seconds`` at most): a small request through
-   HTTP → Redis → Celery → worker, answered inline (``?wait=30``), one client (the overhead) and
-   ``--clients`` concurrent clients (the throughput), with 1 and with 2 worker processes. Kinds:
-   ``classify`` (a 60×60-pixel view of a 6 cm box, 10 template origins, top 5) when that kind is
-   registered, and ``affordance`` (the cheapest handler, so the gateway's share shows best).
-   ``--overhead-only --repeat R`` re-measures the one-client pairs alone, in R rounds spread over
-   the run, and reports each row's median run with every run's added median beside it.
-3. **Worker crash**: a batch of ``--batch`` items (both kinds, alternating); every worker
-   process group SIGKILLed mid-batch, then restarted. Every item must complete exactly once,
-   each result the same answer the direct call gives for that item.
-4. **Redis crash**: Redis stopped while clients keep submitting (SIGKILL and SIGTERM with the
-   default ``appendfsync``, SIGKILL with the other policy) and restarted; the API must answer 503
-   while it is down, recover by itself once Redis is back, and every job it accepted (202) must
-   finish.
-5. **The other fsync policy** (``always`` when the default is ``everysec``): the one-client
-   overhead again, to show what per-write durability costs on this machine's disk.
-6. **Malformed uploads**: ``--fuzz`` examples each of the fuzz test's three strategies
-   (tests/api/test_upload_fuzz.py: generated valid PLY/PCD files, byte- and line-mutated ones,
-   generated headers) sent to ``POST /v1/clouds`` over HTTP; statuses counted, every 201's
-   stored points compared with an independent reader (plyfile, open3d).
-7. **Admission control**: an API with ``GRASPDB_MAX_QUEUED_ITEMS`` = ``--queue-limit`` under
-   clients submitting one-item jobs and 5-item batches without waiting, faster than the
-   workers drain them: 202s and 503s counted, the queue depth sampled (it must never pass the
-   limit), every accepted job must finish and no refused one may leave a record.
-8. **Time limit**: an API with a one-second retrieve limit sends a legitimately slow retrieval
-   (the largest the endpoint allows) followed by an affordance item: the first must end as a
-   ``timeout`` error about a second after it started, the second run normally on the same worker.
+Runs the real parts on loopback only (Redis with AOF, prefork ``graspdb worker`` processes, the
+API under uvicorn, the tiny store), in eight parts: 1 direct call of each kind (the baseline);
+2 load through HTTP → Redis → Celery → worker with one and ``--clients`` clients, 1 and 2
+workers; 3 worker crash mid-batch (every item completes exactly once); 4 Redis crash (503 while
+down, recovery, every accepted job finishes); 5 the other fsync policy; 6 malformed uploads;
+7 admission control at ``--queue-limit``; 8 the per-kind time limit. What each part checks:
+docs/methods/bench.md "bench service".
 """
 from __future__ import annotations
 

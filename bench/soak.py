@@ -1,22 +1,11 @@
 """Soak test: ``python bench/soak.py --seconds 1800`` → ``docs/results/soak.md``, ``soak.json``, ``soak.png``.
 
-A steady mixed load against ``graspdb serve --workers 2`` (the real supervisor, embedded Redis,
-two prefork workers, uvicorn; the ``tiny`` store; loopback only) for ``--seconds``:
-
-- ``--clients`` closed-loop clients, each cycling classify → retrieve → affordance, answered
-  inline (``?wait=30``; a 202 is followed to its job), with ``--think`` seconds between requests;
-- one batch client submitting a 6-item job (two of each kind) and polling it to the end.
-
-Every 10 s it samples the resident memory (RSS) of the API, of each worker (its main process
-plus its pool processes) and of Redis (plus Redis's own ``used_memory``) and the queue depth;
-latency is summarised per minute (p50/p99). Pass: no error (every answer 200/202, every item
-without an error result, no process restarted), no lost job (every accepted job finishes), and
-each process's memory after warm-up grows by less than 10 % (median of the first minute after
-``--warmup`` against the median of the last minute; a third of the rest each in a short run).
-
-Jobs live ``--job-expiry`` seconds here (default 120; the service's default is a week) so
-Redis reaches the steady state it would reach after a week in production within the run: with
-a week's expiry Redis grows by each job's record until then, which is storage, not a leak.
+A steady mixed load against ``graspdb serve --workers 2`` (the tiny store, loopback only):
+``--clients`` closed-loop clients cycling classify → retrieve → affordance and one batch client.
+It samples each process's resident memory and the queue depth, and summarises latency per
+minute (p50/p99). Pass: no error, no lost job, and each process's memory after warm-up grows by
+less than 10 %. Jobs live ``--job-expiry`` seconds so Redis reaches its steady state within the
+run. Details: docs/methods/bench.md "bench soak".
 """
 from __future__ import annotations
 

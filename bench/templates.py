@@ -1,21 +1,12 @@
 """Template extraction and grasp labelling speed (issue 2, "Must show").
 
-Compares, in one run on one rendered view of a catalog object:
-
-- ``naive``: the straightforward per-template loop — for every template, for every cell, the
-  points falling in that cell and a march along the cell's normal line in half-cell steps,
-  testing each sample against the z-buffer (the method of [Bohg16] §IV-A done directly;
-  [Bohg16] quotes ~80 ms a template unoptimised);
-- ``compiled, one at a time``: :func:`workers.classify.templates.extract_templates` called per template;
-- ``compiled, batched, exact``: one call for all templates of the view with the occlusion
-  channel by exact ray casts against the range surface (``TemplateSpec(occlusion="exact")``,
-  the reference and the previous default);
-- ``compiled, batched, march``: the same with the occlusion lines marched through the z-buffer
-  (the default: what the build and the service do), and how closely each channel agrees with
-  the exact extractor (fraction of cells within half a cell);
-
-and reports the analytic labeller's grasps per second (nominal and with robustness
-perturbations). Prints a table, writes ``docs/results/bench_templates.md`` and ``.json``.
+On one rendered view of a catalog object: the naive per-template, per-cell loop of [Bohg16]
+§IV-A against :func:`workers.classify.templates.extract_templates` one at a time and batched,
+with the occlusion channel by exact ray casts and by the z-buffer march (the default) and each
+channel's agreement with the exact extractor; and the analytic labeller's grasps per second
+(nominal and with robustness perturbations). Prints a table, writes
+``docs/results/bench_templates.md`` and ``.json``. Details: docs/methods/bench.md
+"bench templates".
 
 Usage: ``python bench/templates.py [--naive N] [--templates N]``
 """

@@ -1,18 +1,10 @@
 """A small typed Python client for the graspdb service (httpx; imports nothing of the server).
 
-Clouds go as base64 little-endian float32 (``graspdb.wire``: 12 bytes a point, ~3× smaller and
-far faster to parse than JSON numbers); an endpoint call that comes back ``202`` is followed to
-its job and waited on; batch jobs show a tqdm progress bar while they run; every failure is an
-exception whose message says what went wrong:
-
-- :class:`ServiceError` for an HTTP error answer (``status``, ``detail``), e.g.
-  ``422 POST /v1/affordance: body.object.points_b64: malformed base64``, and likewise for an
-  item that failed inside a job (its error mapped to the status the endpoint would have given);
-- :class:`ServiceUnreachable` when nothing answers at the URL;
-- :class:`JobTimeout` when a job is not done within the client's ``timeout``.
-
-Waiting rides out a short outage: while the service answers ``503`` (Redis restarting) or
-cannot be reached, polling goes on until the wait's deadline.
+Clouds go as base64 little-endian float32 (``graspdb.wire``, 12 bytes a point); an endpoint call
+that comes back ``202`` is followed to its job and waited on; batch jobs show a tqdm progress
+bar; every failure is an exception saying what went wrong: :class:`ServiceError` (``status``,
+``detail``), :class:`ServiceUnreachable`, :class:`JobTimeout`. Waiting rides out a short
+outage (``503`` or no answer) until the wait's deadline. More: docs/methods/api.md.
 
 Example::
 

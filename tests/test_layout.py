@@ -51,5 +51,5 @@ def test_no_module_docstring_runs_over_twenty_lines():
 
 def test_papers_are_cited_by_key_not_by_seed_file():
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in sources(*PACKAGES) if p.name != "test_layout.py"
-            for i, line in enumerate(p.read_text().splitlines(), 1) if "seed-00" in line]
+            for i, line in enumerate(p.read_text().splitlines(), 1) if "seed-" "00" in line]  # split so this file does not match itself
     assert hits == []

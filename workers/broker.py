@@ -7,12 +7,10 @@ whose channel hands its final ``LPUSH`` back instead of sending it) and the job 
 the publish's round trip (and, with ``appendfsync always``, its fsync) on the path of every
 request, and a job is never written without its messages or the other way round.
 
-The capture uses the hook kombu's Redis transport gives its publish batches (``_put``'s
-``_publish_batch``, kombu ≥ 5.7): the transport derives the list key (priority included) and
-serialises the message itself, so what reaches the worker is byte for byte what
-``send_task`` would have pushed. Where the broker is not this transport (a ``redis+socket://``
-URL, another kombu version's channel without the hook), :func:`task_messages` returns None
-and the caller publishes after writing the job, as before.
+The capture uses kombu's Redis transport hook for publish batches (kombu ≥ 5.7), so what reaches
+the worker is byte for byte what ``send_task`` would have pushed; without that transport
+:func:`task_messages` returns None and the caller publishes after writing the job
+(docs/methods/service.md § Captured task messages).
 """
 from __future__ import annotations
 
@@ -28,6 +26,9 @@ from graspdb.settings import Settings
 
 TRANSPORT = "workers.broker:Transport"
 CAPTURE_SCHEMES = ("redis", "rediss")
+#: The queue of the job items and the name of the one task that runs any item (workers.tasks).
+QUEUE = "graspdb"
+TASK_NAME = "graspdb.run_item"
 
 
 class _Captured:
@@ -56,13 +57,20 @@ class Transport(kombu_redis.Transport):
     Channel = Channel
 
 
+def send_item(celery: Celery, settings: Settings, job_id: str, kinds: list[str], index: int,
+              countdown: float | None = None, producer=None) -> None:
+    """Publish item ``index``'s task (by name: the API never imports the algorithms) with its
+    kind's soft and hard time limits (``Settings.time_limits``)."""
+    soft, hard = settings.time_limits(kinds[int(index)])
+    celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
+                     time_limit=hard, countdown=countdown, producer=producer)
+
+
 def task_messages(celery: Celery, settings: Settings, job_id: str, kinds: list[str],
                   indices) -> list[tuple[str, bytes]] | None:
     """The ``(list key, message)`` of each item's task (``workers.celery_app.enqueue``'s
     messages, time limits included), built but not sent; None when this broker cannot
     capture them (publish with ``enqueue`` then)."""
-    from workers.celery_app import send_item  # celery_app configures the transport: no cycle at import
-
     with celery.producer_or_acquire() as producer:
         channel = producer.channel
         if not isinstance(channel, Channel):
@@ -82,8 +90,8 @@ def task_messages(celery: Celery, settings: Settings, job_id: str, kinds: list[s
 class MessageStock:
     """For each kind, the next one-item job's id and task message, built ahead of its request.
 
-    Building a message with Celery's ``send_task`` costs 0.3 ms in a tight loop and about 0.8 ms
-    on a request's path on this project's VM, where the request would wait for it. The API
+    Building a message with Celery's ``send_task`` costs time on a request's path, where the
+    request would wait for it (measured: docs/methods/service.md § Captured task messages). The API
     builds the next one after each request has been answered (:meth:`refill`, in a background
     thread) and a request takes it (:meth:`take`). A message names its job, so the request that
     takes one writes its job under that id; a request whose job gets another id (a replayed

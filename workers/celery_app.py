@@ -1,32 +1,13 @@
 """The Celery application: broker and reliability settings, worker start-up and housekeeping.
 
-Reliability choices (issue 4, DESIGN.md "Service"):
-
-- ``task_acks_late`` + ``task_reject_on_worker_lost``: a message is acknowledged only after its
-  item's result is written, so a worker killed mid-item leaves it to be re-delivered (kombu's
-  Redis transport re-delivers unacknowledged messages after ``visibility_timeout``).
-- ``worker_prefetch_multiplier=1``: a worker holds one message per pool process, so a crash
-  strands at most that many and a long item never hides short ones behind it.
-- Every message carries its kind's soft and hard time limits (``GRASPDB_ITEM_TIME_LIMIT[S]``):
-  at the soft limit the handler is interrupted and the item ends as a ``timeout`` error; at the
-  hard limit (10 s later) the pool process is killed and replaced, and the main process records
-  the same error (``workers.tasks.ItemTask.on_failure``). Either way the job finishes and the
-  worker goes on serving. Time limits need the prefork pool (the default), not solo/threads.
-- JSON only (no pickle on the wire); task arguments are ``(job_id, index)`` — the request
-  itself, with its arrays, lives in Redis (``workers.payloads``).
-- Results are not kept by Celery (``task_ignore_result``): each item's result is written into
-  its job record (``workers.jobstore``), which expires after ``job_expiry``; that record is
-  the result store and ``result_expires`` is set to the same horizon for anything Celery keeps.
-- A housekeeping thread in each worker's main process writes a heartbeat (the sorted set
-  ``graspdb:workers``, so ``/readyz`` counts live workers in one call) and, under a Redis lock,
-  re-enqueues the missing items of jobs that made no progress for ``requeue_after`` seconds
-  while the queue is empty: the safety net for a message lost between the broker and a worker
-  (Redis restarted without the last write, a crash inside kombu's delivery). With messages
-  still queued nothing is lost yet, and re-enqueuing a backlog would only grow it. Tasks are
-  idempotent, so a re-enqueued item that already ran is a no-op. Under the same lock it
-  recomputes the queue depth admission control bounds (``JobStore.reconcile_depth``), so a job
-  that expired unfinished does not hold its items' places for ever, and drops expired jobs from
-  the listing index (otherwise pruned only when someone lists jobs: a slow leak under steady load).
+Reliability choices (issue 4; each one's reason: docs/methods/service.md § The Celery app):
+late acknowledgement (``task_acks_late`` + ``task_reject_on_worker_lost``); one message per pool
+process (``worker_prefetch_multiplier=1``); each kind's soft and hard time limits on every
+message (``GRASPDB_ITEM_TIME_LIMIT[S]``, prefork pool); JSON only, task arguments
+``(job_id, index)`` with the request in Redis (``workers.payloads``); no Celery results
+(``task_ignore_result``: the job record is the result store). A housekeeping thread in each
+worker's main process writes a heartbeat and, under a Redis lock, re-enqueues the items of
+stalled jobs while the queue is empty, reconciles the queue depth and prunes expired jobs.
 """
 from __future__ import annotations
 
@@ -42,16 +23,14 @@ from celery import Celery, signals
 
 from graspdb.settings import Settings, get_settings
 from models_store.errors import StoreError
-from workers.broker import CAPTURE_SCHEMES, TRANSPORT
+from workers.broker import CAPTURE_SCHEMES, QUEUE, TRANSPORT, send_item
 from workers.jobstore import JobStore
 from workers.resources import load_resources
 
 log = logging.getLogger("graspdb.worker")
 
 DEFAULT_REDIS_URL = "redis://127.0.0.1:6379/0"
-QUEUE = "graspdb"
 BUILD_QUEUE = "graspdb-build"  # store-build tasks (models_store.build.cluster_build), minutes each
-TASK_NAME = "graspdb.run_item"
 WORKERS_KEY = "graspdb:workers"  # sorted set: worker node name -> last heartbeat (unix s)
 HEARTBEAT_EVERY = 5.0
 HEARTBEAT_TTL = 3 * HEARTBEAT_EVERY
@@ -120,15 +99,6 @@ def live_workers(client: redis_lib.Redis, now: float | None = None) -> list[str]
     pipe.zremrangebyscore(WORKERS_KEY, "-inf", now - HEARTBEAT_TTL)
     pipe.zrangebyscore(WORKERS_KEY, now - HEARTBEAT_TTL, "+inf")
     return [name.decode() for name in pipe.execute()[1]]
-
-
-def send_item(celery: Celery, settings: Settings, job_id: str, kinds: list[str], index: int,
-              countdown: float | None = None, producer=None) -> None:
-    """Publish item ``index``'s task (by name: the API never imports the algorithms) with its
-    kind's soft and hard time limits (``Settings.time_limits``)."""
-    soft, hard = settings.time_limits(kinds[int(index)])
-    celery.send_task(TASK_NAME, args=[job_id, int(index)], queue=QUEUE, soft_time_limit=soft,
-                     time_limit=hard, countdown=countdown, producer=producer)
 
 
 def enqueue(celery: Celery, settings: Settings, job_id: str, kinds: list[str], indices,

@@ -39,7 +39,7 @@ def lease_key(job_id: str, index: int) -> str:
 class _Renewer(threading.Thread):
     """The process's one renewal thread: renews every lease held in this process, each every
     ``ttl / 3``. One thread for all, started on the first lease: starting (and joining) a thread
-    per item cost about 0.3 ms on the path of every request."""
+    per item was measurable on the path of every request (docs/methods/service.md § Item leases)."""
 
     def __init__(self):
         super().__init__(name="graspdb-lease", daemon=True)

@@ -1,37 +1,15 @@
 """Job records in Redis: the one place API and workers agree on what a job is.
 
-Keys (all expire ``job_expiry`` seconds after the job was created)::
+Keys, all expiring ``job_expiry`` seconds after creation (the full table:
+docs/methods/service.md § Job records): ``graspdb:job:<id>`` (the record), ``…:items`` (packed
+requests), ``…:results``, ``…:events`` (pub/sub), ``graspdb:jobs`` and ``graspdb:jobs:active``
+(listing, re-enqueue sweep), ``graspdb:idem:<key>`` (Idempotency-Key) and
+``graspdb:queue:items`` (the queue depth admission control bounds, ``max_queued_items``).
 
-    graspdb:job:<id>            hash: total, kinds (JSON), created_at, started_at, finished_at,
-                                last_progress_at, cancelled (0/1), digest
-    graspdb:job:<id>:items      hash: index -> packed request (see payloads.pack_doc),
-                                "<index>:arrays" -> the array keys it references (JSON)
-    graspdb:job:<id>:results    hash: index -> result JSON ({"error": ...} for a failed item)
-    graspdb:jobs                sorted set of job ids by creation time (listing, paging)
-    graspdb:jobs:active         set of unfinished job ids (the re-enqueue sweep)
-    graspdb:idem:<key>          "<job id> <body digest>" for Idempotency-Key
-    graspdb:job:<id>:events     pub/sub channel: when the last item is written "done", or
-                                for a one-item job its result JSON; "cancelled" on DELETE
-    graspdb:queue:items         the queue depth: items accepted and not yet finished (of jobs
-                                not cancelled), the number admission control bounds
-
-Results are written with HSETNX, so an item that is delivered twice (its worker died after
-computing, before acknowledging) is reported once: the first write wins and progress is the
-number of fields, never a counter that a re-delivery could bump twice. The write, the progress
-stamp and, for the last item, ``finished_at`` + leaving the active set + the ``done`` message
-are one Lua script: a worker dying half-way cannot leave a finished job that looks unfinished.
-Updates of a job hash happen only while it exists, so a late write never resurrects an expired
-job as a partial record.
-
-Admission control (``max_queued_items``): creating a job checks the depth and adds its items in
-one Lua script with the record itself, so a job is either admitted whole (record,
-payloads and depth together) or refused with nothing written. The first write of an item's
-result takes one off the depth in the result script; a cancel takes off the job's unfinished
-items once, in the cancel script; a result written after the cancel takes nothing off. The
-depth is therefore exact while jobs finish or are cancelled; a job that expires unfinished (its
-items never ran within ``job_expiry``) would leave its items counted, so the workers'
-housekeeping recomputes it from the active jobs now and then (:meth:`JobStore.reconcile_depth`,
-one atomic script).
+Results are written once (HSETNX; progress is the number of fields), and the last item's write
+finishes the job in the same Lua script; a job is admitted whole or refused with nothing written;
+the depth is exact while jobs finish or are cancelled and :meth:`JobStore.reconcile_depth`
+recomputes it for jobs that expired unfinished.
 """
 from __future__ import annotations
 

@@ -1,28 +1,15 @@
 """Celery tasks: one generic task runs any job item; one handler per algorithm kind.
 
-The task is thin (DESIGN.md): load the item's request from Redis (arrays included), call the
-kind's pure function, encode its answer as JSON and write it into the job record once.
-A handler is ``handler(resources, request) -> dict`` registered with :func:`kind`; the API
-side of the same kind lives in ``api/<kind>.py``.
+The task is thin (docs/architecture.md, a request's path): load the item's request from Redis
+(arrays included), call the kind's pure function, encode its answer as JSON and write it into
+the job record once. A handler is ``handler(resources, request) -> dict`` registered with
+:func:`kind`; the API side of the same kind lives in ``api/<kind>.py``.
 
-Outcomes of an item:
-
-- the function's answer (JSON, finite numbers only);
-- ``{"error": {"type": "input_error", "field", "message"}}`` when the function raised
-  :class:`InputError` (the API answers 422 naming the field);
-- ``{"error": {"type": "store_error", "message"}}`` when the store lacks the kind's model (503);
-- ``{"error": {"type": "internal_error", "message"}}`` for anything else (a bug; logged with its
-  traceback; the API answers 500) — it is recorded, not retried, because it would fail again;
-- ``{"error": {"type": "timeout", "message", "limit_s"}}`` when the item ran past its kind's
-  time limit (the API answers 504): at the soft limit the handler is interrupted in its pool
-  process; at the hard limit the process is killed and the worker's main process records it;
-- Redis unreachable: retried with exponential back-off (``task_max_retries``); after that the
-  message is dropped and the job's stalled-item sweep re-enqueues the item later.
-
-One run of an item at a time: a run holds the item's lease (``workers.item_lease``) while it
-works; a second delivery of the same item (re-delivered after ``visibility_timeout``, or
-re-enqueued by the sweep) finds it held and puts itself back on the queue for when the lease
-would lapse, so it runs only if the first run died.
+An item's outcome is the answer (JSON, finite numbers only) or ``{"error": {"type": ...}}`` with
+type ``input_error`` (422, naming the field), ``store_error`` (503), ``internal_error`` (500,
+recorded, not retried) or ``timeout`` (504); Redis unreachable is retried with back-off. One run
+of an item at a time: a run holds the item's lease (``workers.item_lease``). Each outcome and
+why: docs/methods/service.md § The tasks.
 """
 from __future__ import annotations
 
@@ -39,7 +26,8 @@ from graspdb.settings import HARD_LIMIT_GRACE, get_settings
 from models_store.errors import InputError, StoreError
 from workers.affordance.artifacts import load_affordance_model
 from workers.affordance.service import predict_affordance
-from workers.celery_app import TASK_NAME, app, enqueue, redis_client
+from workers.broker import TASK_NAME
+from workers.celery_app import app, enqueue, redis_client
 from workers.classify.retrieval import retrieve_cloud
 from workers.classify.service import classify_cloud, load_classifier
 from workers.fusion.model import load_fusion_model
@@ -188,7 +176,7 @@ def run_item(self, job_id: str, index: int) -> None:
 
 @kind("affordance")
 def affordance(resources: Resources, request: dict) -> dict:
-    """``POST /v1/affordance``: seed-001 affordance from an exploration history."""
+    """``POST /v1/affordance``: [Veres20] affordance from an exploration history."""
 
     model = resources.model("affordance", lambda store: load_affordance_model(store.path))
     answer = predict_affordance(model, request["object_points"], request["history"], request["query_points"])
@@ -197,7 +185,7 @@ def affordance(resources: Resources, request: dict) -> dict:
 
 @kind("classify")
 def classify(resources: Resources, request: dict) -> dict:
-    """``POST /v1/grasps/classify``: seed-000 template classification of a scene."""
+    """``POST /v1/grasps/classify``: [Bohg16] template classification of a scene."""
 
     model = resources.model("forests", load_classifier)
     return classify_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
@@ -207,7 +195,7 @@ def classify(resources: Resources, request: dict) -> dict:
 
 @kind("plan")
 def plan(resources: Resources, request: dict) -> dict:
-    """``POST /v1/grasps/plan``: seed-003 collaborative grasp planning."""
+    """``POST /v1/grasps/plan``: [Brook11] collaborative grasp planning."""
 
     model = resources.model("fusion", load_fusion_model)
     return plan_cloud(model, request["points"], request["viewpoint"], representations=request["representations"],
@@ -217,7 +205,7 @@ def plan(resources: Resources, request: dict) -> dict:
 
 @kind("prototypes")
 def prototypes(resources: Resources, request: dict) -> dict:
-    """``POST /v1/prototypes/fit``: seed-002 prototype fit to a snapshot."""
+    """``POST /v1/prototypes/fit``: [Detry13] prototype fit to a snapshot."""
 
     model = resources.model("prototypes", load_prototype_model)
     return fit_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
@@ -227,7 +215,7 @@ def prototypes(resources: Resources, request: dict) -> dict:
 
 @kind("retrieve")
 def retrieve(resources: Resources, request: dict) -> dict:
-    """``POST /v1/shapes/retrieve``: seed-000 shape retrieval for grasps of a scene."""
+    """``POST /v1/shapes/retrieve``: [Bohg16] shape retrieval for grasps of a scene."""
 
     model = resources.model("forests", load_classifier)
     return retrieve_cloud(model, request["points"], request["viewpoint"], grasps=request["grasps"],

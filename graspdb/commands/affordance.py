@@ -1,21 +1,14 @@
 """``graspdb affordance``: suction affordance from an exploration history ([Veres20]).
 
-Prints the same JSON as ``POST /v1/affordance``: per-point success probabilities, centre
-of mass and mass with uncertainty, and the next most informative point to try.
-
-The object comes from one of
-
-* ``--request FILE`` — a request body as the API takes it: ``{"object": {"points": …},
-  "history": […], "query_points": […]}``;
-* ``--points FILE`` — top-surface points, table frame, metres: ``.npy`` (n, 3), JSON
-  (a list of [x, y, z] or ``{"points": …}``) or whitespace/comma separated text;
-* ``--config N`` — configuration N of the store's simulated suction dataset, seen as before
-  its attempt ``--attempt J``; ``--explore K`` then uses its next K recorded attempts as the
-  history (expressed in that observation's frame).
-
+Prints the same JSON as ``POST /v1/affordance``: per-point success probabilities, centre of
+mass and mass with uncertainty, and the next most informative point to try. The object comes
+from one of ``--request FILE`` (a request body as the API takes it); ``--points FILE``
+(top-surface points, table frame, metres: ``.npy`` (n, 3), JSON, or whitespace/comma separated
+text); ``--config N`` (configuration N of the store's simulated suction dataset, seen before
+its attempt ``--attempt J``; ``--explore K`` uses its next K recorded attempts as the history).
 ``--history FILE`` (a JSON list of ``{"position", "force", "torque", "success"}`` or
-``{"history": […]}``) and ``--query FILE`` (points as for ``--points``) add to or replace
-what the source gave.
+``{"history": […]}``) and ``--query FILE`` (points as for ``--points``) add to or replace what
+the source gave.
 """
 from __future__ import annotations
 

@@ -42,7 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_worker(args: argparse.Namespace) -> int:
     from graspdb.settings import get_settings
-    from workers.celery_app import BUILD_QUEUE, QUEUE, app
+    from workers.broker import QUEUE
+    from workers.celery_app import BUILD_QUEUE, app
 
     settings = get_settings()
     concurrency = args.concurrency or settings.worker_concurrency

@@ -1,34 +1,15 @@
 """``graspdb eval affordance``: [Veres20] Fig. 6, 7 and 9 on the simulated suction dataset.
 
-What it measures
-----------------
-* **Fig. 6** — mean ± std AUROC for k = 0…5 supports, for the three §IV-C variants
-  (``baseline``, ``image``: positions + outcomes, ``force_torque``: + wrist readings), under
-  two protocols: *stratified* — 5-fold CV over the configurations, stratified by shape
-  (seen shapes, unseen configurations) — and *objects* — leave-objects-out CV, the shapes
-  shuffled by the seed and split into folds (9 shapes in 5 folds: two novel shapes a fold,
-  one in the last, as [Veres20] §IV-C). In a test configuration every attempt is the query
-  once, its k supports are the first k of a random order of the other attempts (nested in
-  k); the AUROC pools every query of a fold ([Veres20] does not say more) against its
-  recorded outcome. The std is over folds × seeds. Every variant of a fold is fitted on the
-  same rows (:func:`models_store.build.affordance.fit_variants`), trained with k ∈ {0…8}
-  ([Veres20] trains at k = 5).
-* **Fig. 7 / Fig. 9** — affordance maps of unseen shapes (leave-objects-out models of the
-  first seed) with their supports, next to the ground truth: the Monte-Carlo success
-  probability of the simulator (256 draws of vacuum, lift and contact placement a point).
-* **Centre of mass** — error of :func:`workers.affordance.com.estimate_com` (mm) against k
-  over the same test histories, the error of the mass (g), how many histories have a lift,
-  and how often the true centre of mass falls inside the estimate's 95 % ellipse.
-* **Exploration** — on the unseen shapes, 5 attempts chosen by ``next_best`` against 5 drawn
-  at random from the same graspable region (the dataset's §III-C rule), each simulated with
-  fresh per-attempt physics; after every attempt: mean |p − p*| of the map over the
-  graspable points, the true success probability p* of the grasp the map would choose
-  (its argmax), the centre-of-mass error, and the map's mean entropy (what ``next_best``
-  minimises in expectation).
+Fig. 6: mean ± std AUROC for k = 0…5 supports of the three §IV-C variants (``baseline``,
+``image``, ``force_torque``) under stratified 5-fold and leave-objects-out cross-validation;
+Fig. 7 / 9: affordance maps of unseen shapes beside the simulator's Monte-Carlo success
+probability; the centre-of-mass estimate's error (mm) and mass error (g) against k; and
+exploration by ``next_best`` against random attempts. Frames: each configuration's object
+frame, metres.
 
-The dataset is simulated per seed (``models_store.build.suction.simulate_dataset``), or taken
-from ``--store`` (its ``affordance/dataset.npz``; then the seeds vary only splits and fits).
-Writes ``docs/results/affordance.md``, ``affordance.json`` and the ``affordance_*.png``.
+The dataset is simulated per seed, or read from ``--store``. Writes
+``docs/results/affordance.md``, ``affordance.json`` and the ``affordance_*.png``. Protocols and
+their decisions: docs/methods/evaluations.md "eval affordance".
 """
 from __future__ import annotations
 

@@ -1,23 +1,14 @@
 """``graspdb eval calibration``: are the served scores success probabilities? (issue 8)
 
-Per stand-off, the evaluation's classifier is built as the store's is (:mod:`workers.classify.artifacts`,
-:func:`graspdb.evals.topgrasp.train_classifier`): a forest trained on the *train* objects and
-an isotonic map (:mod:`workers.classify.calibration`) fitted on out-of-fold votes over the train and
-validation objects' executable grasps (4 folds by object). On the *test* objects' executable grasps — exemplars, i.e. the store's own
-rendered views, every candidate a scene would give — it reports the reliability diagram and the
-expected calibration error (10 equal-width bins) of the raw vote share (*before*) and of the
-calibrated score (*after*), per stand-off and pooled. ``graspdb eval topgrasp`` measures the
-same on the 20 best-ranked candidates of newly rendered scenes.
+Per stand-off, a forest trained on the train objects and an isotonic map fitted on out-of-fold
+votes over the train and validation objects (4 folds by object), as the store builds them; on
+the test objects' executable grasps, the reliability diagram and the expected calibration error
+ECE = Σ_b w_b |rate_b − mean score_b| (10 equal-width bins) of the raw vote share (*before*) and
+of the calibrated score (*after*), per stand-off and pooled. ``--pad-compliance M`` and
+``--ranker booster`` measure the same for relabelled pads and for the gradient-boosted baseline.
 
-Writes ``docs/results/calibration.md``, ``calibration.json`` and ``calibration_reliability.png``;
-with ``--pad-compliance M`` the same on the exemplars relabelled in memory with pads of that
-compliance, 0 for rigid ones (:func:`graspdb.evals._common.with_pads`), as
-``calibration_pads<mm>mm.*`` (``calibration_rigid.*``).
-
-``--ranker booster`` measures the same for the gradient-boosted baseline of ``graspdb eval
-classify`` in the forest's place (its probability before, its cross-fitted isotonic map after;
-``graspdb eval topgrasp --ranker booster`` ranks with it), as ``calibration_booster.*``: a
-measurement for planning, not the served model.
+Writes ``docs/results/calibration*.md`` / ``.json`` / ``_reliability.png``. Details:
+docs/methods/evaluations.md "eval calibration".
 """
 from __future__ import annotations
 

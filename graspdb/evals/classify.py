@@ -1,22 +1,14 @@
 """``graspdb eval classify``: [Bohg16] Fig. 6 (accuracy and MCC) and Fig. 4–5 (ROC) on our test split.
 
-For each object set (bottles, small, medium, large, all = small ∪ medium ∪ large) and stand-off,
-a forest with the paper's parameters (:data:`workers.classify.forest.FOREST_PARAMS`) is trained on the
-set's train split once per seed (every exemplar, as the served forests are) and scored on the
-set's test split's executable grasps (the service drops the ``unreachable`` ones before scoring): accuracy and MCC at the
-majority vote (p > 0.5), ROC AUC, mean and standard deviation over the seeds (the paper: mean
-over 10 trials).
+Per object set (bottles, small, medium, large, all) and stand-off, a forest with the paper's
+parameters is trained on the train split once per seed and scored on the test split's
+executable grasps: accuracy and MCC at the majority vote (p > 0.5), ROC AUC, mean and standard
+deviation over the seeds. Baseline on the same features: a gradient-boosted classifier
+(:data:`BOOSTER_PARAMS`) in place of the CNN [Bohg16] compares with. MCC and AUC are undefined
+(—) where a test split has no positives.
 
-Baseline, on the same features and splits: scikit-learn's ``HistGradientBoostingClassifier``
-(:data:`BOOSTER_PARAMS`) stands in for the CNN of Kappler et al. that [Bohg16] compares with —
-a stronger learned model than the forest, not a reimplementation of that CNN. Without early
-stopping or subsampling the booster's fit does not depend on its seed, so it is fitted once per
-cell. ROC curves ([Bohg16] Fig. 4–5): forest of the first seed dashed, booster solid.
-
-MCC and AUC are undefined (—) where the test split has no positives; a classifier predicting
-no positive on a split that has some scores MCC 0. The positive fraction of each test split is
-reported next to them.
-Writes ``docs/results/classify.md``, ``classify.json`` and ``classify_roc.png``.
+Writes ``docs/results/classify.md``, ``classify.json`` and ``classify_roc.png``. Decisions:
+docs/methods/evaluations.md "eval classify".
 """
 from __future__ import annotations
 

@@ -1,30 +1,14 @@
 """``graspdb eval coverage``: which candidate grasps would hold on unseen objects, by approach and stand-off.
 
-Issue 8's next step, measured before the store is changed for it. The classifier can only rank
-the candidates it is given, and on the `small` store's test objects a third of the scenes have
-no candidate that holds (``topgrasp.md``, *any candidate*). This evaluation asks which wider
-candidate set would cover them, with no forest involved: on the scenes ``graspdb eval
-topgrasp`` renders (test objects in their most probable resting poses, new viewpoints, the
-store's sensor model), origins are sampled and guarded-stopped exactly as the service samples
-and stops them (:func:`workers.classify.candidates.sample_origins`, the store's ``origin_voxel``,
-:func:`workers.shared.execution.guarded_stop` against the RANSAC table), and every reachable candidate
-of four sets is judged on the full mesh by the store's labeller:
+No forest involved: on the scenes ``graspdb eval topgrasp`` renders, origins are sampled and
+guarded-stopped as the service does, and every reachable candidate of four sets — approach
+along the surface normal or straight down, the store's stand-offs or a fingertip stand-off — is
+judged on the full mesh by the store's labeller under each contact model of ``PAD_MODELS``.
+Reported per object set: the fraction of scenes where some candidate holds (the ceiling of
+top-1 success) and the fraction of candidates that hold, per set and for their unions.
 
-* approach along the estimated surface normal (the store's templates) or straight down
-  (against the table normal: the approach a flat handle or a banana lying on the table takes);
-* the store's stand-offs, or a *fingertip* stand-off (TCP ``FINGERTIP_STANDOFF`` short of the
-  surface point, so the pads pinch a rim or an edge with their tips);
-* the store's contact model (its labeller's ``pad_compliance``), or each other pad model of
-  ``PAD_MODELS``: rigid point contacts, or compliant pads of 1–3 mm that seat a thin flared wall
-  (``models_store.build.labeller``, Step 2). The candidates are the same, the labeller's verdict
-  differs, with the same perturbations for every contact model.
-
-Reported per set of objects: the fraction of scenes where some candidate of a set holds (the
-ceiling of top-1 success with that set) and the fraction of candidates that hold, for each set
-and for their unions. The scenes are drawn as topgrasp's are, but labelling draws from its own
-generator, so scenes after an object's first are not topgrasp's (topgrasp's labels draw from
-the scene generator); today's set (normal × store stand-offs) is the comparison within this run.
-Writes ``docs/results/coverage.md``, ``coverage.json`` and ``coverage.png``.
+Writes ``docs/results/coverage.md``, ``coverage.json`` and ``coverage.png``. Why, and how its
+random draws relate to topgrasp's: docs/methods/evaluations.md "eval coverage".
 """
 from __future__ import annotations
 

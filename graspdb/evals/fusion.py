@@ -1,36 +1,15 @@
 """``graspdb eval fusion``: the collaborative planner against the naive one ([Brook11] §V, Fig. 7–9, Table I).
 
-Each *test* object of the store is dropped on the table in its most probable resting poses
-and rendered from new viewpoints with the store's sensor model
-(:func:`graspdb.evals._common.rendered_scenes`, as ``eval topgrasp`` does). Every scene is
-planned in two conditions:
+Each test object is rendered in its most probable resting poses and planned as a *database* and
+as a *novel* object (its model excluded, a classifier that never saw it), by the naive planner
+and the collaborative one (eq. 1, C(s|g,o) = Σ_r C(r|o)·C(s|g,r)); every returned grasp is
+judged on the full mesh by the store's labeller. Reported: confidence against success (Fig. 7),
+precision above a confidence threshold (Fig. 8), top-grasp success and precision at a 0.6
+cutoff (Fig. 9 / Table I), a reliability diagram with its ECE, and the ablation over
+representations.
 
-* *database object* — the object's own model is in the store (it is: the served store holds
-  every object; its calibrations were fitted on the train objects' stored views only);
-* *novel object* — the true model is excluded from recognition and regression
-  (``exclude_objects``), [Brook11]'s "each object was temporarily removed from our model
-  database", and the template classifier is one that never saw it (:func:`novel_model`);
-
-by the *naive* planner (the top recognition result's store grasps with quality > 0.9, its
-quality as confidence) and the *collaborative* planner (eq. 1 over every representation; no
-exploration history is sent). Every returned grasp (the ``top_k`` best) is judged on the full
-mesh in the scene's resting pose by the store's labeller (robust success probability, as the
-store's labels), the ground truth [Brook11] gets from GraspIt!. Reported:
-
-* Fig. 7 — planner confidence against ground-truth success, every returned grasp;
-* Fig. 8 — for each confidence threshold, the fraction of the grasps above it whose
-  ground-truth success exceeds t (t = 0.5, 0.8, 0.9);
-* Fig. 9 / Table I — the fraction of returned grasps above ground-truth success 0.8 at a 0.6
-  confidence cutoff, and the top grasp's success per scene (label = robust success ≥ 0.5;
-  [Brook11] on the PR2: collaborative 22/25 vs naive 18/25 novel, 22/25 vs 21/25 database);
-* a reliability diagram of the collaborative confidence with its expected calibration error
-  (:func:`workers.classify.calibration.expected_calibration_error`, 10 equal-width bins);
-* the ablation — the collaborative planner without each representation in turn, and each of
-  the representations alone: top-grasp success, precision at the cutoff and ECE.
-
-One recognition per scene and condition serves every planner variant (the representations
-are built once and fused in subsets). Writes ``docs/results/fusion.md``, ``fusion.json``,
-``fusion_fig7.png``, ``fusion_fig8.png`` and ``fusion_reliability.png``.
+Writes ``docs/results/fusion.md``, ``fusion.json`` and its PNGs. Protocol and the paper's
+numbers: docs/methods/evaluations.md "eval fusion".
 """
 from __future__ import annotations
 

@@ -1,21 +1,13 @@
 """``graspdb eval grid``: the forest grid search of [Bohg16] §V-B on the validation split.
 
-For every object set (bottles, small, medium, large, all) and stand-off, forests are trained on
-the set's train split over a grid of the three open parameters — number of trees, minimum
-samples a leaf, feature candidates a split — and scored on the set's validation split.
+Per object set and stand-off, forests trained on the train split over a grid of tree count,
+minimum samples a leaf and feature candidates a split are scored by validation MCC at the
+majority vote (ties: ROC AUC). Reported: the per-cell winners, their median and the single
+setting with the best mean MCC, next to the paper's 15 / 5 / 60. One forest of the largest tree
+count gives every smaller count (:func:`first_trees`).
 
-The criterion (the paper does not name one): validation MCC at the forest's majority vote,
-since accuracy says little on labels this biased to negatives ([Bohg16] Fig. 6 caption);
-ties fall back to ROC AUC; a forest predicting no positive scores MCC 0, and a validation split
-without positives leaves MCC undefined, so such a cell does not vote for a setting.
-The paper's final setting is "essentially the average parameters for the best classifiers for
-each subset"; we report the per-cell winners, their median (rounded onto the grid) and the
-single setting with the best mean validation MCC over the cells, next to the paper's 15 / 5 / 60.
-
-Trees are not refitted per tree count: a forest's first ``k`` trees are exactly the forest
-sklearn fits with ``n_estimators=k`` and the same ``random_state`` (the trees' seeds are drawn
-in sequence), so one forest of the largest count gives every smaller count
-(:func:`first_trees`). Writes ``docs/results/grid.md``, ``grid.json`` and ``grid.png``.
+Writes ``docs/results/grid.md``, ``grid.json`` and ``grid.png``. Why this criterion:
+docs/methods/evaluations.md "eval grid".
 """
 from __future__ import annotations
 

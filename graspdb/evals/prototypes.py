@@ -1,28 +1,13 @@
 """``graspdb eval prototypes``: the [Detry13] dictionary (Fig. 4) and the success of its grasps (Table I).
 
-The dictionary is the store's (``prototypes`` stage, learnt from train objects only):
+The store's dictionary: prototypes per preshape and the eigengap criterion that chose them, a
+2-D embedding like Fig. 4 (the PSD approximation of eq. 5) and a gallery of prototype parts.
+Then, on the views ``graspdb eval topgrasp`` renders of every test object, the best-fitting
+prototype's grasp (without and with the visibility term), the template classifier's top grasp
+and a random surface grasp, each judged on the full mesh by the store's labeller.
 
-* the number of prototypes per preshape and the criterion that chose it — the eigengap of the
-  normalised Laplacian against k (``prototypes_criterion.png``);
-* a 2-D embedding like Fig. 4: every part candidate at its first two coordinates of the PSD
-  approximation (eq. 5), coloured by cluster, the prototypes (cluster centres) in black
-  (``prototypes_embedding.png``);
-* each prototype's part with the open gripper in its grasp pose (``prototypes_gallery.png``).
-
-Grasping novel objects: every *test* object in its most probable resting poses, rendered from new
-viewpoints exactly as ``graspdb eval topgrasp`` renders them (:func:`graspdb.evals.topgrasp.rendered_scenes`,
-same seed → the same views). On each view, judged on the full mesh by the store's labeller
-(robust label, the store's parameters):
-
-* *prototype*: the grasp of the best-fitting prototype (:func:`workers.prototypes.service.fit_cloud`,
-  top 1), without and with the visibility term; a view where no prototype fits counts as a failure;
-* *template*: the template classifier's top grasp (forests trained on the train split, as in
-  ``topgrasp``);
-* *random*: a random surface grasp — a random observed point, roll and stand-off — as the exact
-  expectation over the classifier's candidates (mean label).
-
-The paper's anchor is 84 % (46 of 55 grasps, Table I) on a real robot with a Schunk hand.
-Writes ``docs/results/prototypes.md``, ``prototypes.json`` and the PNGs.
+Writes ``docs/results/prototypes.md``, ``prototypes.json`` and the PNGs. Protocol and the
+paper's anchor: docs/methods/evaluations.md "eval prototypes".
 """
 from __future__ import annotations
 

@@ -1,34 +1,14 @@
 """``graspdb eval shape``: global shape from local similarity, [Bohg16] Fig. 8 and Fig. 9 (§V-D).
 
-For each object set and stand-off, a forest (:data:`workers.classify.forest.FOREST_PARAMS`) is trained on
-the set's train split and indexed leaf → training exemplars (:mod:`workers.classify.leaf_index`). Test
-exemplars the forest classifies positive (p > 0.5) are the queries (at most ``--queries`` per
-set and stand-off, drawn with the seed). For a query, the retrieved set S is the union of the
-training exemplars in the leaves it reaches (eq. 9); each member's object model is placed in the
-query object's frame by ``T_query_template · inv(T_exemplar_template)``
-(:func:`workers.classify.retrieval.exemplar_transforms`: aligned at the template frames, so grasps the
-table stopped at different depths still share their surface point). Surface error (eq. 10–11): for every point p sampled on a placed
-model, the distance to the nearest of the points sampled on the query's true model; D pools
-them, binned by the distance of p from the template centre (the query's template origin).
+Per set and stand-off, a forest trained on the train split retrieves, for each test exemplar it
+classifies positive, the set S of training exemplars in the leaves it reaches (eq. 9); each
+member's model is placed in the query's frame by ``T_query_template · inv(T_exemplar_template)``.
+Surface error (eq. 10–11): for every point sampled on a placed model, the distance (metres) to
+the nearest point of the query's true model, binned by its distance from the template origin.
+Methods (§V-D-2): forest, random leafs, unsupervised trees; Fig. 9 keeps positive exemplars only.
 
-Methods ([Bohg16] §V-D-2):
-
-* *forest* — S from the query's own leaves (red in the paper);
-* *random leafs* — S from the leaves of another test exemplar of the set drawn uniformly
-  (classified positive or not), placed at the query's grasp (blue);
-* *unsupervised* — ``RandomTreesEmbedding`` (totally random trees, same tree count and
-  minimum leaf size as the forest, grown without a depth limit) gives the leaves; a
-  ``BernoulliNB`` on its sparse one-hot leaf code, trained on the train labels, selects the
-  queries it classifies positive (green).
-
-Fig. 9: the same with S filtered to exemplars whose grasp label is positive.
-
-Named simplifications, for bounded run time: each retrieved model contributes
-``--model-points`` surface samples (the paper does not give its count); the truth is
-``TRUTH_POINTS`` samples (nearest-neighbour floor ≈ half their spacing, ~1–2 mm); a retrieved set
-larger than ``MAX_EXEMPLARS`` is replaced by a uniform random subset of that size (an unbiased
-estimate of the per-bin mean over D — pure negative leaves can hold thousands of exemplars).
-Writes ``docs/results/shape.md``, ``shape.json``, ``shape_fig8.png`` and ``shape_fig9.png``.
+Simplification: bounded point counts and retrieved-set sizes (docs/methods/evaluations.md
+"eval shape"). Writes ``docs/results/shape.md``, ``shape.json`` and the two figures.
 """
 from __future__ import annotations
 

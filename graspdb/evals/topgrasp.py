@@ -1,47 +1,16 @@
 """``graspdb eval topgrasp``: success of the top classified grasp on unseen objects ([Bohg16] eq. 3).
 
-The end-to-end check of the classifier as the service runs it. Forests (one per stand-off,
-:data:`workers.classify.forest.FOREST_PARAMS`) are trained on the *train* split of every set. Each test
-object is dropped on the table in its most probable resting poses and rendered from new
-viewpoints with the store's sensor model (:func:`models_store.build.sensor.render_view`); the cloud
-goes through the classify pipeline (:func:`workers.classify.service.score_scene`: table RANSAC,
-DBSCAN, candidate sampling, templates, forest probability). Every candidate grasp is then
-judged on the full mesh in its resting pose by the store's labeller
-(:class:`models_store.build.labeller.GraspLabeller`, same parameters and robustness test as the
-labels the forests learnt from).
+Forests trained on the train split score newly rendered scenes of each test object (its most
+probable resting poses, the store's sensor model) through the served classify pipeline; every
+candidate is judged on the full mesh by the store's labeller. Reported per set and overall:
+top-1 success (eq. 3, what the service returns), the random-candidate expectation, precision of
+the top 5 / 10, whether any candidate holds, ROC AUC, and the expected calibration error of the
+served score and of the raw vote share over each scene's 20 best. ``--ranker booster`` ranks
+the same candidates with the gradient-boosted baseline; ``--pad-compliance M`` relabels with
+pads of compliance M metres. Frames: table frame, metres.
 
-Reported per scene, averaged per set and overall:
-
-* *top-1*: the label of the grasp the classifier ranks first (eq. 3, what the service returns);
-* *random*: the success of a uniformly random candidate — a random observed surface point with
-  a random roll and stand-off — as its exact expectation, the mean label over all candidates;
-* precision of the top 5 / 10, and *any*: whether any candidate succeeds (the ceiling), with
-  the top-1 success over the scenes where one does;
-* ROC AUC of the ranking score against the labeller over the scene's candidates (pooled);
-* calibration of what a robot thresholds: the expected calibration error of the served
-  ``score`` (calibrated) and of the raw vote share over the 20 best-ranked candidates of every
-  scene, pooled (issue 8's measure), with ``topgrasp_reliability.png``.
-
-Each scene samples :data:`graspdb.defaults.DEFAULT_CANDIDATES` template origins, what a
-classify request without ``max_candidates`` gets. Every candidate is judged in its sampled
-order, before ranking, so its label does not depend on the ranker (two rankers are compared on
-the same labels). Scenes whose segmentation finds no object are counted and skipped. Writes
-``docs/results/topgrasp.md``, ``topgrasp.json`` and ``topgrasp.png``.
-
-``--ranker booster`` asks whether a stronger classifier on the same features would rank
-better: the candidates are ranked by the gradient-boosted baseline of ``graspdb eval classify``
-(:data:`graspdb.evals.classify.BOOSTER_PARAMS`, one per stand-off, trained on the same train
-split; its own probability, not calibrated) instead of the served score; the scenes, the
-candidates and their labels are the forest run's, so the two reports pair scene by scene. The
-outputs are ``topgrasp_booster.*``. This is a measurement for planning, not the served model:
-DESIGN.md's classifier is [Bohg16]'s forest.
-
-``--pad-compliance M`` asks what another contact model would give without building a store
-with it: the exemplars are labelled again in memory with pads of compliance ``M`` metres, 0 for
-rigid ones (:func:`graspdb.evals._common.relabelled`, :class:`models_store.build.labeller.LabelParams`
-``pad_compliance``), the forests and calibrations learn from those labels, and the scenes are
-judged with the same pads; the outputs are ``topgrasp_pads<mm>mm.*`` (``topgrasp_rigid.*``),
-beside the store's own.
+Writes ``docs/results/topgrasp*.md`` / ``.json`` / ``.png``. Protocol and its decisions:
+docs/methods/evaluations.md "eval topgrasp".
 """
 from __future__ import annotations
 

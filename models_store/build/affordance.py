@@ -4,7 +4,7 @@ A mini-batch entry is a configuration, a query attempt and k other attempts of t
 configuration as supports (k uniform in 0…``k_max``, so one model serves any k, the k = 0 shape
 prior included), computed in each configuration's object frame. The stage writes
 ``<store>/affordance/dataset.npz`` and the served ``force_torque`` model (its loader:
-workers.affordance.artifacts); profiles and timings: docs/methods/affordance.md.
+workers.affordance.artifacts); profiles: docs/methods/affordance.md.
 """
 from __future__ import annotations
 
@@ -198,7 +198,7 @@ def write_affordance_artifacts(store_dir: Path, *, profile: str, seed: int,
     Parameters
     ----------
     store_dir : Path — the store directory (created if missing)
-    profile : ``"tiny"``, ``"small"`` or ``"full"`` (module docstring)
+    profile : ``"tiny"``, ``"small"`` or ``"full"`` (:data:`PROFILES`, docs/methods/affordance.md)
     seed : int — same seed -> identical dataset arrays and predictions
     progress : bool — show a progress bar
 

@@ -8,7 +8,7 @@ score → success probability (binned logistic fits, labels from the store's lab
 confidences C(r|o) of [Brook11] eq. 1 — Brier skills of ``classify``, ``prototypes`` and
 ``history`` (per history length k = 0…5), each measured on objects the fit has not seen.
 
-Which views and objects each fit uses, and why: docs/methods/fusion_build.md.
+Which views and objects each fit uses, and why: docs/methods/fusion.md.
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 
 Grasp examples (workers.prototypes.examples) → part candidates (.parts) → the dissimilarity
 matrix per preshape (.similarity, eq. 1–4) → clustering (.dictionary, eq. 5) → prototypes
-(.model). The files it writes and their loader: workers.prototypes.artifacts. A seed gives
-identical arrays.
+(.model). The files it writes and their loader: workers.prototypes.artifacts; steps and files:
+docs/methods/prototypes.md. A seed gives identical arrays.
 """
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 goes on serving; an item whose lease another run holds waits for it instead of running twice.
 
 The slow request is a legitimate one: shape retrieval at its largest (100,000 sample points,
-10,000 exemplars, 5,000 candidates on a 320×320-pixel view) takes about 2.5 s on the tiny store
-on an idle 2-core machine. A gateway with a half-second retrieve limit (the test-only part: the
+10,000 exemplars, 5,000 candidates on a 320×320-pixel view) takes seconds on the tiny store,
+well past the limit. A gateway with a half-second retrieve limit (the test-only part: the
 limit, not the work) sends it to the session's worker. Celery's pool checks the limits once a
 second, so the item is stopped between 0.5 and 1.5 s after it started: the work must outlast
 that on a fast machine too (200 candidates on a 120-pixel view no longer did once templates

@@ -11,8 +11,8 @@ import redis
 
 from graspdb.embedded_redis import EmbeddedRedis, redis_binary
 from graspdb.settings import Settings
-from workers.broker import MessageStock, task_messages
-from workers.celery_app import QUEUE, TASK_NAME, enqueue, make_celery
+from workers.broker import QUEUE, TASK_NAME, MessageStock, task_messages
+from workers.celery_app import enqueue, make_celery
 
 
 @pytest.fixture(scope="module")

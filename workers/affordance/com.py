@@ -1,40 +1,12 @@
-"""Centre of mass and mass from the wrist readings of earlier lifts (the physics seed-001 uses).
+"""Centre of mass and mass from the wrist readings of earlier lifts (the physics [Veres20] uses).
 
-seed-001 feeds the force/torque readings to an MLP and lets the network find the relation;
-here the relation is written down and solved, and the learner gets its result.
-
-Lifts (successful attempts)
----------------------------
-The torque about the grasp point p of the object's weight F is τ = (c − p) × F, so with
-b = τ + p × F every lift gives c × F = b, linear in the centre of mass c:
-
-    row x:   c_y F_z           = b_x + c_z F_y
-    row y:  −c_x F_z           = b_y − c_z F_x
-    row z:   c_x F_y − c_y F_x = b_z
-
-While the object hangs F is vertical, so c_z is unobservable: it is fixed to mid-height of
-the observed top surface (``z0``; the table is z = 0) and (c_x, c_y) is the weighted least
-squares solution over the lifts, with covariance (AᵀWA)⁻¹. Each row's variance is
-σ_τ² + σ_F² ρ² + σ_p² |F|² (torque noise; force noise on a lever of the object's RMS radius
-ρ; the contact sealing σ_p off the reported point). Two equations per lift: one lift fixes
-(c_x, c_y); more shrink the covariance as 1/k. The mass is |F_z| / g averaged over the
-lifts, std σ_F / (g √k): the weight of a hanging object is vertical, so the horizontal
-components are noise only (|F| would be biased up by about σ_F² / (m g)). A "success" whose
-|F_z| is below 3 σ_F carries no usable moment and is left out (an object lighter than
-~40 g, or a mislabelled attempt). Negating both F and τ (the reaction convention) leaves
-the least squares unchanged, and |F_z| does not care either.
-
-Failed attempts
----------------
-A dropped object leaves no reading, so failures give no equation. They still say the centre
-of mass is far from where the cup peeled off: when no usable lift exists, the estimate is
-the object's points weighted by ∏ P_fail(|x_j − p_f|) over the failures — a uniform prior
-over the observed top surface times the learned peel curve P_fail(d) = σ(β₀ + β₁ d), the
-probability that a grasp d metres from the centre of mass fails, fitted on the training
-attempts (:func:`fit_peel_curve`). With lifts present the least-squares estimate is used
-alone: millimetre torque information swamps the centimetre-scale failure likelihood.
-The learned affordance model additionally sees the failures through its negative-support
-features (:mod:`workers.affordance.features`).
+Table frame, metres, newtons. A lift at grasp point p with force F and torque τ = (c − p) × F
+gives c × F = b, b = τ + p × F, linear in the centre of mass c; c_z is unobservable while F is
+vertical (fixed to mid-height ``z0`` of the observed top surface) and (c_x, c_y) is the weighted
+least-squares solution over the lifts, covariance (AᵀWA)⁻¹. The mass is |F_z| / g averaged over
+the lifts. Without a usable lift, the estimate is the object's points weighted by
+∏ P_fail(|x_j − p_f|) over the failures, P_fail(d) = σ(β₀ + β₁ d) (:func:`fit_peel_curve`).
+The rows, their variances and why: docs/methods/affordance.md § Centre of mass and mass.
 """
 from __future__ import annotations
 

@@ -1,26 +1,13 @@
-"""Per-point features of the history-conditioned affordance model (seed-001 §II-C, Fig. 1).
+"""Per-point features of the history-conditioned affordance model ([Veres20] §II-C, Fig. 1).
 
-seed-001's guided network has three parts, and so do these features:
-
-* **query** — the visual query encoder: what the object's shape says about a grasp point
-  (distance to the edge, to the centroid, along the principal axes, local occupancy). They
-  are all the baseline sees, and what the model falls back on at k = 0 (the shape prior).
-* **support** — the visual exploration encoder with guided-network pooling: each earlier
-  attempt is represented by its relation to the query (distance, kernel weight) and its own
-  shape descriptors; the representations are pooled separately over successful (positive)
-  and failed (negative) supports and fused with the query's features by the learner. An
-  empty class is *missing* (NaN), the counterpart of seed-001's zeroed representation at k = 0.
-* **physics** — the physical exploration encoder: instead of an MLP on raw readings, the
-  centre of mass and mass solved from the readings (:mod:`workers.affordance.com`), and the
-  gravity moment a grasp at the query would have to resist, compared with the moments the
-  history showed the cup can (lifts) and cannot (failures) hold.
-
-Everything is invariant to a rigid motion of the object in the table plane (it uses
-distances, absolute principal-axis coordinates and vertical-axis moments only), so the
-training set can be computed in each object's frame and the service in the table frame.
-The edge distance is estimated from the points alone: a point is on the boundary when its
-neighbours within 2.5 point spacings leave an angular gap over 120° (this assumes a roughly
-uniform sampling, like a depth image's or our 4 mm grid).
+Three groups, as the guided network's three encoders: **query** (edge and centroid distance,
+principal-axis coordinates, local occupancy: the shape prior at k = 0), **support** (each earlier
+attempt's relation to the query and its own shape descriptors, pooled separately over successes
+and failures; an empty class is NaN) and **physics** (centre of mass and mass from
+:mod:`workers.affordance.com`, and the gravity moment a grasp at the query must resist against
+the moments the history showed the cup can and cannot hold). Metres, newtons; invariant to a
+rigid motion in the table plane, so the object frame and the table frame give the same features.
+Why, and the edge-distance estimate: docs/methods/affordance.md § Features.
 """
 from __future__ import annotations
 
@@ -41,7 +28,7 @@ BOUNDARY_GAP = np.deg2rad(120.0)
 # the radius would flip in or out with rounding and make the counts depend on the pose
 OCCUPANCY_RADII = (0.0205, 0.0405, 0.0805)
 SUPPORT_KERNELS = (0.015, 0.04)
-GRASPABLE_DT_FRACTION = 0.6  # seed-001 §III-C: within 40 % of the maximum distance transform
+GRASPABLE_DT_FRACTION = 0.6  # [Veres20] §III-C: within 40 % of the maximum distance transform
 
 QUERY_FEATURES = (
     "q_dt", "q_dt_rel", "q_r", "q_r_rel", "q_u", "q_v",
@@ -156,7 +143,7 @@ class Observation:
         return float(self.dt.max())
 
     def graspable(self) -> np.ndarray:
-        """Points within 40 % of the maximum edge distance, ``(n,)`` bool (seed-001 §III-C)."""
+        """Points within 40 % of the maximum edge distance, ``(n,)`` bool ([Veres20] §III-C)."""
         return self.dt >= GRASPABLE_DT_FRACTION * self.max_dt - 1e-12
 
 

@@ -1,6 +1,6 @@
 """Exploration histories: k earlier grasp attempts, single or padded into batches.
 
-An attempt e_i = (grasp point p_i, wrist force f_i, torque t_i, outcome o_i) as seed-001
+An attempt e_i = (grasp point p_i, wrist force f_i, torque t_i, outcome o_i) as [Veres20]
 §II-A defines it, in the table frame of the current observation: F is the force the object
 exerts on the gripper (≈ (0, 0, −m g) while held), τ = r × F about the grasp point with r
 from the grasp point to the centre of mass.

@@ -1,58 +1,14 @@
-"""The history-conditioned suction affordance model and its three seed-001 §IV-C variants.
+"""The history-conditioned suction affordance model and its three [Veres20] §IV-C variants.
 
-How it maps to seed-001's guided network (§II-C, Fig. 1)
---------------------------------------------------------
-==================================  ===================================================
-seed-001 (CNN, end to end)          here
-==================================  ===================================================
-visual query encoder (11×11×64      ``query`` features per object point: edge distance,
-grid of the query image)            centroid distance, principal-axis coordinates, local
-                                    occupancy (:func:`~workers.affordance.features.query_features`)
-visual exploration encoder +        each support is described *at its grasp point* (its
-late fusion (grasp mask × support   edge distance, centroid distance) and *relative to the
-feature map → one 64-d vector)      query point* (distance, Gaussian kernel weights)
-physical exploration encoder        ``physics`` features: instead of an MLP on raw readings,
-(MLP on the force/torque)           the centre of mass and mass solved from τ = r × F
-                                    (:mod:`workers.affordance.com`) and the gravity moment
-                                    a grasp at the query would have to hold
-split by outcome, average per       every support descriptor is pooled separately over the
-class → positive and negative       successes and the failures (count, mean, min, kernel
-representations                     sum, class centroid); an empty class is NaN, where
-                                    seed-001 zeroes the representation
-tile and merge with the query by    the booster's trees split jointly on query, positive,
-1-d convolutions, decode, σ         negative and physics columns of each row: the fusion
-                                    and decoder, trained with seed-001 eq. 1
-==================================  ===================================================
-
-So the model conditions on the attempts exactly as the guided network does — one positive
-and one negative representation, pooled over the supports and fused with each query point's
-own features — with the learned encoders replaced by explicit descriptors. Why: seed-001
-learns from 2,868 real images; our observation is an exactly known top surface, so what the
-CNN would have to learn from pixels (how far the query is from a success, where it sits on
-the shape) can be written down, and what is left is a small tabular problem (≈ 50 features,
-≈ 20k rows). On that, gradient boosting is the strong, fast and deterministic choice: it
-fits in seconds on two cores, handles the missing classes (NaN) natively and needs no torch
-(not installed; it would add gigabytes for no gain at this size). The physics branch is
-solved rather than learned because the relation is known exactly (seed-001 hopes the MLP
-finds it); the learner still decides how much to trust it.
-
-Learner: scikit-learn's HistGradientBoostingClassifier, binary cross-entropy (seed-001
-eq. 1, ``loss="log_loss"``), explicit ``random_state`` and no early stopping, so a fit is
-reproducible. seed-001 trains at k = 5; here each training row draws k ∈ {0…8}
-(:mod:`models_store.build.affordance`), so one model serves every k and k = 0 falls back to
-the learned shape prior (seed-001's Fig. 8 zeroes the support representations instead).
-
-Variants (seed-001 §IV-C): ``baseline`` — query features only (no history);
-``image`` — plus the positive/negative support pooling (positions and outcomes);
-``force_torque`` — plus the physics of the wrist readings. The service uses
-``force_torque``.
-
-The booster runs on one OpenMP thread: on the shared two-core machine OpenMP's spinning
-threads made a fit 20× slower than one thread; parallelism comes from processes (Celery
-workers, one per core) instead.
-
-The fitted model is saved without pickle: the booster as ``model.skops`` (loaded with an
-explicit list of trusted types) and everything else as ``model.json``.
+p(success at query point | object points, history) for a suction cup, per object point (table
+frame, metres): a scikit-learn HistGradientBoostingClassifier with binary cross-entropy
+([Veres20] eq. 1) on the rows of :mod:`workers.affordance.features` — the guided network's
+encoders replaced by explicit descriptors, its fusion and decoder by the booster's trees. One
+model serves every history length k (k = 0 is the learned shape prior). Variants: ``baseline``
+(query features only), ``image`` (plus the support pooling), ``force_torque`` (plus the physics;
+the one served). Saved without pickle: ``model.skops`` (trusted types) + ``model.json``; the
+booster runs on one OpenMP thread. The mapping to [Veres20] and why: docs/methods/affordance.md
+§ The model.
 """
 from __future__ import annotations
 
@@ -94,12 +50,12 @@ MODEL_FILE, META_FILE = "model.skops", "model.json"
 @cache
 def _threadpools() -> ThreadpoolController:
     """The process's thread pools, inspected once (each inspection scans the loaded libraries,
-    ~5 ms, which would dominate a prediction of a few hundred rows)."""
+    which would dominate a prediction of a few hundred rows)."""
     return ThreadpoolController()
 
 
 def one_openmp_thread():
-    """Context in which the booster runs on one OpenMP thread (module docstring)."""
+    """Context in which the booster runs on one OpenMP thread (docs/methods/affordance.md § The model)."""
     return _threadpools().limit(limits=1, user_api="openmp")
 
 

@@ -1,28 +1,14 @@
-"""The next most informative grasp to try (beyond seed-001, which samples attempts at random).
+"""The next most informative grasp to try (beyond [Veres20], which samples attempts at random).
 
-Definition
-----------
-Let E be up to 160 graspable object points (farthest-point sampled from the points within
-40 % of the maximum edge distance, the region the attempts are drawn from), p_j the model's
-current success probability at e_j, and h(p) = −p ln p − (1 − p) ln(1 − p). The uncertainty
-about success is U = Σ_j h(p_j) (nats). For a candidate x (the first 48 points of the same
-sampling, so C ⊂ E), trying x has outcome success with probability p_x; each outcome extends
-the history with the reading it would give:
-
-* success — F = (0, 0, −m̂ g), τ = (ĉ − x) × F from the current mass and centre-of-mass
-  estimates (what the sensor would read if those were right);
-* failure — F = τ = 0 (the object dropped).
-
-The expected reduction of uncertainty is
+With E up to 160 graspable object points (table frame, metres), p_j the model's success
+probability at e_j and h the binary entropy, U = Σ_j h(p_j) (nats). A candidate x ∈ C ⊂ E (48
+points) succeeds with probability p_x, adding the reading F = (0, 0, −m̂ g), τ = (ĉ − x) × F, or
+fails, adding F = τ = 0; ``next_best`` maximises the one-step expected information gain
 
     G(x) = U − [p_x U(history + success at x) + (1 − p_x) U(history + failure at x)]
 
-and ``next_best`` is the candidate with the largest G (the first on ties). This is the
-one-step expected information gain in the model's own predictive distribution. The
-alternative criterion, the expected drop of the centre-of-mass covariance trace, is
-almost position-independent here — every lift yields the same two torque equations
-wherever it is made, so it would just pick the likeliest success — which is why the
-success-entropy criterion is used.
+(the first on ties). Why not the centre-of-mass covariance: docs/methods/affordance.md § The
+next best grasp.
 """
 from __future__ import annotations
 

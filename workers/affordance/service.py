@@ -9,11 +9,8 @@ history point must lie within 2 cm of some object point (it was a grasp *on* thi
 clouds are capped at 200,000 points; an object needs at least 3 points.
 
 Density (decision): the model sees the object at the dataset's 4 mm sampling — a denser cloud
-is reduced to 4 mm voxel centroids (:func:`~workers.affordance.features.resample_surface`),
-and more than 4,096 query points are scored at the centroids of their 4 mm cells, each point
-getting its cell's probability (the cup is 17.5 mm wide; the map does not change within a
-cell). ``next_best`` is then the object point nearest the chosen centroid. A 1 mm cloud of a
-160 × 120 mm object takes about a second instead of a minute.
+is reduced to 4 mm voxel centroids, and more than 4,096 query points are scored at the centroids
+of their 4 mm cells (docs/methods/affordance.md § The served request).
 """
 from __future__ import annotations
 

@@ -1,18 +1,14 @@
-"""Random-forest template classifier over the store's exemplars (seed-000 §IV-B, §IV-C, §V-B).
+"""Random-forest template classifier over the store's exemplars ([Bohg16] §IV-B, §IV-C, §V-B).
 
 An *exemplar* is one row of the store's consolidated ``exemplars/`` arrays: one base template
 (one sampled surface point of one synthetic view of one object) under one roll of the hand.
 Each exemplar carries one grasp per stand-off (``grasp_matrix (e, s, 4, 4)``, object frame),
 each with the labeller's robust success probability and binary label.
 
-:func:`exemplar_table` gathers those rows with their object's category, set and split;
-:func:`exemplar_features` computes their 900-d probe features Φ (eq. 5–7) from the stored
-base templates — a roll samples the base template at rotated probes
-(:func:`workers.classify.probes.probe_features`), so features are never stored, only recomputed;
-:func:`fit_forest` trains one scikit-learn ``RandomForestClassifier`` (Gini, bootstrap,
-§IV-C-2) for one stand-off's labels with the parameters of §V-B (:data:`FOREST_PARAMS`);
-:func:`save_forest` / :func:`load_forest` store it with skops, never pickle. Why ``n_jobs=1``:
-docs/methods/classify.md § Parallelism.
+Their 900-d probe features Φ (eq. 5–7) are recomputed from the stored base templates, never
+stored; :func:`fit_forest` trains one scikit-learn ``RandomForestClassifier`` (Gini, bootstrap,
+§IV-C-2) per stand-off with §V-B's parameters (:data:`FOREST_PARAMS`), ``n_jobs=1`` by default;
+skops, never pickle. Why: docs/methods/classify.md § The forests.
 """
 from __future__ import annotations
 
@@ -39,7 +35,7 @@ FEATURE_CHUNK_ROWS = 8192
 
 
 def exemplar_features(store: Store, rows: np.ndarray | None = None) -> np.ndarray:
-    """Probe features Φ (seed-000 eq. 5–7) of exemplar rows, from the stored base templates.
+    """Probe features Φ ([Bohg16] eq. 5–7) of exemplar rows, from the stored base templates.
 
     Parameters
     ----------
@@ -87,7 +83,7 @@ def exemplar_features(store: Store, rows: np.ndarray | None = None) -> np.ndarra
 
 
 def positive_probability(forest: RandomForestClassifier, X: np.ndarray) -> np.ndarray:
-    """p(l = 1 | Φ) (seed-000 eq. 2, 8) of each row, ``(n,)`` float64 in [0, 1].
+    """p(l = 1 | Φ) ([Bohg16] eq. 2, 8) of each row, ``(n,)`` float64 in [0, 1].
 
     sklearn averages the trees' leaf class fractions; a forest trained on one class only has
     one column, which this maps to 0 or 1.

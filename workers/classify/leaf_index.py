@@ -1,4 +1,4 @@
-"""Leaf → exemplar index of a random forest: the sets L_{m,t} of seed-000 §IV-D (eq. 9).
+"""Leaf → exemplar index of a random forest: the sets L_{m,t} of [Bohg16] §IV-D (eq. 9).
 
 For every tree ``t`` and every node ``m`` of it, the training exemplars that ``forest.apply``
 routes to ``m``, stored CSR-style so that a query's ``T`` leaves give their exemplars with
@@ -46,7 +46,7 @@ class LeafIndex:
         return self.exemplar[self.rows[tree, int(self.offsets[base]) : int(self.offsets[base + 1])]]
 
     def retrieve(self, leaves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The retrieved set S (seed-000 eq. 9) of one query, with how many trees share each exemplar.
+        """The retrieved set S ([Bohg16] eq. 9) of one query, with how many trees share each exemplar.
 
         Parameters
         ----------

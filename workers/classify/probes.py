@@ -1,4 +1,4 @@
-"""Probe-pair depth features of templates, with rolls by rotated probes (seed-000 §IV-B, eq. 5–7).
+"""Probe-pair depth features of templates, with rolls by rotated probes ([Bohg16] §IV-B, eq. 5–7).
 
 ``n`` pairs of probes ``(u_i, v_i)`` are drawn once, uniformly inside the template disk, and
 shared by all channels and all data: ``φ_ij = C_j(u_i) − C_j(v_i)`` (eq. 5), stacked per channel
@@ -55,7 +55,7 @@ def probe_cells(pairs: np.ndarray, cells: int, n_rolls: int) -> np.ndarray:
 
 
 def probe_features(templates: np.ndarray, pairs: np.ndarray, n_rolls: int = 8) -> np.ndarray:
-    """Feature vectors Φ (seed-000 eq. 5–7) for every template and roll.
+    """Feature vectors Φ ([Bohg16] eq. 5–7) for every template and roll.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Shape retrieval: the training exemplars locally similar to a query grasp (seed-000 §IV-D, eq. 4, 9).
+"""Shape retrieval: the training exemplars locally similar to a query grasp ([Bohg16] §IV-D, eq. 4, 9).
 
 A query template Φ_g reaches one leaf ``b_{m*,t}`` per tree; the retrieved set is the union
 of their training exemplars, ``S = ∪_t L_{m*,t}`` (eq. 9, the forest's adaptive
@@ -27,7 +27,7 @@ from workers.shared.geometry import invert
 
 
 def retrieved_set(forest: RandomForestClassifier, index: LeafIndex, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """S of one query (seed-000 eq. 9) and each member's weight.
+    """S of one query ([Bohg16] eq. 9) and each member's weight.
 
     Parameters
     ----------
@@ -61,7 +61,7 @@ def template_frames(grasps: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 
 def exemplar_transforms(query: np.ndarray, exemplar_templates: np.ndarray) -> np.ndarray:
-    """``T_query_object = T_query_template · inv(T_object_template)`` per exemplar (seed-000 §IV-D).
+    """``T_query_object = T_query_template · inv(T_object_template)`` per exemplar ([Bohg16] §IV-D).
 
     Aligned at the template frames (origin on the surface), not at the TCPs: a query grasp and
     an exemplar stopped at different depths above their tables still put the surface where
@@ -189,7 +189,7 @@ def retrieve_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.
     grasps : list of {"position", "orientation"}, optional
         Hand poses at closing; default: the best grasp of :func:`workers.classify.service.classify_cloud`.
     positive_only : bool
-        Keep only exemplars with a positive grasp label (seed-000 Fig. 9).
+        Keep only exemplars with a positive grasp label ([Bohg16] Fig. 9).
     sample_points : int
         Points to sample from each result's shape distribution (0: none).
     max_exemplars : int

@@ -1,11 +1,9 @@
-"""Template classification of a scene: ranked grasps with their success probability (seed-000 §III, §IV).
+"""Template classification of a scene: ranked grasps with their success probability ([Bohg16] §III, §IV).
 
-For an observed cloud and its viewpoint: candidates (:mod:`workers.classify.candidates`) on the objects
-the table segmentation finds (:mod:`workers.shared.scene`), or the client's own hand poses; one base
-template per origin (:func:`workers.classify.templates.extract_templates`, vectorised, rolls by rotated
-probes); probe features Φ (eq. 5–7); ``y = p(l(Φ_g) = 1 | g, O)`` (eq. 2) from the forest of
-the grasp's stand-off (eq. 8, :func:`workers.classify.forest.positive_probability`); grasps ranked by
-``y`` (eq. 3: the first is ``g*``).
+For an observed cloud and its viewpoint: candidates (:mod:`workers.classify.candidates`) on the
+segmented objects or the client's own hand poses; one base template per origin
+(:mod:`workers.classify.templates`); probe features Φ (eq. 5–7); ``y = p(l(Φ_g) = 1 | g, O)``
+(eq. 2) from the forest of the grasp's stand-off (eq. 8); grasps ranked by ``y`` (eq. 3).
 
 Every returned grasp is what a robot executes, in the cloud's frame, metres: ``pose`` (hand frame
 at closing, where :func:`workers.shared.execution.guarded_stop` stops above the RANSAC table plane),
@@ -157,7 +155,7 @@ class ScoredGrasps:
     feature_row : (m,) int
         Row of ``features`` of each grasp.
     forest_probability : (m,) float
-        ``p(l = 1 | g, O)`` (seed-000 eq. 2), the vote share.
+        ``p(l = 1 | g, O)`` ([Bohg16] eq. 2), the vote share.
     probability : (m,) float
         Its calibrated success probability.
     """
@@ -172,7 +170,7 @@ class ScoredGrasps:
     probability: np.ndarray
 
     def ranked(self) -> np.ndarray:
-        """Grasp indices by calibrated probability, best first (seed-000 eq. 3).
+        """Grasp indices by calibrated probability, best first ([Bohg16] eq. 3).
 
         Ties — the isotonic map is flat over ranges of votes — go to the higher vote share,
         then to candidate order.
@@ -325,7 +323,7 @@ def grasp_doc(model: TemplateClassifier, scored: ScoredGrasps, i: int) -> dict:
 def classify_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = DEFAULT_TOP_K,
                    max_candidates: int = DEFAULT_CANDIDATES, grasps: list[dict] | None = None, seed: int = 0,
                    frame_id: str = "") -> dict:
-    """The ``top_k`` best grasps of a scene (seed-000 eq. 3), as ``graspdb classify --json`` prints them.
+    """The ``top_k`` best grasps of a scene ([Bohg16] eq. 3), as ``graspdb classify --json`` prints them.
 
     Parameters are those of :func:`score_scene`, plus ``top_k`` (grasps returned) and
     ``frame_id`` (echoed).

@@ -31,9 +31,9 @@ class TemplateSpec:
     Attributes
     ----------
     diameter : float, metres
-        Disk diameter ``D`` (seed-000: chosen from the hand size; default 0.12 m).
+        Disk diameter ``D`` ([Bohg16]: chosen from the hand size; default 0.12 m).
     cells : int
-        Cells across (48 in seed-000 §IV-B).
+        Cells across (48 in [Bohg16] §IV-B).
     height : float, metres
         Half-length ``h`` of the walk along the normal.
     free_value : float
@@ -134,7 +134,7 @@ def _surface_max(points, offsets, lo, voxel, dims, origins, frames, radius, half
 def surface_channel(
     points: np.ndarray, origins: np.ndarray, frames: np.ndarray, spec: TemplateSpec, grid: PointGrid | None = None
 ) -> np.ndarray:
-    """Surface height maps (seed-000 §IV-A), ``(g, cells, cells)`` float32, ``−h`` where empty.
+    """Surface height maps ([Bohg16] §IV-A), ``(g, cells, cells)`` float32, ``−h`` where empty.
 
     Parameters
     ----------
@@ -205,7 +205,7 @@ def _fill_gaps(heights: np.ndarray, min_neighbours: int, out: np.ndarray) -> Non
 def occlusion_channel(
     origins: np.ndarray, frames: np.ndarray, visibility: Visibility, spec: TemplateSpec
 ) -> np.ndarray:
-    """Occlusion height maps (seed-000 §IV-A), ``(g, cells, cells)`` float32, ``−h`` where never hidden.
+    """Occlusion height maps ([Bohg16] §IV-A), ``(g, cells, cells)`` float32, ``−h`` where never hidden.
 
     Each cell's line is followed from ``t = +h`` towards ``−h`` through the range surface: its
     first crossing is where the line enters hidden space; ``spec.occlusion`` says how it is

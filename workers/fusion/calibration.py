@@ -1,6 +1,6 @@
-"""Raw score → probability maps fitted on store data (seed-003 §IV-A Fig. 3, §IV-B Fig. 5).
+"""Raw score → probability maps fitted on store data ([Brook11] §IV-A Fig. 3, §IV-B Fig. 5).
 
-seed-003 turns each planner's internal quality metric into a comparable probability the same
+[Brook11] turns each planner's internal quality metric into a comparable probability the same
 way twice: collect raw scores with known outcomes, bin them ("for a raw score falling in each
 of 25 discrete intervals, we computed the ratio of correct results … vs. total"), and fit an
 "analytical model" to the binned ratios. :class:`BinnedLogistic` is that procedure: 25
@@ -99,7 +99,7 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 def brier_skill(probability: np.ndarray, outcome: np.ndarray) -> float:
     """1 − Brier(p)/Brier(base rate), clipped to [0, 1]: how much a predictor beats knowing the rate.
 
-    Used as the confidence C(r|o) of the representations seed-003 has no formula for (the
+    Used as the confidence C(r|o) of the representations [Brook11] has no formula for (the
     template classifier, the exploration history): 0 when its probabilities are no better than
     the training base rate, 1 for a perfect predictor.
     """

@@ -1,40 +1,13 @@
 """The cluster representation: grasps planned and scored on the observed point cluster alone.
 
-seed-003 §IV-D uses the cluster planner of its reference [12] (Hsiao et al. 2010), which
-"uses a set of heuristics, such as hand alignment with the cluster bounding box, size of the
-bounding box compared to gripper aperture, and number of observed points that fit inside the
-gripper, to assess the quality of grasp, and also to populate a list of grasp candidates".
-This module is that planner for the store's parallel-jaw hand, in the table frame
-(:mod:`workers.fusion.observation`):
-
-Candidates (:func:`propose`) — the cluster's bounding box is the table-aligned box whose
-horizontal axes are the principal axes of the cluster's footprint (PCA of x, y) and whose
-height runs from the table to the highest point. From it:
-
-* *top* grasps: approach straight down, closing along either horizontal box axis, the TCP
-  over the box centre and over points a third of the way to either end of the other axis,
-  at depths ``TOP_DEPTHS`` below the top;
-* *side* grasps: approach horizontally along ±each horizontal box axis, closing across the
-  other one (hand y vertical), the TCP ``SIDE_DEPTHS`` behind the near face, at half the
-  height and ``SIDE_BELOW_TOP`` below the top.
-
-The table plane is respected: every pose is lifted until no hand box corner is below
-``table_clearance``.
-
-Raw score (:func:`raw_scores`, for *any* hand pose, so it also judges the other
-representations' candidates): with the open hand at the pose and the cluster in the hand frame,
-
-* 0 if a hand box corner is under the table or ``COLLISION_POINTS`` or more points lie
-  inside a finger or the palm (the open hand would hit what is seen);
-* otherwise the product of the *aperture fit* (span of the points between the pads along the
-  closing axis: 1 up to ``FIT_START`` of the aperture, falling linearly to 0 at the full
-  aperture), the *points in the hand* (count between the pads over ``POINTS_REF`` of the
-  cluster, capped at 1), the *box alignment* (|cos| of the closing axis and of the approach to
-  the nearest box axis, multiplied) and the *centring* (1 − |mean offset of those points
-  along the closing axis| / half the aperture).
-
-The raw score is a heuristic in [0, 1], not a probability; :mod:`workers.fusion.calibration`
-maps it to a success probability fitted on labelled store grasps.
+[Brook11] §IV-D's cluster planner (its reference [12], Hsiao et al. 2010) for the store's
+parallel-jaw hand, in the table frame (:mod:`workers.fusion.observation`), metres.
+:func:`propose`: *top* and *side* grasps on the cluster's table-aligned bounding box (horizontal
+axes the footprint's principal axes), each lifted clear of the table by ``table_clearance``.
+:func:`raw_scores`, for any hand pose: 0 if the open hand is under the table or holds
+``COLLISION_POINTS`` points in a finger or the palm, else aperture fit × points in the hand ×
+box alignment × centring, a heuristic in [0, 1] that :mod:`workers.fusion.calibration` maps to a
+success probability. Each factor: docs/methods/fusion.md § The cluster planner.
 """
 from __future__ import annotations
 
@@ -154,7 +127,7 @@ def raw_scores(poses: np.ndarray, points: np.ndarray, box: Box, gripper: Gripper
     (m,) float in [0, 1]
     """
     R, t = poses[:, :3, :3], poses[:, :3, 3]
-    local = (points[None] - t[:, None]) @ R  # (m, k, 3) hand frame (stacked matmul: einsum was 5x slower)
+    local = (points[None] - t[:, None]) @ R  # (m, k, 3) hand frame (stacked matmul: faster than einsum here)
     a, half_w, half_l = gripper.max_aperture, gripper.finger_width / 2, gripper.finger_length / 2
     x, y, z = local[..., 0], local[..., 1], local[..., 2]
     between = (np.abs(x) <= a / 2) & (np.abs(y) <= half_w) & (np.abs(z) <= half_l)

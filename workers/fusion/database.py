@@ -1,6 +1,6 @@
-"""The store's precomputed grasps of every model, as the regression of seed-003 §III needs them.
+"""The store's precomputed grasps of every model, as the regression of [Brook11] §III needs them.
 
-seed-003 §IV-B: "an average of 539 grasps for each model", computed off-line in GraspIt!.
+[Brook11] §IV-B: "an average of 539 grasps for each model", computed off-line in GraspIt!.
 Here G_r is every labelled grasp of the store object (templates × rolls × stand-offs, object
 frame) with its robust success probability from the labeller as C(s|g_r, r). A grasp's label
 depends on the resting pose it was labelled in (the table is an obstacle), so G_r of a

@@ -1,19 +1,14 @@
-"""Collaborative fusion of grasp evaluations over object representations (seed-003 §II-B, eq. 1).
+"""Collaborative fusion of grasp evaluations over object representations ([Brook11] §II-B, eq. 1).
 
     C(s|g, o) = Σ_{r ∈ R} C(r|o) · C(s|g, r)                                (eq. 1)
 
-Every representation proposes candidates (at least one must, §II-B), the candidates are
-pooled, and every representation scores every pooled candidate; the fused confidence weighs
-each representation's evaluation by its confidence. A representation is anything with the
-:class:`Representation` attributes — the cluster, each recognition hypothesis, the template
-classifier, the exploration history, the prototype fit — so a new one joins by being built
-(:mod:`workers.fusion.representations`), without a change here.
+Every representation proposes candidates (at least one must, §II-B), the candidates are pooled,
+and every representation scores every pooled candidate. A representation is anything with the
+:class:`Representation` attributes, so a new one joins by being built
+(:mod:`workers.fusion.representations`), without a change here. Poses are in the table frame.
 
-Confidences (decision, beyond the paper): seed-003's eq. 5–6 give the cluster and the
-recognition hypotheses confidences that sum to 1. A further representation brings its own
-calibrated confidence c_r ∈ [0, 1]; all confidences are then divided by their sum, so eq. 1
-stays a convex combination of success probabilities and, with only the paper's
-representations, reduces to it exactly.
+Confidences (decision, beyond the paper): all C(r|o) are divided by their sum, so eq. 1 stays a
+convex combination of success probabilities (docs/methods/fusion.md § Fusion).
 """
 from __future__ import annotations
 

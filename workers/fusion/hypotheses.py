@@ -1,4 +1,4 @@
-"""Confidences of the cluster and of the n recognition hypotheses (seed-003 §IV-E, eq. 5–6).
+"""Confidences of the cluster and of the n recognition hypotheses ([Brook11] §IV-E, eq. 5–6).
 
 With P(r_d^i|o) the calibrated probability that recognition result i is correct:
 

@@ -27,7 +27,7 @@ from workers.shared.gripper import Gripper
 STAGE = "fusion"
 CALIBRATION_FILE = "calibration.json"
 RESTING_FILE = "resting_poses.npz"
-#: Recognition hypotheses kept (seed-003's "n model detection results").
+#: Recognition hypotheses kept ([Brook11]'s "n model detection results").
 N_HYPOTHESES = 5
 
 
@@ -76,21 +76,21 @@ class FusionModel:
         return self._grasps[object_id]
 
     def classifier(self):
-        """The served template classifier (seed-000), loaded on first use."""
+        """The served template classifier ([Bohg16]), loaded on first use."""
         if self._classifier is None:
 
             self._classifier = load_classifier(self.store)
         return self._classifier
 
     def prototypes(self):
-        """The served prototype dictionary (seed-002), loaded on first use."""
+        """The served prototype dictionary ([Detry13]), loaded on first use."""
         if self._prototypes is None:
 
             self._prototypes = load_prototype_model(self.store)
         return self._prototypes
 
     def affordance(self):
-        """The served exploration-history model (seed-001), loaded on first use."""
+        """The served exploration-history model ([Veres20]), loaded on first use."""
         if self._affordance is None:
 
             self._affordance = load_affordance_model(self.store.path)
@@ -104,8 +104,8 @@ class FusionModel:
 
 def load_fusion_model(store: Store) -> FusionModel:
     """The planner of ``store`` (its ``fusion`` stage must exist), every model's grasps and
-    regressors built: a plan then pays for none of them (on the small store 0.3 s once, ~36 MB;
-    built on a hypothesis's first use they cost a cold plan 2–3 ms each)."""
+    regressors built: a plan then pays for none of them (the cost, measured:
+    docs/methods/fusion.md § What the planner serves from)."""
     if STAGE not in store.manifest.get("models", {}):
         raise StoreError(f"{store.path}: no fusion calibration (rebuild the store with `graspdb store build`)")
     doc = json.loads((store.path / STAGE / CALIBRATION_FILE).read_text())

@@ -1,6 +1,6 @@
 """The observed object in the table frame: what every fusion representation reasons about.
 
-seed-003 §II assumes "the segmentation problem is solved": planar segmentation and Euclidean
+[Brook11] §II assumes "the segmentation problem is solved": planar segmentation and Euclidean
 clustering separate the object from its support. Here :func:`workers.shared.scene.segment_scene`
 (RANSAC table + DBSCAN) does it, the largest cluster is the target, and a *table frame* is
 built on the fitted plane: +z the plane normal (towards the sensor), origin the cluster's

@@ -1,4 +1,4 @@
-"""The collaborative grasp planner behind ``POST /v1/grasps/plan`` and ``graspdb plan`` (seed-003).
+"""The collaborative grasp planner behind ``POST /v1/grasps/plan`` and ``graspdb plan`` ([Brook11]).
 
 :func:`plan_cloud` segments the cloud (:mod:`workers.fusion.observation`), builds the
 requested representations (:mod:`workers.fusion.representations`), fuses them by eq. 1
@@ -6,15 +6,10 @@ requested representations (:mod:`workers.fusion.representations`), fuses them by
 fused confidence, every representation's contribution and the store ids it came from, and the
 recognition hypotheses with their calibrated probabilities and poses.
 
-``naive=True`` is seed-003 §V-A's naive planner: it trusts the top recognition result
-completely and returns that model's store grasps whose success probability exceeds
-``NAIVE_QUALITY`` (0.9), each with that probability as its confidence.
-
-``score`` and ``confidence`` (decision): both are C(s|g, o). Each term of eq. 1 is a
-calibrated success probability and the weights sum to 1, so the fused value is the planner's
-success probability a robot thresholds (seed-003 Fig. 8); ``score`` is the name every graspdb
-grasp carries for it. When nothing can be planned — no hypothesis for the naive planner, no
-candidate at all — the answer is an empty list with a ``reason``.
+``naive=True`` is [Brook11] §V-A's naive planner: the top recognition result's store grasps
+with success probability over ``NAIVE_QUALITY`` (0.9). ``score`` = ``confidence`` = C(s|g, o), a
+success probability a robot thresholds ([Brook11] Fig. 8); poses in the cloud's frame, metres.
+Nothing plannable: an empty list with a ``reason``. Why: docs/methods/fusion.md § The plan.
 """
 from __future__ import annotations
 
@@ -84,7 +79,7 @@ def grasp_docs(model: FusionModel, obs, fused: Fused, top_k: int) -> list[dict]:
 
 
 def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
-    """seed-003's naive planner: the top hypothesis's store grasps with quality > 0.9."""
+    """[Brook11]'s naive planner: the top hypothesis's store grasps with quality > 0.9."""
     matches = inputs.matches(model)
     if not matches:
         return {"grasps": [], "hypotheses": [], "confidences": {}, "reason": "no store model matches the cluster"}
@@ -126,7 +121,7 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
     naive : bool — the naive planner instead of the collaborative one
     exclude_objects : list of str, optional — store ids removed from recognition and regression
     history : list of ``{"position", "force", "torque", "success"}``, optional — earlier attempts,
-        the cloud's frame (seed-001 conventions)
+        the cloud's frame ([Veres20] conventions)
     top_k : int
     seed : int — segmentation and subsampling seed
     frame_id : str — echoed

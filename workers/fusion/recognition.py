@@ -1,28 +1,14 @@
-"""The recognition representations: the cluster registered against every store model (seed-003 §IV-A).
+"""The recognition representations: the cluster registered against every store model ([Brook11] §IV-A).
 
-seed-003 matches the segmented cluster against each database model with "an iterative
-technique similar to ICP", for objects resting upright on the table, and returns as raw score
-"the average distance between the points in the cluster and their closest counterpart on the
-mesh". Here, per store model (object frame mesh, its stable resting poses from the store's
-views) and in the table frame of :mod:`workers.fusion.observation`:
+Per store model (its resting poses) and in the table frame of :mod:`workers.fusion.observation`:
+(1) :func:`prune` keeps the ``max_models`` (model, pose) pairs whose height and footprint extents
+are closest to the cluster's; (2) :func:`coarse_align` tries ``n_yaws`` yaws with translation-only
+ICP steps in the table plane; (3) point-to-point ICP (open3d) from the best yaw, projected back
+onto the table constraint (yaw about +z, horizontal translation); (4) raw score = the mean
+distance of the cluster points to the model surface, metres, lower is better.
 
-1. **Global prune** (:func:`prune`): compare cheap descriptors — the cluster's height against
-   the model's height in each resting pose, the cluster's footprint extents (principal axes)
-   against the model's — and keep the ``max_models`` closest (model, pose) pairs. The cost of
-   the later steps is then bounded by ``max_models``, not by the store's size.
-2. **Coarse alignment** over the resting pose and ``n_yaws`` yaws (:func:`coarse_align`):
-   the model rests on z = 0; for every yaw at once a few translation-only ICP steps in the
-   table plane move it under the cluster (closest points by open3d ``RaycastingScene``).
-3. **ICP** (open3d ``registration_icp``, point-to-point) from the best yaw, then projected
-   back onto the table constraint (yaw about +z and a horizontal translation: the model stays
-   in its resting pose on the table, as the paper's 2-D matcher).
-4. **Raw score**: mean distance of the cluster points to the model surface at the final pose
-   (open3d ``RaycastingScene.compute_distance``), metres; lower is better.
-
-Simplification, named: like the paper's matcher it explains the observed points only and does
-not penalise model surface where the sensor saw free space, so a small cluster can match a
-large model well; the calibration (:mod:`workers.fusion.calibration`) and the fusion's other
-representations are what hedge that.
+Simplification, named: the matcher explains the observed points only, as the paper's does
+(docs/methods/fusion.md § Recognition).
 """
 from __future__ import annotations
 
@@ -214,7 +200,7 @@ def coarse_align(model: ModelEntry, pose: RestingPose, points: np.ndarray, n_yaw
         if step == PRUNE_YAWS_AFTER:  # the starts that have not found the surface by now will not
             T = T[np.argsort(mean_distance(model, points, T))[:KEEP_YAWS]]
         inv = invert(T)
-        # stacked matmul, not einsum: the same sums, 5x faster on these small stacks
+        # stacked matmul, not einsum: the same sums, faster on these small stacks (docs/methods/fusion.md)
         local = points @ inv[:, :3, :3].transpose(0, 2, 1) + inv[:, None, :3, 3]
         closest = model.scene.compute_closest_points(o3d.core.Tensor(local.reshape(-1, 3).astype(np.float32)))
         target = closest["points"].numpy().reshape(local.shape).astype(np.float64)

@@ -1,26 +1,17 @@
-"""Data-driven regression of grasp success over a set of known grasps (seed-003 §III, eq. 2–3).
+"""Data-driven regression of grasp success over a set of known grasps ([Brook11] §III, eq. 2–3).
 
-Given grasps g_r ∈ G_r with known success C(s|g_r, r), a new grasp g is judged by how well it
-matches them. The similarity N(g, g_r) is the product of a normal density on the Euclidean
-distance between the TCP positions (σ = 0.01 m) and a Dimroth–Watson density on the shortest
-rotation between the orientations, both scaled to 1 at a perfect match:
+Grasps g_r ∈ G_r with known success C(s|g_r, r) judge a new grasp g (TCP positions in metres,
+orientations as unit quaternions, one frame) through the similarity
 
-    N = exp(−|p − p_r|² / 2σ_p²) · exp(−κ sin²(θ/2)),    θ = the shortest rotation angle,
+    N = exp(−|p − p_r|² / 2σ_p²) · exp(−κ sin²(θ/2)),   σ_p = 0.01 m, κ ≈ 9.7 (σ_θ = 26°),
 
-where the Dimroth–Watson density exp(κ (q·q_r)²) over unit quaternions is written with
-(q·q_r)² = cos²(θ/2). κ = 2/σ_θ² makes it a normal of standard deviation σ_θ in θ for small
-angles (sin²(θ/2) ≈ θ²/4); σ_θ = 26° gives κ ≈ 9.7, the paper's value.
+θ the shortest rotation angle (a Dimroth–Watson density, scaled to 1 at a perfect match):
 
     L(g, r) = Σ C(s|g_r, r) N(g, g_r) / Σ N(g, g_r)                      (eq. 2)
     C(s|g, r) = min(L(g, r), C(s|g*_r, r) N(g, g*_r)),  g*_r = argmax N  (eq. 3)
 
-so a grasp far from every known grasp gets a confidence that drops with the distance
-("regions with no grasps encode negative information").
-
-Vectorised: a k-d tree over the known TCP positions returns, for every query, the neighbours
-within ``cutoff`` σ_p (beyond it N < e^(−cutoff²/2) ≈ 1e-4 at the default 4.3σ); the rotation
-term is computed for those pairs only. Simplification, named: the truncation drops grasps
-whose position term is below 1e-4 — they change L by less than that relative weight.
+Simplification, named: neighbours beyond ``cutoff`` σ_p (N < 1e-4) are dropped. The derivation
+of κ and the truncation: docs/methods/fusion.md § Regression.
 """
 from __future__ import annotations
 

@@ -1,34 +1,17 @@
 """The representations a plan can fuse, and how each is built from one observation.
 
-:data:`BUILDERS` maps a representation name of the request (``"representations": [...]``) to
-a builder ``builder(model, inputs) -> list[Representation]``; :mod:`workers.fusion.fusion`
-only ever sees the resulting list, so a new representation is one builder added here and its
-name in :data:`workers.fusion.names.REPRESENTATIONS`.
+:data:`BUILDERS` maps a request's representation name to ``builder(model, inputs) ->
+list[Representation]``: a new one is a builder here and its name in
+:data:`workers.fusion.names.REPRESENTATIONS`. All in the table frame, metres ([Brook11] eq. 2–6):
 
-* ``cluster`` — :mod:`workers.fusion.cluster_planner`: proposes bounding-box grasps; scores
-  any grasp by its calibrated raw heuristic, made robust by eq. 4; confidence eq. 5.
-* ``recognition`` — one representation per hypothesis among the top ``n_hypotheses``
-  registrations (:mod:`workers.fusion.recognition`): proposes the model's good store grasps
-  placed by the hypothesis pose; scores any grasp by the regression over the model's grasps
-  (eq. 2–3) made robust by eq. 4; confidence eq. 6.
-* ``classify`` — the template classifier (seed-000, :func:`workers.classify.service.score_scene`) on
-  the whole cloud: proposes its best grasps; scores any grasp by the regression of eq. 2–3
-  over its own scored candidates (seed-003 §IV-D: a planner's grasps "can be evaluated …
-  either explicitly or by using the regression method"; here because extracting a template
-  per pooled candidate would cost more than the whole plan); confidence = its Brier skill on
-  held-out store objects (:mod:`models_store.build.fusion`).
-* ``prototypes`` — the prototype fit (seed-002, :mod:`workers.prototypes`): every prototype
-  fitted to the cloud by the served fit; proposes each fit's grasp; its fit score s*·R mapped
-  to a success probability by a calibration the ``fusion`` stage fits on *validation* objects'
-  stored views (the dictionary was learnt from train objects, so their views would flatter
-  it); scores any grasp by the regression of eq. 2–3 over its fits' grasps; confidence = the
-  calibrated fit's Brier skill on those views.
-* ``history`` — the exploration-history affordance model (seed-001) when attempts are sent:
-  scores a grasp by the predicted success of a grasp at its TCP's table position given the
-  attempts (the model's map is for a top-down suction cup: named simplification, the
-  attempts' information about where the object holds — its centre of mass — is what carries
-  over to a parallel-jaw grasp); proposes nothing; confidence = its Brier skill on the
-  store's suction dataset at that history length (:mod:`models_store.build.fusion`).
+* ``cluster`` — bounding-box grasps, calibrated heuristic made robust by eq. 4; confidence eq. 5;
+* ``recognition`` — one per top ``n_hypotheses`` registration: the model's store grasps, the
+  regression over them (eq. 2–3) made robust by eq. 4; confidence eq. 6;
+* ``classify`` ([Bohg16]), ``prototypes`` ([Detry13]) — their best grasps, scored by the
+  regression over their own; confidence = a Brier skill on held-out store objects;
+* ``history`` ([Veres20]) — proposes nothing; the affordance at each grasp's TCP; confidence =
+  a Brier skill per history length. Simplification, named: a suction map judges a parallel-jaw
+  grasp. Each choice: docs/methods/fusion.md § Representations.
 """
 from __future__ import annotations
 
@@ -257,7 +240,7 @@ def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def prototype_fits(prototypes, obs: Observation, seed: int, segmentation):
-    """Every prototype fitted to the observation (seed-002 eq. 7), its grasps in the table frame.
+    """Every prototype fitted to the observation ([Detry13] eq. 7), its grasps in the table frame.
 
     ``segmentation`` : :meth:`workers.fusion.observation.Observation.cloud_segmentation`, which
     a plan shares with the classifier and the ``fusion`` stage calibrates on.

@@ -1,4 +1,4 @@
-"""Execution-error robustness of a grasp evaluator (seed-003 §IV-C, eq. 4).
+"""Execution-error robustness of a grasp evaluator ([Brook11] §IV-C, eq. 4).
 
     C(s|g, r) = Σ_{g_p ∈ G_p(g)} C(s|g_p, r) P(g_p|g)                     (eq. 4)
 

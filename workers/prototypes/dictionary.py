@@ -1,23 +1,11 @@
-"""The prototype dictionary: clusters of similar part candidates and their centres (seed-002 §III-D).
+"""The prototype dictionary: clusters of similar part candidates and their centres ([Detry13] §III-D).
 
-Per preshape (seed-002 clusters each preshape's candidates separately):
-
-1. D, the pose-robust dissimilarities (eq. 4), symmetrised as (D + Dᵀ)/2 — eq. 4 is not
-   symmetric and a Euclidean embedding needs one number per pair;
-2. the inner-product matrix by double centring, K = −½ J D J with J = I − 11ᵀ/n — D is treated
-   as *squared* distances (with p = 2, d = (1 − s)² is the square of the dissimilarity 1 − s),
-   as classical MDS does (the kernel trick of [34]);
-3. the best positive semi-definite approximation of K in the Frobenius norm (eq. 5), in closed
-   form: Ĉ = V max(Λ, 0) Vᵀ from K's eigen-decomposition; X = V √max(Λ, 0) embeds the parts;
-4. normalised-cuts spectral clustering (scikit-learn ``SpectralClustering``, precomputed
-   affinity) of the affinity A_ij = exp(−δ²_ij / 2τ²), δ²_ij = Ĉ_ii + Ĉ_jj − 2 Ĉ_ij the
-   squared distance in the embedding and τ the median of δ over pairs;
-5. the number of clusters by the *eigengap* criterion (von Luxburg 2007, §8.3 — one of the
-   criteria §IV suggests instead of inspection): k maximising λ_{k+1} − λ_k of the normalised
-   Laplacian I − D^{-½} A D^{-½}, over 2 ≤ k ≤ ``max_clusters`` (at most a third of the parts);
-   the silhouette of each k is recorded next to it for the report;
-6. each cluster modelled as a Gaussian in the embedding (Fig. 4); its prototype is the member
-   nearest to the cluster mean.
+Per preshape: D (eq. 4) symmetrised as (D + Dᵀ)/2 and treated as squared distances; the
+inner-product matrix K = −½ J D J, J = I − 11ᵀ/n; its best positive semi-definite approximation
+Ĉ = V max(Λ, 0) Vᵀ (eq. 5), which embeds the parts as X = V √max(Λ, 0); normalised-cuts spectral
+clustering of A_ij = exp(−δ²_ij / 2τ²) (δ the embedding distance, τ its median); k by the
+eigengap of the normalised Laplacian, 2 ≤ k ≤ ``max_clusters``; each cluster's prototype is the
+member nearest its mean (Fig. 4). Each step's reason: docs/methods/prototypes.md § Clustering.
 """
 from __future__ import annotations
 
@@ -63,7 +51,7 @@ def psd_approximation(K: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def affinity(C: np.ndarray) -> np.ndarray:
-    """Gaussian affinity ``(n, n)`` of the embedded parts (step 4 of the module docstring)."""
+    """Gaussian affinity ``(n, n)`` of the embedded parts (step 4 of docs/methods/prototypes.md § Clustering)."""
     d2 = np.clip(np.diag(C)[:, None] + np.diag(C)[None, :] - 2.0 * C, 0.0, None)
     off = np.sqrt(d2[~np.eye(len(C), dtype=bool)])
     tau = float(np.median(off)) if len(off) and np.median(off) > 0 else 1.0
@@ -130,7 +118,7 @@ def spectral_labels(A: np.ndarray, k: int, seed: int) -> np.ndarray:
 
 
 def cluster_parts(D: np.ndarray, seed: int, max_clusters: int = 8) -> Clustering:
-    """Steps 1–6 of the module docstring for one preshape's dissimilarity matrix ``D (n, n)``."""
+    """Steps 1–6 of docs/methods/prototypes.md § Clustering for one preshape's dissimilarity matrix ``D (n, n)``."""
     S = symmetrise(np.asarray(D, dtype=np.float64))
     C, eigenvalues, X = psd_approximation(double_centre(S))
     n = len(S)

@@ -1,19 +1,11 @@
-"""Grasp examples, seed-002 §III-A's "teacher": positive, high-probability store grasps on train objects.
+"""Grasp examples, [Detry13] §III-A's "teacher": positive, high-probability store grasps on train objects.
 
-An example is one store grasp with its object (mesh id, category), the object's resting pose
-on the table in the view the grasp was sampled from (``T_table_object``), the hand pose at
-closing in the object frame (``T_object_hand``) and its *preshape*. seed-002's hand has two
-preshapes (parallel, cylindric); our parallel-jaw hand's two stand-offs — how deep the TCP
-sits behind the surface — play that role. The preshape is an integer index into a list of
-names (``preshape_names``), so a multi-finger hand adds preshapes without a format change.
-
-Selection (:func:`select_examples`): rows of the train split whose robust success probability
-is at least ``min_probability`` (high-probability positives: the labeller's robustness test
-passed under most perturbations), per preshape; the ``n_per_preshape`` examples are drawn
-round-robin over the train categories that have such positives, and within a category
-round-robin over its objects, each object's rows in a seeded random order — stratified, so a
-category with many positives (bottles) cannot crowd out a rare one (hammers), and never the
-first N rows.
+An example is one store grasp with its object (mesh id, category), the object's resting pose in
+the view it was sampled from (``T_table_object``), the hand pose at closing in the object frame
+(``T_object_hand``, metres) and its *preshape*: an index into ``preshape_names``, here the
+hand's stand-offs. :func:`select_examples` takes train rows with robust success probability ≥
+``min_probability``, ``n_per_preshape`` per preshape, round-robin over categories and objects in
+a seeded order. Why: docs/methods/prototypes.md § Grasp examples.
 """
 from __future__ import annotations
 

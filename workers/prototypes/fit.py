@@ -1,41 +1,18 @@
-"""Fitting prototypes to a snapshot: collision-free, reachable best-fitting pose (seed-002 §III-E, eq. 6–7).
+"""Fitting prototypes to a snapshot: collision-free, reachable best-fitting pose ([Detry13] §III-E, eq. 6–7).
 
 For a prototype P (points in its part frame) and a snapshot S (the observed cloud, any frame),
-the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)`` (eq. 7):
+the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S) · V`` (eq. 7):
+**s*** (eq. 1–2) = ``mean_k f_P(T⁻¹ x_k) / E_{φ_P}[f_P]`` over samples x_k from the segmented
+object points (:func:`workers.shared.scene.segment_scene`), reported as ``min(1, ·)``; **R**
+(eq. 6) = 0 where the guarded stop (:func:`workers.shared.execution.guarded_stop`) misses the pads,
+the swept open hand hits an observed point or the table, or the grasp leaves the client's
+``workspace`` box / ``approach_cone``; **V** (optional, beyond the paper) = the fraction of the
+prototype points the sensor should have seen that have an observed point within
+``explained_radius``. Search: simulated annealing of (s*·R·V)^β on ``n_chains`` chains, global and
+local proposals, Metropolis–Hastings acceptance; seeded.
 
-* **s*** (eq. 1–2): Monte-Carlo samples drawn from φ_S — the snapshot's *object* points (the
-  table segmented away by RANSAC and DBSCAN exactly as classify does, :func:`workers.shared.scene.segment_scene`)
-  — evaluated on the prototype's kernel sum, normalised by its self-overlap:
-  ``mean_k f_P(T⁻¹ x_k) / E_{φ_P}[f_P]``, the fraction of the observed surface the placed
-  prototype explains. The search maximises it unclipped — it can pass 1 where the snapshot
-  lies on the prototype's densest regions, and clipping would flatten the optimum into a
-  plateau — and the answer reports ``min(1, ·)``. (Not the dictionary's cosine: a snapshot sees one side of an object, and
-  the cosine would charge a prototype for its unseen back.)
-* **R** (eq. 6) is 0 when the hand cannot be placed: the grasp is executed as a guarded
-  approach that stops where the open hand comes within the store's ``table_clearance`` of the
-  RANSAC table plane (:func:`workers.shared.execution.guarded_stop`, the labeller's and classify's stop),
-  and R = 0 where that stop leaves the aimed-at surface outside the pads; at the stop, when a box
-  of B — the open hand's fingers and palm, swept back along the approach to the pre-grasp as the
-  labeller checks it — contains an observed object point or reaches below the table plane, or
-  when the grasp is outside the client's reachability model,
-  which replaces the paper's "∃ IK": the TCP inside the ``workspace`` box and the approach axis
-  within ``max_angle`` of the ``approach_cone`` axis. Defaults: everything above the table, and
-  an approach that is not from below (cone axis = −table normal, 90°).
-* **visibility** (optional, beyond the paper: §IV's remedy for Fig. 5g): the prototype points
-  the sensor should have seen — facing the viewpoint and not hidden behind the observed surface
-  (:class:`workers.shared.visibility.Visibility`) — must be explained by observed points: the score is
-  multiplied by the fraction of them with an observed point within ``explained_radius``.
-
-Search: simulated annealing on ``n_chains`` Markov chains whose invariant distribution is
-(s*·R·V)^β, β rising geometrically from ``beta_start`` to ``beta_end`` (seed-002: "an
-increasing power"). Each step proposes, with probability ``global_probability``, a *global*
-jump — a random prototype point put on a random observed point with the normals aligned and a
-random spin about the normal — and otherwise a *local* move (rotation and translation
-perturbation, shrinking as β grows); acceptance is Metropolis–Hastings, min(1, (f'/f)^β).
-Simplification, named: the data-driven global proposal's density is not evaluated in the
-acceptance ratio (it is treated as symmetric), so the chain is an annealed stochastic search
-for the maximum, not an exact sampler — the paper uses it for the argmax only too. All chains
-are evaluated at once (one k-d-tree query per step). Seeded: one request, one answer.
+Simplification, named: the global proposal is treated as symmetric (an annealed search for the
+maximum, not an exact sampler). Why each choice: docs/methods/prototypes.md § Fitting prototypes.
 """
 from __future__ import annotations
 
@@ -131,7 +108,7 @@ class Reachability:
 
 
 def reachability(table: Plane, workspace: dict | None, approach_cone: dict | None) -> Reachability:
-    """The request's reachability model, with the module docstring's defaults.
+    """The request's reachability model, with the defaults of docs/methods/prototypes.md § Fitting prototypes.
 
     Raises
     ------

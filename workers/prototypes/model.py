@@ -1,6 +1,6 @@
 """The prototype dictionary as served: each prototype's part, grasp, preshape and finger boxes.
 
-A prototype (seed-002 §III-D) is the centre part of one cluster with the grasp it came from.
+A prototype ([Detry13] §III-D) is the centre part of one cluster with the grasp it came from.
 Its *part frame* has the hand frame's axes and its origin at the part's centroid; the grasp is
 the hand pose relative to the part, ``T_part_hand`` (a translation by minus the centroid), so a
 fitted part pose ``T_cloud_part`` gives the grasp ``T_cloud_part · T_part_hand``.

@@ -1,23 +1,13 @@
-"""Part candidates: the object surface near a grasp, cut by box regions of interest (seed-002 §III-B).
+"""Part candidates: the object surface near a grasp, cut by box regions of interest ([Detry13] §III-B).
 
-Each grasp example's object mesh is sampled densely and uniformly (``spacing``: one point per
-``spacing²`` of surface, seeded), the samples are expressed in the example's hand frame at
-closing, and three box ROIs per preshape cut three parts of growing size out of them. The
-ROIs are fixed boxes in the hand frame (seed-002: "predefined by hand"; here derived from the
-gripper, :func:`default_rois`), recorded in the store manifest:
+Each grasp example's object mesh is sampled uniformly (one point per ``spacing²`` m² of surface,
+seeded), expressed in the example's hand frame at closing (metres), and cut by three box ROIs per
+preshape into parts of growing size (*small*, *medium*, *long*; fixed boxes in the hand frame
+derived from the gripper, :func:`default_rois`, recorded in the store manifest). A part keeps at
+most ``max_points`` points and is dropped with fewer than ``min_points``.
 
-* every ROI spans the jaws across the closing axis, x ∈ ±(max_aperture/2 + finger_thickness),
-  and starts at the palm face, z ≥ −finger_length/2 (nothing behind the palm can be grasped);
-* *small*: y ∈ ±finger_width, z ≤ +finger_length/2 — what the pads can touch;
-* *medium*: y ∈ ±2·finger_width, z ≤ finger_length — the pads' neighbourhood and half a
-  finger beyond the tips;
-* *long*: y ∈ ±4·finger_width, z ≤ 1.5·finger_length — the shape the grasp sits in.
-
-Simplification, named: the two stand-off "preshapes" share one set of ROI boxes (the hand is
-the same, only its depth differs); the manifest keeps the ROIs per preshape so a hand whose
-preshapes differ can give each its own. A part keeps at most ``max_points`` points (a seeded
-subset: the kernel density of eq. 1 is sampled at ~σ spacing either way) and is dropped with
-fewer than ``min_points``.
+Simplification, named: the two stand-off preshapes share one set of ROI boxes. The boxes and why:
+docs/methods/prototypes.md § Part candidates.
 """
 from __future__ import annotations
 
@@ -53,7 +43,7 @@ class PartParams:
 
 
 def default_rois(gripper: Gripper) -> np.ndarray:
-    """The three ROI boxes of the module docstring, ``(3, 2, 3)`` float, metres, hand frame.
+    """The three ROI boxes (docs/methods/prototypes.md § Part candidates), ``(3, 2, 3)`` float, metres, hand frame.
 
     ``[roi, (min corner, max corner), xyz]`` in :data:`ROI_NAMES` order.
     """

@@ -2,20 +2,14 @@
 
 :func:`fit_cloud` is the one function behind ``graspdb prototypes fit``, the ``prototypes``
 worker task and ``POST /v1/prototypes/fit``. Each fit's ``grasp`` has the classify answer's
-shape (``pose``, ``pregrasp``, ``width``, ``score``, ``forest_probability``, ``depth``,
-``standoff``, ``roll``) so a client executes either the same way: ``pose`` is the prototype's
-hand frame at closing placed by the fitted part pose, where the guarded approach stops above the
-RANSAC table plane (:func:`workers.shared.execution.guarded_stop`, as classify and the labeller stop it),
-``depth`` the TCP depth behind the surface there (the learnt stand-off, less where the table
-stopped the hand), ``pregrasp`` backs the pose off along −z (:meth:`workers.shared.gripper.Gripper.pregrasp`),
-``width`` is the full aperture (the learnt grasps close from the open hand), ``forest_probability``
-null (no forest scored it), ``standoff`` the preshape index and ``roll`` null (the pose carries
-its own roll).
+shape, in the cloud's frame, metres: ``pose`` is the prototype's hand frame at closing placed by
+the fitted part pose ``T_cloud_part · T_part_hand``, where the guarded approach stops above the
+RANSAC table plane (:func:`workers.shared.execution.guarded_stop`); ``depth`` the TCP depth behind
+the surface there; ``width`` the full aperture. Field by field: docs/methods/prototypes.md §
+The served answer.
 
-Simplification, named: ``score`` is the fit score s*·R(·V) in [0, 1] (how much of the observed
-surface the collision-free, reachable prototype explains), not a calibrated success
-probability as classify's is; the evaluation (``graspdb eval prototypes``) measures how often
-the best fit's grasp succeeds.
+Simplification, named: ``score`` is the fit score s*·R(·V) in [0, 1] (eq. 7), not a calibrated
+success probability as classify's is.
 """
 from __future__ import annotations
 
@@ -69,7 +63,7 @@ def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
 def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = DEFAULT_PROTOTYPES_TOP_K,
               workspace: dict | None = None, approach_cone: dict | None = None, seed: int = 0,
               visibility: bool = False, frame_id: str = "", params: FitParams | None = None) -> dict:
-    """Fit every prototype to a snapshot; the ``top_k`` best fits with their grasps (seed-002 eq. 7).
+    """Fit every prototype to a snapshot; the ``top_k`` best fits with their grasps ([Detry13] eq. 7).
 
     Parameters
     ----------

@@ -1,37 +1,15 @@
-"""Surface similarity s*(P, Q) and the pose-robust dissimilarity d(P, Q) (seed-002 §III-C, eq. 1–4).
+"""Surface similarity s*(P, Q) and the pose-robust dissimilarity d(P, Q) ([Detry13] §III-C, eq. 1–4).
 
-Object-surface densities (eq. 1): a part ``P = {a_i}`` defines the kernel sum
-``f_P(x) = Σ_i exp(−|x − a_i|² / 2σ²)`` (σ = ``kernel_sigma``); φ_P = f_P / (|P| (2πσ²)^{3/2})
-is its density. ⟨f_P, f_Q⟩ = ∫ f_P f_Q (eq. 1) is estimated by Monte-Carlo integration with
-samples drawn from φ_Q (eq. 2: pick a point of Q uniformly, add N(0, σ² I)):
-⟨f_P, f_Q⟩ ∝ |Q| · E_{x∼φ_Q}[f_P(x)]. Normalised to [0, 1] as a cosine (Cauchy–Schwarz),
+Parts are points in the hand frame, metres. A part ``P = {a_i}`` defines the kernel sum
+``f_P(x) = Σ_i exp(−|x − a_i|² / 2σ²)`` (σ = ``kernel_sigma``); ⟨f_P, f_Q⟩ (eq. 1) is estimated by
+Monte-Carlo samples from φ_Q (eq. 2), and normalised as a cosine,
 
-    s*(P, Q) = ⟨f_P, f_Q⟩ / √(⟨f_P, f_P⟩ ⟨f_Q, f_Q⟩)
-             = √(|Q| / |P|) · E_{φ_Q}[f_P] / √(E_{φ_P}[f_P] · E_{φ_Q}[f_Q]),
-
-each self-term estimated once per part with its own fixed samples, so s*(P, P) = 1 exactly; it
-falls as Q moves off P, charges a size mismatch (a small part inside a large one is not the
-large one), and does not depend on how densely either part is sampled. The Monte-Carlo
-estimate is clipped to [0, 1].
+    s*(P, Q) = ⟨f_P, f_Q⟩ / √(⟨f_P, f_P⟩ ⟨f_Q, f_Q⟩) ∈ [0, 1],   s*(P, P) = 1.
 
 d(P, Q) = (1 − max_i s*(P, T_i Q))^p (eq. 4), p = 2, over ℓ rigid perturbations T_i of Q's
-frame (the hand frame): rotations about the TCP from the von Mises–Fisher distribution on the
-unit-quaternion sphere centred on the identity (eq. 3; scipy's ``vonmises_fisher``), with the
-concentration κ that puts 90 % of the rotations within 10° (:func:`kappa_for_angle`), then
-Gaussian translations of standard deviation σ_t. T_0 is the identity, so d(P, P) = 0.
-
-σ_t, stated and justified: the paper's 5 cm absorbed the misplacement of hand-demonstrated
-grasps. Our examples are exact poses from the store (labelled on the true mesh), so σ_t only
-has to absorb where on a part the store happened to sample the grasp: template origins are
-drawn at random on the observed surface, and two grasps of the same kind differ by up to about
-half a finger width along the surface. σ_t = 0.01 m (= ``finger_width`` / 2 of the default
-hand), a shift the pads tolerate (the labeller's robustness test perturbs by 2 mm per axis and
-most positives survive it), keeps parts that differ by more than a finger width apart.
-
-Vectorised: the kernel sum keeps the ``neighbours`` nearest points within ``cutoff`` σ
-(scipy ``cKDTree.query``; beyond 2.5 σ a kernel is < 4.4 % of its peak and the parts are sampled
-at ~σ spacing), and all perturbations × samples of every Q against one P are one k-d-tree query.
-Rows of D run in parallel (joblib threads; cKDTree queries release the GIL).
+frame: von Mises–Fisher rotations about the TCP (eq. 3; 90 % within 10°) and Gaussian
+translations of σ_t = 0.01 m; T_0 is the identity, so d(P, P) = 0. The derivation, why σ_t and
+the vectorisation: docs/methods/prototypes.md § Surface similarity.
 """
 from __future__ import annotations
 

@@ -100,7 +100,7 @@ def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def frames_from_normals(normals: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
-    """Base template frames for outward surface normals (seed-000 §IV-A).
+    """Base template frames for outward surface normals ([Bohg16] §IV-A).
 
     Parameters
     ----------

@@ -12,7 +12,7 @@ import open3d as o3d
 def estimate_normals(
     points: np.ndarray, viewpoint: np.ndarray, *, radius: float = 0.012, max_nn: int = 30
 ) -> np.ndarray:
-    """Surface normals oriented towards the viewpoint (seed-000 §V-A: normals per point).
+    """Surface normals oriented towards the viewpoint ([Bohg16] §V-A: normals per point).
 
     Parameters
     ----------

@@ -114,7 +114,7 @@ def zbuffer(points: np.ndarray, camera: VirtualCamera, fill_radius: int = 2) -> 
     """Nearest observed depth per pixel, ``(height, width)`` float, ``inf`` where nothing was seen.
 
     Empty pixels within ``fill_radius`` of an observed one take the minimum depth of that
-    neighbourhood (see the module docstring).
+    neighbourhood (docs/methods/shared.md § Visibility).
     """
     col, row, z = camera.project(points)
     c = np.rint(col).astype(np.int64)
@@ -339,7 +339,7 @@ class Visibility:
         return self._pyramid
 
     def hidden(self, points: np.ndarray) -> np.ndarray:
-        """``(n,)`` bool: the point lies beyond the observed depth of its pixel (seed-000 §IV-A)."""
+        """``(n,)`` bool: the point lies beyond the observed depth of its pixel ([Bohg16] §IV-A)."""
         col, row, z = self.camera.project(points)
         c = np.rint(col).astype(np.int64)
         r = np.rint(row).astype(np.int64)

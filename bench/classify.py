@@ -32,6 +32,7 @@ from workers.classify.retrieval import retrieve_grasp
 from workers.classify.service import classify_cloud, load_classifier, normals_at, scene_templates, score_scene
 from workers.classify.templates import CHANNELS, extract_templates
 from workers.shared.geometry import roll_matrices
+from workers.shared.observation import SceneObservation
 from workers.shared.scene import check_cloud, segment_scene
 from workers.shared.visibility import Visibility
 
@@ -126,7 +127,8 @@ def main() -> None:
     templates = {m: scene_templates(points, cand.origins, cand.frames, vis, mod.spec) for m, mod in models.items()}
     channel_agreement = {name: float(np.mean(np.abs(templates["march"][:, k] - templates["exact"][:, k])
                                              <= model.spec.cell_size / 2 + 1e-6)) for k, name in enumerate(CHANNELS)}
-    scores = {m: score_scene(mod, points, viewpoint, max_candidates=n, seed=args.seed) for m, mod in models.items()}
+    scores = {m: score_scene(mod, SceneObservation.checked(points, viewpoint, args.seed), max_candidates=n)
+              for m, mod in models.items()}
     p_gap = np.abs(scores["march"].probability - scores["exact"].probability)
     top_overlap = len(set(scores["march"].ranked()[:10]) & set(scores["exact"].ranked()[:10]))
 

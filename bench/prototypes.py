@@ -30,6 +30,7 @@ from workers.prototypes.parts import PartParams, default_rois
 from workers.prototypes.service import fit_all
 from workers.prototypes.similarity import Density, SimilarityParams, density, dissimilarity_matrix, perturbations
 from workers.shared.gripper import Gripper
+from workers.shared.observation import SceneObservation
 
 
 def naive_kernel(points: np.ndarray, x: np.ndarray, p: SimilarityParams) -> float:
@@ -105,8 +106,8 @@ def bench_fit(store: Store, args) -> dict:
     _, view, _ = mug_view(0)
     params = FitParams()
     t0 = time.perf_counter()
-    snap = prepare_snapshot(view.points, view.viewpoint, min_points=model.min_points, params=params,
-                            sim=model.similarity, seed=0)
+    snap = prepare_snapshot(SceneObservation.checked(view.points, view.viewpoint), min_points=model.min_points,
+                            params=params, sim=model.similarity)
     t_prep = time.perf_counter() - t0
     reach = reachability(snap.table, None, None)
     t0, c0 = time.perf_counter(), time.process_time()

@@ -34,6 +34,7 @@ from workers.classify.calibration import expected_calibration_error
 from workers.classify.leaf_index import build_leaf_index
 from workers.classify.service import ScoredGrasps, TemplateClassifier, assemble_classifier, score_scene
 from workers.classify.templates import TemplateSpec
+from workers.shared.observation import SceneObservation
 
 TOP_K = (1, 5, 10)
 DEFAULT_POSES, DEFAULT_VIEWS = 2, 2
@@ -202,7 +203,7 @@ def classify_scene(model: TemplateClassifier, scene: RenderedScene, seed: int, j
     ``physics`` (a :class:`graspdb.evals.physics.Judge`) also runs the first-ranked one as a MuJoCo trial.
     """
     view = scene.view
-    scored = score_scene(model, view.points, view.viewpoint, max_candidates=candidates, seed=seed)
+    scored = score_scene(model, SceneObservation.checked(view.points, view.viewpoint, seed), max_candidates=candidates)
     robust, label, _ = scene.labeller.label(scored.poses, judge)
     order = served = scored.ranked()
     if ranker is not None:

@@ -119,7 +119,7 @@ def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> di
             obs = observe(points, viewpoint, seed)
         except InputError:
             continue
-        fitted = prototype_fits(prototypes, obs, seed, obs.cloud_segmentation())  # as a plan fits them
+        fitted = prototype_fits(prototypes, obs, obs.scene(seed))  # as a plan fits them
         if fitted is None or not len(fitted[1]):
             continue
         score.append(fitted[1])

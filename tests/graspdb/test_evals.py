@@ -21,6 +21,7 @@ from workers.classify.forest import positive_probability
 from workers.classify.leaf_index import build_leaf_index
 from workers.classify.service import score_scene
 from workers.shared.geometry import frames_from_normals, grasp_poses
+from workers.shared.observation import SceneObservation
 
 
 @pytest.fixture(scope="module")
@@ -309,7 +310,7 @@ def test_coverage_cells_stop_every_candidate_and_today_s_cell_is_topgrasp_s_cand
     stop_free = 30 * model.n_rolls
     assert len(cells[("vertical", "fingertip", pads)].label) <= stop_free
     assert len(cells[("normal", "store", pads)].label) <= 2 * stop_free
-    served = score_scene(model, scene.view.points, scene.view.viewpoint, max_candidates=30, seed=seed)
+    served = score_scene(model, SceneObservation.checked(scene.view.points, scene.view.viewpoint, seed), max_candidates=30)
     assert len(cells[("normal", "store", pads)].label) == len(served.poses)  # the same origins, stop and reachability
     today = cells[("normal", "store", pads)]
     assert today.label.any()  # a bottle standing upright is graspable from its side

@@ -24,6 +24,7 @@ from models_store.errors import InputError
 from workers.classify.leaf_index import LeafIndex
 from workers.classify.service import ScoredGrasps, TemplateClassifier, grasp_doc, score_scene
 from workers.shared.geometry import invert
+from workers.shared.observation import SceneObservation
 
 
 def retrieved_set(forest: RandomForestClassifier, index: LeafIndex, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -194,8 +195,10 @@ def retrieve_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.
         Points to sample from each result's shape distribution (0: none).
     max_exemplars : int
         Exemplars listed per result.
-    max_candidates, seed
+    max_candidates : int
         As :func:`workers.classify.service.score_scene` (used when ``grasps`` is None).
+    seed : int
+        Seed of the segmentation, the origin sampling and the shape samples.
     frame_id : str
         Echoed.
 
@@ -207,7 +210,8 @@ def retrieve_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.
     for name, value in (("sample_points", sample_points), ("max_exemplars", max_exemplars)):
         if int(value) < 0:
             raise InputError(name, f"must be at least 0, got {value}")
-    scored = score_scene(model, points, viewpoint, grasps=grasps, max_candidates=max_candidates, seed=seed)
+    scored = score_scene(model, SceneObservation.checked(points, viewpoint, seed), grasps=grasps,
+                         max_candidates=max_candidates)
     which = range(len(scored.poses)) if grasps is not None else scored.ranked()[:1]
     rng = np.random.default_rng([seed, 2])
     results = [retrieve_grasp(model, scored, int(i), positive_only=positive_only, sample_points=sample_points,

@@ -38,7 +38,7 @@ from workers.shared.geometry import pose_to_matrix
 from workers.shared.grasp import AnswerGrasp
 from workers.shared.gripper import Gripper
 from workers.shared.normals import estimate_normals
-from workers.shared.scene import Segmentation, check_cloud, segment_scene
+from workers.shared.observation import SceneObservation
 from workers.shared.visibility import Visibility
 
 #: The normal-fit radius of :func:`workers.shared.normals.estimate_normals`, which the store build uses.
@@ -226,14 +226,13 @@ def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray) -> 
     return normals[np.searchsorted(near, index)]
 
 
-def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray,
-                  max_candidates: int, seed: int, scene: Segmentation | None = None) -> ScoredGrasps:
+def score_sampled(model: TemplateClassifier, obs: SceneObservation, max_candidates: int) -> ScoredGrasps:
     """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
-    scene = scene or segment_scene(points, viewpoint, seed)
-    index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([seed, 1]))
+    points, viewpoint, scene = obs.points, obs.viewpoint, obs.segmentation()
+    index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([obs.seed, 1]))
     cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint), scene.table.normal,
                               model.standoffs, model.n_rolls)
-    templates = scene_templates(points, cand.origins, cand.frames, Visibility(points, viewpoint), model.spec)
+    templates = scene_templates(points, cand.origins, cand.frames, obs.visibility(), model.spec)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
     features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
     votes = np.stack([positive_probability(f, features) for f in model.forests], axis=1).reshape(-1)  # (g·r·s,)
@@ -257,12 +256,12 @@ def score_sampled(model: TemplateClassifier, points: np.ndarray, viewpoint: np.n
     )
 
 
-def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, grasps: list[dict]) -> ScoredGrasps:
+def score_client(model: TemplateClassifier, obs: SceneObservation, grasps: list[dict]) -> ScoredGrasps:
     """Score client hand poses, each by the forest of its nearest stand-off."""
     poses = pose_matrices(grasps)
-    linked = client_templates(points, poses, model.standoffs, reach=model.spec.height,
+    linked = client_templates(obs.points, poses, model.standoffs, reach=model.spec.height,
                               axis_radius=2 * model.spec.cell_size)
-    templates = scene_templates(points, linked.origins, linked.frames, Visibility(points, viewpoint), model.spec)
+    templates = scene_templates(obs.points, linked.origins, linked.frames, obs.visibility(), model.spec)
     features = probe_features(templates, model.pairs, 1)[:, 0]
     votes, calibrated = np.empty(len(poses)), np.empty(len(poses))
     for s, (forest, calibration) in enumerate(zip(model.forests, model.calibrations)):
@@ -275,39 +274,33 @@ def score_client(model: TemplateClassifier, points: np.ndarray, viewpoint: np.nd
                         probability=calibrated)
 
 
-def score_scene(model: TemplateClassifier, points: np.ndarray, viewpoint: np.ndarray, *,
-                grasps: list[dict] | None = None, max_candidates: int = DEFAULT_CANDIDATES, seed: int = 0,
-                segmentation: Segmentation | None = None) -> ScoredGrasps:
+def score_scene(model: TemplateClassifier, obs: SceneObservation, *, grasps: list[dict] | None = None,
+                max_candidates: int = DEFAULT_CANDIDATES) -> ScoredGrasps:
     """All candidate grasps of a scene, scored (sampled ones, or the client's ``grasps``).
 
     Parameters
     ----------
     model : TemplateClassifier
-    points : (n, 3) float, metres
-        The observed cloud (objects and table), any frame.
-    viewpoint : (3,) float, metres
-        The sensor origin, same frame.
+    obs : SceneObservation
+        The checked cloud (objects and table, any frame, metres) and its viewpoint; its
+        segmentation and visibility model are made on first use and shared with whatever else
+        reads the same observation (the planner's representations). ``obs.seed`` seeds the
+        RANSAC hypotheses and the origin sampling.
     grasps : list of {"position", "orientation"}, optional
         Client hand poses at closing to score instead of sampling.
     max_candidates : int
         Template origins sampled on the objects (each gives ``n_rolls × s`` grasps).
-    seed : int
-        Seed of the RANSAC hypotheses and the origin sampling.
-    segmentation : Segmentation, optional
-        ``segment_scene(points, viewpoint, seed)`` when the caller has it already (the
-        planner shares one among its representations); computed here otherwise.
 
     Raises
     ------
     InputError
         Naming the field (see :mod:`workers.shared.scene` and :mod:`workers.classify.candidates`).
     """
-    points, viewpoint = check_cloud(points, viewpoint)
     if grasps is not None:
-        return score_client(model, points, viewpoint, grasps)
+        return score_client(model, obs, grasps)
     if int(max_candidates) < 1:
         raise InputError("max_candidates", f"must be at least 1, got {max_candidates}")
-    return score_sampled(model, points, viewpoint, int(max_candidates), seed, segmentation)
+    return score_sampled(model, obs, int(max_candidates))
 
 
 def grasp_doc(model: TemplateClassifier, scored: ScoredGrasps, i: int) -> dict:
@@ -337,5 +330,6 @@ def classify_cloud(model: TemplateClassifier, points: np.ndarray, viewpoint: np.
     """
     if int(top_k) < 1:
         raise InputError("top_k", f"must be at least 1, got {top_k}")
-    scored = score_scene(model, points, viewpoint, grasps=grasps, max_candidates=max_candidates, seed=seed)
+    scored = score_scene(model, SceneObservation.checked(points, viewpoint, seed), grasps=grasps,
+                         max_candidates=max_candidates)
     return {"grasps": [grasp_doc(model, scored, i) for i in scored.ranked()[: int(top_k)]], "frame_id": frame_id}

@@ -16,6 +16,7 @@ import numpy as np
 
 from models_store.errors import InputError
 from workers.shared.geometry import invert, normalize, transform_points
+from workers.shared.observation import SceneObservation
 from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene
 
 #: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
@@ -71,6 +72,12 @@ class Observation:
         every cluster, and cost a second RANSAC and DBSCAN, the largest single part of a plan).
         """
         return Segmentation(table=self.table, table_mask=self.cloud_table, clusters=[self.cloud_cluster])
+
+    def scene(self, seed: int) -> SceneObservation:
+        """The request's observation as the template classifier and the prototype fit read it:
+        the checked cloud with :meth:`cloud_segmentation` (``seed`` seeds their sampling)."""
+        return SceneObservation(self.cloud_points, self.cloud_viewpoint, int(seed),
+                                _segmentation=self.cloud_segmentation())
 
 
 def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:

@@ -36,6 +36,7 @@ from workers.prototypes.fit import FitParams, prepare_snapshot, reachability
 from workers.prototypes.service import fit_all
 from workers.shared.execution import guarded_stop
 from workers.shared.geometry import invert
+from workers.shared.observation import SceneObservation
 
 #: Good store grasps a recognition hypothesis proposes (best first, quality above PROPOSE_QUALITY).
 PROPOSE_PER_HYPOTHESIS = 24
@@ -79,7 +80,7 @@ class PlanInputs:
     history: object = None
     seed: int = 0
     _matches: list | None = field(default=None, repr=False)
-    _segmentation: object = field(default=None, repr=False)
+    _scene: SceneObservation | None = field(default=None, repr=False)
 
     def matches(self, model) -> list[Match]:
         """The registrations of the cluster against the non-excluded models (computed once)."""
@@ -88,12 +89,12 @@ class PlanInputs:
             self._matches = recognise(self.obs.cluster, models, seed=self.seed)
         return self._matches
 
-    def segmentation(self):
-        """The observed object at full resolution the classifier and the prototype fit share
-        (:meth:`workers.fusion.observation.Observation.cloud_segmentation`, computed once)."""
-        if self._segmentation is None:
-            self._segmentation = self.obs.cloud_segmentation()
-        return self._segmentation
+    def scene(self) -> SceneObservation:
+        """The one observation the classifier and the prototype fit share: the object at full
+        resolution (:meth:`workers.fusion.observation.Observation.scene`), made once."""
+        if self._scene is None:
+            self._scene = self.obs.scene(self.seed)
+        return self._scene
 
     def hypotheses(self, model) -> tuple[list[Match], np.ndarray]:
         """The top ``n_hypotheses`` matches and their calibrated P(correct)."""
@@ -219,8 +220,7 @@ def build_recognition(model, inputs: PlanInputs) -> list[Representation]:
 
 def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
-    scored = score_scene(model.classifier(), inputs.obs.cloud_points, inputs.obs.cloud_viewpoint,
-                         max_candidates=CLASSIFY_CANDIDATES, seed=inputs.seed, segmentation=inputs.segmentation())
+    scored = score_scene(model.classifier(), inputs.scene(), max_candidates=CLASSIFY_CANDIDATES)
     sources = [{"standoff": int(s), "roll": int(r)} for s, r in zip(scored.standoff, scored.roll)]
     # classify serves its poses at the guarded stop already
     return [ScoredSetRepresentation("classify", "classify", model.confidences["classify"],
@@ -230,7 +230,7 @@ def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
 
 def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
-    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.seed, inputs.segmentation())
+    fitted = prototype_fits(model.prototypes(), inputs.obs, inputs.scene())
     if fitted is None:
         return []
     poses, score, depth, ids = fitted
@@ -239,11 +239,11 @@ def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
                                     [{"prototype_id": i} for i in ids], len(ids))]
 
 
-def prototype_fits(prototypes, obs: Observation, seed: int, segmentation):
+def prototype_fits(prototypes, obs: Observation, scene: SceneObservation):
     """Every prototype fitted to the observation ([Detry13] eq. 7), its grasps in the table frame.
 
-    ``segmentation`` : :meth:`workers.fusion.observation.Observation.cloud_segmentation`, which
-    a plan shares with the classifier and the ``fusion`` stage calibrates on.
+    ``scene`` : :meth:`workers.fusion.observation.Observation.scene`, which a plan shares with
+    the classifier and the ``fusion`` stage calibrates on (its seed seeds the fits).
 
     Returns
     -------
@@ -254,11 +254,10 @@ def prototype_fits(prototypes, obs: Observation, seed: int, segmentation):
 
     params = FitParams()
     try:
-        snapshot = prepare_snapshot(obs.cloud_points, obs.cloud_viewpoint, min_points=prototypes.min_points,
-                                    params=params, sim=prototypes.similarity, seed=seed, segmentation=segmentation)
+        snapshot = prepare_snapshot(scene, min_points=prototypes.min_points, params=params, sim=prototypes.similarity)
     except InputError:
         return None
-    fits = fit_all(prototypes, snapshot, reachability(snapshot.table, None, None), params, seed)
+    fits = fit_all(prototypes, snapshot, reachability(snapshot.table, None, None), params, scene.seed)
     keep = [i for i, f in enumerate(fits) if f.score > 0]
     to_table = invert(obs.T_cloud_table)
     return (np.array([to_table @ fits[i].T_cloud_hand for i in keep]).reshape(-1, 4, 4),

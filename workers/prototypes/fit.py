@@ -30,7 +30,8 @@ from workers.shared.execution import Stop, box_corners, guarded_stop
 from workers.shared.geometry import compose, normalize, random_rotations_small
 from workers.shared.gripper import Gripper
 from workers.shared.normals import estimate_normals
-from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
+from workers.shared.observation import SceneObservation
+from workers.shared.scene import Plane
 from workers.shared.visibility import Visibility
 
 
@@ -179,14 +180,13 @@ class Snapshot:
     visibility: Visibility | None
 
 
-def prepare_snapshot(points: np.ndarray, viewpoint: np.ndarray, *, min_points: int, params: FitParams,
-                     sim: SimilarityParams, seed: int, scene: SceneParams = SceneParams(),
-                     segmentation: Segmentation | None = None) -> Snapshot:
-    """Check, segment and sample a snapshot.
+def prepare_snapshot(obs: SceneObservation, *, min_points: int, params: FitParams,
+                     sim: SimilarityParams) -> Snapshot:
+    """Segment and sample a snapshot of a checked observation.
 
-    ``segmentation`` is ``segment_scene(points, viewpoint, seed, scene)`` when the caller has
-    it already (the planner shares one among its representations): its table is the plane
-    this function's RANSAC would find (the same seed draws the same hypotheses).
+    ``obs`` carries the segmentation when the caller has it already (the planner shares one
+    among its representations); otherwise its table plane is fitted first (the same RANSAC
+    draws the segmentation's) so that a cloud upside down is refused before clustering.
 
     Raises
     ------
@@ -196,25 +196,23 @@ def prepare_snapshot(points: np.ndarray, viewpoint: np.ndarray, *, min_points: i
         below it (on the far side from the viewpoint) or the objects have fewer points than a
         prototype part needs (``min_points``).
     """
-    points, viewpoint = check_cloud(points, viewpoint)
-    plane = segmentation.table if segmentation else fit_table_plane(points, viewpoint, np.random.default_rng(seed),
-                                                                    scene)[0]
-    height = plane.height(points)
+    points, viewpoint, scene = obs.points, obs.viewpoint, obs.params
+    height = obs.table().height(points)
     below, above = int((height < -scene.min_height).sum()), int((height > scene.min_height).sum())
     if below > above:
         raise InputError("cloud", f"{below} points lie below the table plane RANSAC found and {above} above it "
                                   "(on the cloud.viewpoint side): the cloud is not a view of objects on a table")
-    segmentation = segmentation or segment_scene(points, viewpoint, seed, scene)
+    segmentation = obs.segmentation()
     obj = points[segmentation.object_points]
     if len(obj) < min_points:
         raise InputError("cloud", f"{len(obj)} object points above the table; a prototype part needs at least "
                                   f"{min_points}")
-    rng = np.random.default_rng([seed, 11])
+    rng = np.random.default_rng([obs.seed, 11])
     return Snapshot(
         points=points, viewpoint=viewpoint, table=segmentation.table, object_points=obj,
         object_normals=estimate_normals(obj, viewpoint), tree=cKDTree(obj), collision_points=thin(obj, COLLISION_VOXEL),
         samples=draw_samples(obj, params.n_samples, sim.kernel_sigma, rng),
-        visibility=Visibility(points, viewpoint) if params.visibility else None,
+        visibility=obs.visibility() if params.visibility else None,
     )
 
 

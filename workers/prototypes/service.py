@@ -22,6 +22,7 @@ from models_store.errors import InputError
 from workers.prototypes.fit import FitParams, FitResult, Snapshot, anneal, objective, prepare_snapshot, reachability
 from workers.prototypes.model import PrototypeModel
 from workers.shared.grasp import AnswerGrasp, pose_doc
+from workers.shared.observation import SceneObservation
 
 #: Threads the prototypes are fitted on (the machine's 2 cores).
 FIT_THREADS = 2
@@ -97,8 +98,8 @@ def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, 
     if int(top_k) < 1:
         raise InputError("top_k", f"must be at least 1, got {top_k}")
     params = params or FitParams(visibility=bool(visibility))
-    snapshot = prepare_snapshot(points, viewpoint, min_points=model.min_points, params=params,
-                                sim=model.similarity, seed=seed)
+    snapshot = prepare_snapshot(SceneObservation.checked(points, viewpoint, seed), min_points=model.min_points,
+                                params=params, sim=model.similarity)
     reach = reachability(snapshot.table, workspace, approach_cone)
     if workspace is not None and not ((snapshot.object_points >= reach.lo)
                                       & (snapshot.object_points <= reach.hi)).all(axis=1).any():

@@ -17,6 +17,7 @@ from workers.classify.retrieval import (
 )
 from workers.classify.service import load_classifier, score_scene
 from workers.shared.geometry import compose, invert, random_rotations_small
+from workers.shared.observation import SceneObservation
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +28,7 @@ def model(tiny_store):
 @pytest.fixture(scope="module")
 def scored(model):
     points, eye = box_view()
-    return score_scene(model, points, eye, max_candidates=20)
+    return score_scene(model, SceneObservation.checked(points, eye), max_candidates=20)
 
 
 def random_poses(n: int, seed: int) -> np.ndarray:
@@ -102,6 +103,6 @@ def test_positive_only_keeps_positive_exemplars_and_points_follow(model, scored)
 def test_retrieve_cloud_defaults_to_the_top_classified_grasp(model):
     points, eye = box_view()
     answer = retrieve_cloud(model, points, eye, max_candidates=20, max_exemplars=5)
-    top = score_scene(model, points, eye, max_candidates=20)
+    top = score_scene(model, SceneObservation.checked(points, eye), max_candidates=20)
     assert len(answer["results"]) == 1
     assert answer["results"][0]["grasp"]["score"] == pytest.approx(top.probability.max())

@@ -14,6 +14,7 @@ from workers.resources import Resources
 from workers.shared.execution import box_corners
 from workers.shared.geometry import pose_to_matrix
 from workers.shared.normals import estimate_normals
+from workers.shared.observation import SceneObservation
 from workers.shared.scene import segment_scene
 from workers.tasks import run_handler
 
@@ -44,7 +45,7 @@ def test_all_candidates_are_ranked_best_first(answer):
 
 
 def test_scores_are_the_standoff_forests_probabilities_calibrated(model, view):
-    scored = score_scene(model, *view, max_candidates=N)
+    scored = score_scene(model, SceneObservation.checked(*view), max_candidates=N)
     for s, forest in enumerate(model.forests):
         mine = scored.standoff == s
         expected = forest.predict_proba(scored.features[scored.feature_row[mine]])[:, list(forest.classes_).index(1)]
@@ -54,7 +55,7 @@ def test_scores_are_the_standoff_forests_probabilities_calibrated(model, view):
 
 def test_every_sampled_grasp_stops_with_the_open_hand_above_the_table(model, view):
     points, eye = view
-    scored = score_scene(model, points, eye, max_candidates=N)
+    scored = score_scene(model, SceneObservation.checked(points, eye), max_candidates=N)
     scene = segment_scene(points, eye, 0)
     corners = box_corners(model.gripper.boxes())
     height = np.einsum("gij,cj->gci", scored.poses[:, :3, :3], corners) @ scene.table.normal \

@@ -15,6 +15,7 @@ from workers.prototypes.service import fit_cloud
 from workers.prototypes.similarity import SimilarityParams, density
 from workers.shared.geometry import compose, invert, pose_to_matrix, transform_points
 from workers.shared.gripper import Gripper
+from workers.shared.observation import SceneObservation
 
 EXTENTS = (0.04, 0.06, 0.08)
 EYE = np.array([0.45, 0.25, 0.45])
@@ -152,7 +153,7 @@ def test_visibility_term_penalises_prototype_surface_the_sensor_should_have_seen
     T_short = compose(T_TABLE_BOX[:3, :3], [0.02, -0.01, 0.025])
     points = box_scene(short, T_short)
     params = FitParams(visibility=True)
-    snap = prepare_snapshot(points, EYE, min_points=30, params=params, sim=model.similarity, seed=0)
+    snap = prepare_snapshot(SceneObservation.checked(points, EYE), min_points=30, params=params, sim=model.similarity)
     obj: Objective = objective(model, 0, snap, reachability(snap.table, None, None), params,
                                np.random.default_rng(0))
     # the tall prototype's top on the short box's top, and lifted 3 cm into the free space above it
@@ -165,7 +166,7 @@ def test_visibility_term_penalises_prototype_surface_the_sensor_should_have_seen
 
 def test_the_returned_grasp_is_where_the_guarded_approach_stops_above_the_table(model_and_truth, scene):
     model, T_box_part = model_and_truth
-    snap = prepare_snapshot(scene, EYE, min_points=30, params=FitParams(), sim=model.similarity, seed=0)
+    snap = prepare_snapshot(SceneObservation.checked(scene, EYE), min_points=30, params=FitParams(), sim=model.similarity)
     obj = objective(model, 0, snap, reachability(snap.table, None, None), FitParams(), np.random.default_rng(0))
     sunk = T_TABLE_BOX @ T_box_part
     sunk[:3, 3] += [0.0, 0.0, -0.06]  # the taught top grasp 6 cm lower: the fingers would reach into the table

@@ -1,0 +1,109 @@
+"""``graspdb eval physics``: store labels against the MuJoCo trial, on the tiny store."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from graspdb.cli import main
+from graspdb.evals import physics as ev
+from models_store.build.physics import FAST_DECOMPOSITION, OUTCOMES, GraspTrial, TrialParams
+from models_store.labels import LabelParams
+from models_store.store import Store
+
+
+@pytest.fixture(scope="module")
+def store(tiny_store):
+    return Store.open(tiny_store)
+
+
+def test_agreement_counts_held_positives_and_dropped_negatives():
+    rows = [{"label": 1, "outcome": "held"}, {"label": 1, "outcome": "slipped"}, {"label": 1, "outcome": "held"},
+            {"label": 0, "outcome": "collision"}, {"label": 0, "outcome": "held"}]
+    a = ev.agreement(rows)
+    assert a["positive_agreement"] == pytest.approx(2 / 3) and a["negative_agreement"] == 0.5
+    assert a["matrix"]["1"] == {"held": 2, "collision": 0, "no_contact": 0, "slipped": 1}
+    assert [r["outcome"] for r in ev.disagreements(rows)] == ["slipped", "held"]
+
+
+def test_samples_are_executable_store_grasps_half_of_each_label(store):
+    samples = ev.sample_grasps(store, 10, np.random.default_rng(0))
+    assert set(samples) == {"bottles", "small", "medium", "large"}
+    for name, group in samples.items():
+        assert len(group) == 10 and sum(s.label for s in group) == 5
+        for s in group:
+            assert store.object(s.object_id)["set"] == name
+            assert store.object_array(s.object_id, "grasp_label")[s.index] == s.label
+            assert np.isfinite(store.object_array(s.object_id, "grasp_depth")[s.index])
+
+
+def test_the_judge_places_the_grasp_in_its_views_resting_pose(store):
+    params = TrialParams.of(LabelParams.from_dict(store.manifest["labeller"]))
+    judge = ev.Judge(store, params, FAST_DECOMPOSITION)
+    s = next(s for s in ev.sample_grasps(store, 4, np.random.default_rng(1))["small"] if s.label == 1)
+    rest = judge.rest_pose(s.object_id, s.index[0])
+    view = int(store.object_array(s.object_id, "template_view")[s.index[0]])
+    assert np.array_equal(rest, store.object_array(s.object_id, "view_pose")[view])
+    mesh = store.load_mesh(s.object_id)
+    mesh.apply_transform(rest)
+    assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-6)  # resting on the table plane
+    assert judge(s) == judge(s)
+
+
+def test_eval_physics_quick_writes_the_report_and_its_numbers(tiny_store, tmp_path, capsys):
+    assert main(["eval", "physics", "--quick", "--store", str(tiny_store), "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "physics.json").read_text())
+    assert (tmp_path / "physics.png").stat().st_size > 0
+    trials = doc["trials"]
+    assert len(trials) == 4 * ev.QUICK_PER_SET and {t["outcome"] for t in trials} <= set(OUTCOMES)
+    every = doc["summary"]["every set"]
+    positives = [t for t in trials if t["label"] == 1]
+    assert every["positives"] == len(positives) == 2 * ev.QUICK_PER_SET
+    assert every["positive_agreement"] == pytest.approx(np.mean([t["outcome"] == "held" for t in positives]))
+    assert all(t["wall_time"] < 2.0 for t in trials)
+    assert set(doc["sensitivity"]) == set(ev.VARIANTS)
+    markdown = (tmp_path / "physics.md").read_text()
+    assert "## Agreement per set" in markdown and "| every set | 12 |" in markdown
+
+
+def test_store_grasps_json_gives_each_grasp_its_rest_pose_and_depth_to_rejudge_it(store, capsys):
+    object_id = next(o for o in store.object_ids if store.object(o)["category"] == "box")
+    assert main(["store", "grasps", object_id, "--store", str(store.path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frame"] == "object"
+    depth = store.object_array(object_id, "grasp_depth").ravel()
+    assert [g["depth"] is None for g in doc["grasps"]] == (~np.isfinite(depth)).tolist()
+    positive = next(g for g in doc["grasps"] if g["label"] == 1)
+    rest, matrix = np.array(positive["rest_pose"]), np.array(positive["matrix"])
+    mesh = store.load_mesh(object_id)
+    mesh.apply_transform(rest)
+    assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-5)  # T_table_object: resting on z = 0
+    assert (rest @ matrix)[2, 3] > 0.0  # the TCP above the table in the table frame
+    params = TrialParams.of(LabelParams.from_dict(store.manifest["labeller"]))
+    judge = ev.Judge(store, params, FAST_DECOMPOSITION)
+    trial = GraspTrial(store.load_mesh(object_id), judge.parts(object_id), rest, judge.gripper, params)
+    assert trial(matrix, positive["depth"]).outcome == "held"
+
+
+def test_a_served_grasp_in_the_table_frame_is_judged_as_its_store_twin(store):
+    judge = ev.scene_judge(store, quick=True)
+    s = next(s for s in ev.sample_grasps(store, 4, np.random.default_rng(2))["medium"] if s.label == 1)
+    rest = judge.rest_pose(s.object_id, s.index[0])
+    matrix = np.asarray(store.object_array(s.object_id, "grasp_matrix")[s.index], dtype=np.float64)
+    depth = float(store.object_array(s.object_id, "grasp_depth")[s.index])
+    assert judge.scene(s.object_id, rest, rest @ matrix, depth).outcome == judge(s).outcome
+
+
+def test_first_grasp_lines_put_the_physics_success_beside_the_labellers():
+    from graspdb.evals.topgrasp import SceneResult
+
+    def scene(object_set: str, label: int, outcome: str) -> SceneResult:
+        one = np.ones(1)
+        return SceneResult("x", object_set, one, one, np.array([label], dtype=np.uint8), one, label, outcome)
+
+    lines = ev.first_grasp_lines([scene("small", 1, "held"), scene("small", 1, "slipped"), scene("large", 0, "held")],
+                                 ("small", "large"))
+    table = "\n".join(lines)
+    assert "| small | 2 | 1.000 | 0.500 | 1 | 1 | 0 |" in table
+    assert "| every test object | 3 | 0.667 | 0.667 | 1 | 1 | 1 |" in table

@@ -18,6 +18,7 @@ from redis import Redis
 
 from api.waiter import CompletionWaiter
 from graspdb.settings import Settings
+from models_store.build_status import describe, read_status
 from models_store.errors import StoreError
 from models_store.store import Store
 from workers.broker import MessageStock
@@ -37,19 +38,31 @@ class StoreHolder:
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def get(self) -> Store:
-        """The store, or :class:`StoreError` saying why there is none."""
+        """The store, or :class:`StoreError` saying why there is none (and how far its build is)."""
         with self._lock:
             if self._store is not None:
                 return self._store
-            if self._error is not None and time.monotonic() - self._failed_at < STORE_RETRY_SECONDS:
-                raise StoreError(self._error)
-            try:
-                self._store = Store.open(self.settings.store_path(), verify=True)
-                self._error = None
-            except StoreError as exc:
-                self._error, self._failed_at = str(exc), time.monotonic()
-                raise
-            return self._store
+            if self._error is None or time.time() - self._failed_at >= STORE_RETRY_SECONDS \
+                    or self._build_finished_since_failure():
+                try:
+                    self._store = Store.open(self.settings.store_path(), verify=True)
+                    self._error = None
+                    return self._store
+                except StoreError as exc:
+                    self._error, self._failed_at = str(exc), time.time()
+            status = self.build_status()
+            raise StoreError(self._error + (f"; the store is being built ({describe(status)})" if status else ""))
+
+    def build_status(self) -> dict | None:
+        """The progress of a build of the configured store, while no usable store is open."""
+        if self._store is not None:
+            return None
+        status = read_status(self.settings.store_path())
+        return status if status is not None and status["state"] != "done" else None
+
+    def _build_finished_since_failure(self) -> bool:
+        status = read_status(self.settings.store_path())
+        return status is not None and status["state"] == "done" and status["updated"] > self._failed_at
 
 
 @dataclass

@@ -24,6 +24,14 @@ class Health(Schema):
     status: str
 
 
+class BuildProgress(Schema):
+    state: str = Field(description="building, failed, or stopped (its process is gone)")
+    stage: str = Field(description="objects, then each model stage (forests, prototypes, affordance, fusion)")
+    done: int = Field(description="units of the stage done: objects, or stages before this one")
+    total: int
+    error: str | None = None
+
+
 class Readiness(Schema):
     status: str
     store: str
@@ -31,6 +39,12 @@ class Readiness(Schema):
     workers: int | None = None
     queued_items: int | None = Field(default=None, description="items accepted and not yet finished")
     max_queued_items: int = Field(description="GRASPDB_MAX_QUEUED_ITEMS: submissions past it get 503")
+    build: BuildProgress | None = Field(default=None, description="while no usable store is open: its build's progress")
+
+
+def build_progress(status: dict | None) -> BuildProgress | None:
+    """The recorded build status as the answer's field (None: no build to report)."""
+    return None if status is None else BuildProgress(**{k: status.get(k) for k in BuildProgress.model_fields})
 
 
 @router.get("/healthz", response_model=Health, summary="Liveness")
@@ -61,5 +75,6 @@ def readyz(ctx: Context = Depends(context)):
     except (redis_lib.RedisError, OSError) as exc:
         ready, broker = False, f"unreachable: {exc}"
     body = Readiness(status="ready" if ready else "not ready", store=store_state, broker=broker, workers=workers,
-                     queued_items=depth, max_queued_items=ctx.settings.max_queued_items)
+                     queued_items=depth, max_queued_items=ctx.settings.max_queued_items,
+                     build=build_progress(ctx.store.build_status()))
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)

@@ -119,6 +119,9 @@ def submit(
     were lost, or published separately and the first request died before), this one enqueues
     its missing items. Tasks are idempotent, so an item enqueued twice runs once.
     """
+    # Every worker reads the store: while there is none (still being built, say) the submission
+    # is refused with 503, Retry-After and the build's progress, and no job is written.
+    ctx.store.get()
     limit = ctx.settings.max_queued_items
     if len(kinds_requests) > limit:
         raise InputError("items", f"{len(kinds_requests)} items are more than the queue holds "

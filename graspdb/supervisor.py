@@ -40,6 +40,8 @@ class Child:
     backoff: float = BACKOFF_START
     restart_at: float | None = None
     history: list[int] = field(default_factory=list)  # exit codes, for the log and tests
+    one_shot: bool = False  # a job, not a service: done when it exits 0, restarted (resumed) otherwise
+    finished: bool = False
 
     def start(self) -> None:
         self.process = subprocess.Popen(
@@ -83,6 +85,11 @@ class Supervisor:
             if child.process is None:
                 continue
             code = child.process.poll()
+            if child.finished or (code == 0 and child.one_shot):
+                if not child.finished:
+                    log.info("%s finished", child.name)
+                    child.finished = True
+                continue
             if code is not None and child.restart_at is None and not self.stopping:
                 child.history.append(code)
                 if now - child.started_at > STABLE_AFTER:

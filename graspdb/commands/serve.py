@@ -20,6 +20,7 @@ import os
 import sys
 
 from graspdb.cli import CLIError
+from graspdb.supervisor import Child, Supervisor
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -63,23 +64,28 @@ def run_worker(args: argparse.Namespace) -> int:
     return 0
 
 
-def ensure_store(settings, build: bool) -> None:
-    """Open the configured store; build it (progress bar) when it is missing or incomplete."""
+def store_build(settings, build: bool, env: dict[str, str]) -> Child | None:
+    """None when the configured store opens; else its build as a supervised one-shot child.
+
+    The build runs beside the API and the workers (its progress bar on this terminal, its
+    progress in ``/readyz``): the service answers at once, planning requests get 503 with
+    ``Retry-After`` until the store is built, then are served without a restart. A build that
+    dies is restarted and resumes where it stopped.
+    """
     from models_store.errors import StoreError
     from models_store.store import Store
 
     path = settings.store_path()
     try:
         Store.open(path, verify=True)
-        return
+        return None
     except StoreError as exc:
         if not build:
             raise CLIError(f"no usable store at {path}: {exc}") from None
-        print(f"graspdb: no usable store at {path} ({exc}); building profile {settings.profile!r}", file=sys.stderr)
-    from models_store.build.pipeline import build_store
-
-    build_store(path, settings.profile, workers=min(2, os.cpu_count() or 1), progress=True)
-    Store.open(path, verify=True)
+        print(f"graspdb: no usable store at {path} ({exc}); building profile {settings.profile!r} while the "
+              "API starts (GET /readyz for its progress)", file=sys.stderr)
+    return Child("store-build", [sys.executable, "-m", "graspdb", "store", "build", "--profile", settings.profile,
+                                 "--out", str(path), "--workers", str(min(2, os.cpu_count() or 1))], env, one_shot=True)
 
 
 def claim(data_dir) -> object:
@@ -97,7 +103,6 @@ def claim(data_dir) -> object:
 def run_serve(args: argparse.Namespace) -> int:
     from graspdb.embedded_redis import EmbeddedRedis, wait_ready
     from graspdb.settings import get_settings
-    from graspdb.supervisor import Child, Supervisor
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = get_settings()
@@ -105,10 +110,9 @@ def run_serve(args: argparse.Namespace) -> int:
     port = args.port if args.port is not None else settings.port
     n_workers = settings.workers if args.workers is None else args.workers
     concurrency = args.concurrency or settings.worker_concurrency
-    ensure_store(settings, build=not args.no_build)
-
-    children: list[Child] = []
     env = dict(os.environ, GRASPDB_STORE=str(settings.store_path()))
+    build = store_build(settings, not args.no_build, env)
+    children: list[Child] = []
     redis: EmbeddedRedis | None = None
     lock = None
     if settings.redis_url:
@@ -122,6 +126,8 @@ def run_serve(args: argparse.Namespace) -> int:
         lock = claim(redis.data_dir)  # held (open) until serve returns
         children.append(Child("redis", redis.argv, env, ready=lambda: wait_ready(url)))
     env["GRASPDB_REDIS_URL"] = url
+    if build is not None:
+        children.append(build)
     python = sys.executable
     for i in range(n_workers):
         children.append(Child(

@@ -35,6 +35,7 @@ from models_store.build.mesh_import import import_directory
 from models_store.build.profiles import Profile, get_profile
 from models_store.build.sensor import NoiseModel, render_view, sample_viewpoints
 from models_store.build.stages import STAGES
+from models_store.build_status import read_status, write_status
 from models_store.errors import StoreError
 from models_store.labels import LabelParams
 from models_store.store import (
@@ -442,12 +443,29 @@ def build_store(
     manifest_path = root / MANIFEST
     if manifest_path.exists():
         manifest_path.unlink()  # the directory is a store again only when this build finishes
+    try:
+        _build(root, prof, config, objects, workers, progress, run_objects, t0)
+    except BaseException as exc:
+        status = read_status(root) or {"stage": "objects", "done": 0, "total": len(objects)}
+        write_status(root, "failed", status["stage"], status["done"], status["total"], f"{type(exc).__name__}: {exc}")
+        raise
+    return root
+
+
+def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, workers: int, progress: bool,
+           run_objects: Callable[[list], Iterable[str]] | None, t0: float) -> None:
+    """The objects, their consolidation, the model stages and the manifest (progress in the status file)."""
+    manifest_path = root / MANIFEST
     todo = [(root, o, i, config) for i, o in enumerate(objects) if not object_is_done(root, o, config)]
-    bar = tqdm(total=len(objects), initial=len(objects) - len(todo), desc=f"store {prof.name}: objects",
+    done = len(objects) - len(todo)
+    write_status(root, "building", "objects", done, len(objects))
+    bar = tqdm(total=len(objects), initial=done, desc=f"store {prof.name}: objects",
                unit="obj", disable=not progress)
     for object_id in (run_objects or functools.partial(_run, workers=workers))(todo):
         bar.set_postfix_str(object_id)
         bar.update()
+        done += 1
+        write_status(root, "building", "objects", done, len(objects))
     bar.close()
     _remove_stale_objects(root, {o.object_id for o in objects})
     records = [object_record(root, o, config) for o in objects]
@@ -474,13 +492,15 @@ def build_store(
         "counts": counts | {"views": sum(r["views"] for r in records), "feature_dim": 3 * N_PROBE_PAIRS},
         "models": {},
     }
-    for name, stage in model_stages():
+    stages = model_stages()
+    for i, (name, stage) in enumerate(stages):
+        write_status(root, "building", name, i, len(stages))
         manifest["models"][name] = run_stage(root, name, stage, config, manifest, progress)
     manifest["files"] = checksum_tree(root, ["objects", "exemplars", *manifest["models"]])
     manifest["complete"] = True
     manifest["build_seconds"] = round(time.time() - t0, 1)
     write_json_atomic(manifest_path, manifest)
-    return root
+    write_status(root, "done", "manifest", len(stages), len(stages))
 
 
 def _run(todo: list, workers: int) -> Iterable[str]:

@@ -56,3 +56,18 @@ def test_sigterm_to_the_supervisor_stops_all_children_in_reverse_order():
     assert all(c.process.poll() is not None for c in children)
     assert not any(alive(p) for p in pids)
     assert all(c.restarts == 0 for c in children)
+
+
+def test_a_one_shot_child_that_succeeds_is_done_and_one_that_fails_is_restarted():
+    done = Child("build", [sys.executable, "-c", "pass"], one_shot=True)
+    failing = Child("broken-build", [sys.executable, "-c", "raise SystemExit(2)"], one_shot=True)
+    supervisor = Supervisor([done, failing], grace=5)
+    supervisor.start()
+    deadline = time.monotonic() + 10
+    while failing.restarts < 1:
+        supervisor.poll()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    supervisor.stop()
+    assert done.finished and done.restarts == 0 and done.history == []
+    assert not failing.finished and failing.history[0] == 2

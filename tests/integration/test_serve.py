@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import httpx
 import pytest
 
 from graspdb.embedded_redis import free_port
+from models_store.store import MANIFEST
 from tests.integration.servers import REPO, alive, wait_serving
 from tests.integration.test_service import request
 
@@ -57,3 +59,46 @@ def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_s
     assert not any(alive(pid) for pid in children)
     with pytest.raises(httpx.TransportError):
         httpx.get(url + "/healthz", timeout=1)
+
+
+def test_serve_answers_while_the_store_builds_then_serves_it_without_a_restart(tiny_store, tmp_path):
+    # make run on a fresh machine: no usable store yet. The API is up at once, /readyz reports
+    # the build's stage, a planning request is refused with 503 + Retry-After naming the build,
+    # and once the build is done the same request is served by the same processes. The store is
+    # the tiny one with its manifest, one object and the forests taken away, so the build
+    # (resumed, as `make run` resumes one) takes seconds, not the minute of a whole tiny build.
+    store = tmp_path / "store"
+    shutil.copytree(tiny_store, store)
+    (store / MANIFEST).unlink()
+    shutil.rmtree(store / "forests")
+    shutil.rmtree(store / "objects" / sorted(p.name for p in (store / "objects").iterdir())[0])
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GRASPDB_")}
+    env.update(GRASPDB_STORE=str(store), GRASPDB_PROFILE="tiny", GRASPDB_REDIS_DIR=str(tmp_path / "redis"),
+               GRASPDB_PORT=str(port))
+    log = tmp_path / "serve.log"
+    serve = subprocess.Popen([sys.executable, "-m", "graspdb", "serve"], env=env, cwd=REPO,
+                             stdout=open(log, "wb"), stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_serving(url, serve, log)
+        ready = httpx.get(url + "/readyz", timeout=10)
+        assert ready.status_code == 503, ready.text
+        assert ready.json()["build"]["state"] == "building"
+        assert ready.json()["build"]["stage"] in ("objects", "forests", "prototypes", "affordance", "fusion")
+        assert httpx.get(url + "/docs", timeout=10).status_code == 200
+        refused = httpx.post(url + "/v1/affordance", json=request(3), params={"wait": 30}, timeout=60)
+        assert refused.status_code == 503, refused.text
+        assert "being built" in refused.json()["detail"] and int(refused.headers["Retry-After"]) > 0
+        deadline = time.monotonic() + 600
+        while httpx.get(url + "/readyz", timeout=10).status_code != 200:
+            assert serve.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(1)
+        answer = httpx.post(url + "/v1/affordance", json=request(3), params={"wait": 60}, timeout=90)
+        assert answer.status_code == 200, answer.text
+        assert len(answer.json()["probabilities"]) == 3
+        assert len(started(log)["api"]) == 1 and len(started(log)["worker-1"]) == 1  # no restart
+    finally:
+        serve.send_signal(signal.SIGINT)
+        serve.wait(60)
+    assert serve.returncode == 0

@@ -325,9 +325,16 @@ def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_p
     answer = run_kind(driver, "plan", top_k=5)
     assert driver.execute_script("return window.viewer.state.shown.inputs.naive") is True
     assert driver.execute_script("return window.viewer.count('grasp')") == len(answer["grasps"])
-    # on the tiny store the top hypothesis holds no grasp good enough: an empty answer, and why in words
-    assert answer["grasps"] == [] and answer["reason"]
-    assert driver.find_element("css selector", "#results li.note").text == answer["reason"]
+    # the naive planner serves the top hypothesis's store grasps of quality > 0.9, or says in words
+    # why there are none (which of the two depends on the tiny store's labels)
+    top = answer["hypotheses"][0]["object_id"]
+    if answer["grasps"]:
+        assert answer["reason"] is None
+        assert all(g["source"] == {**g["source"], "representation": "recognition", "object_id": top}
+                   and g["score"] > 0.9 for g in answer["grasps"])
+    else:
+        assert top in answer["reason"]
+        assert driver.find_element("css selector", "#results li.note").text == answer["reason"]
 
     # An existing job by URL: its cloud and answer come back.
     driver.get(f"{url}/viewer?job={classify_job}")

@@ -28,14 +28,20 @@ def started(log_path) -> dict[str, list[int]]:
     return pids
 
 
-def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_store, tmp_path):
+def start_serve(tmp_path, store, **settings: str) -> tuple[subprocess.Popen, str, object]:
+    """``graspdb serve`` on ``store`` with only these ``GRASPDB_*`` settings: (process, URL, log path)."""
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("GRASPDB_")}
-    env.update(GRASPDB_STORE=str(tiny_store), GRASPDB_REDIS_DIR=str(tmp_path / "redis"), GRASPDB_PORT=str(port))
+    env.update(GRASPDB_STORE=str(store), GRASPDB_REDIS_DIR=str(tmp_path / "redis"), GRASPDB_PORT=str(port),
+               **{f"GRASPDB_{k.upper()}": v for k, v in settings.items()})
     log = tmp_path / "serve.log"
     serve = subprocess.Popen([sys.executable, "-m", "graspdb", "serve"], env=env, cwd=REPO,
                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
+    return serve, f"http://127.0.0.1:{port}", log
+
+
+def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_store, tmp_path):
+    serve, url, log = start_serve(tmp_path, tiny_store)
     try:
         wait_serving(url, serve, log)
         answer = httpx.post(url + "/v1/affordance", json=request(3), params={"wait": 30}, timeout=60)
@@ -72,14 +78,7 @@ def test_serve_answers_while_the_store_builds_then_serves_it_without_a_restart(t
     (store / MANIFEST).unlink()
     shutil.rmtree(store / "forests")
     shutil.rmtree(store / "objects" / sorted(p.name for p in (store / "objects").iterdir())[0])
-    port = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("GRASPDB_")}
-    env.update(GRASPDB_STORE=str(store), GRASPDB_PROFILE="tiny", GRASPDB_REDIS_DIR=str(tmp_path / "redis"),
-               GRASPDB_PORT=str(port))
-    log = tmp_path / "serve.log"
-    serve = subprocess.Popen([sys.executable, "-m", "graspdb", "serve"], env=env, cwd=REPO,
-                             stdout=open(log, "wb"), stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
+    serve, url, log = start_serve(tmp_path, store, profile="tiny")
     try:
         wait_serving(url, serve, log)
         ready = httpx.get(url + "/readyz", timeout=10)

@@ -13,7 +13,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from api import auth, clouds, docs, errors, health, jobs, limits, store, viewer
+from api import auth, binary, clouds, docs, errors, health, jobs, limits, store, viewer
 from api.context import Context, StoreHolder
 from api.kinds import Kind
 from api.waiter import CompletionWaiter
@@ -66,12 +66,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    jobs.build_router(kinds, settings.max_batch_items), docs.build_router(app), viewer.router):
         app.include_router(router)
     app.mount(viewer.STATIC_URL, viewer.static_files(), name="static")
+    binary_paths = binary.cloud_fields(kinds)
+    app.add_middleware(binary.BinaryCloudMiddleware, paths=binary_paths)
     # The last added is the outermost: the key is checked before the body is looked at.
     app.add_middleware(limits.BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     api_key = settings.api_key.get_secret_value() if settings.api_key else ""
     if api_key:
         app.add_middleware(auth.APIKeyMiddleware, api_key=api_key)
         _declare_security(app)
+    binary.declare(app, binary_paths)
     return app
 
 

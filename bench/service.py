@@ -6,8 +6,9 @@ API under uvicorn, the tiny store), in eight parts: 1 direct call of each kind (
 2 load through HTTP → Redis → Celery → worker with one and ``--clients`` clients, 1 and 2
 workers; 3 worker crash mid-batch (every item completes exactly once); 4 Redis crash (503 while
 down, recovery, every accepted job finishes); 5 the other fsync policy; 6 malformed uploads;
-7 admission control at ``--queue-limit``; 8 the per-kind time limit. What each part checks:
-docs/methods/bench.md "bench service".
+7 admission control at ``--queue-limit``; 8 the per-kind time limit; 9 (``--frames-only``, the
+served store) classify on a full 640×480 frame beside the cropped scene, base64 JSON and binary
+body, through the API and in-process. What each part checks: docs/methods/bench.md "bench service".
 """
 from __future__ import annotations
 
@@ -675,7 +676,149 @@ nothing either, except for a write that arrives while the once-a-second fsync is
 (Redis postpones it and replies anyway); a crash of the *machine* (power, kernel) loses up to
 the last second — the price of the lower latency above (`GRASPDB_REDIS_APPENDFSYNC`).
 """
-    (RESULTS / "service.md").write_text(text)
+    (RESULTS / "service.md").write_text(text + frame_section(result.get("frames")))
+
+
+# -- 9: full frames ---------------------------------------------------------------------------
+
+#: The candidate counts of the frame runs: the default request and the issue's large one.
+FRAME_CANDIDATES = (200, 1000)
+
+
+def frame_scenes(frame_seed: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """bench/classify.py's three scenes: the store's crop of a view (seed 0), of the frame's view, and a whole 640×480 frame."""
+    sys.path.insert(0, str(REPO / "bench"))
+    from _scene import mug_frame, mug_view
+
+    out = {}
+    for name, render, seed in (("cropped", mug_view, 0), ("cropped view", mug_view, frame_seed),
+                               ("frame", mug_frame, frame_seed)):
+        _, view, _ = render(seed)
+        out[name] = (view.points.astype(np.float64), np.asarray(view.viewpoint, dtype=np.float64))
+    return out
+
+
+def frame_request(points: np.ndarray, viewpoint: np.ndarray, candidates: int, binary: bool) -> dict:
+    """httpx keyword arguments of one classify request: base64 JSON, or the binary body (api/binary.py)."""
+    if not binary:
+        return {"json": {"cloud": {"points_b64": encode_b64_points(points), "viewpoint": viewpoint.tolist(),
+                                   "frame_id": "table"}, "top_k": 10, "max_candidates": candidates}}
+    return {"content": points.astype("<f4").tobytes(), "headers": {"content-type": "application/octet-stream"},
+            "params": {"viewpoint": ",".join(repr(float(v)) for v in viewpoint), "frame_id": "table",
+                       "request": json.dumps({"top_k": 10, "max_candidates": candidates})}}
+
+
+def frame_latency(url: str, redis_url: str, direct: "Direct", points: np.ndarray, viewpoint: np.ndarray,
+                  candidates: int, binary: bool, n: int) -> dict:
+    """``n`` classify requests of one scene over HTTP (``?wait=60``), each after the same work in-process.
+
+    In-process is ``Direct`` (the endpoint's decode, the handler, JSON) on the JSON body; the HTTP
+    time is split by the job record's timestamps as in :func:`paired_latency`.
+    """
+    request = frame_request(points, viewpoint, candidates, binary)
+    body = frame_request(points, viewpoint, candidates, False)["json"]
+    jobs = JobStore(redis_lib.Redis.from_url(redis_url), 60)
+    rows = []
+    with httpx.Client(base_url=url, timeout=120) as http:
+        for i in range(n + 1):  # the first warms the worker's model and the connection
+            t = time.perf_counter()
+            direct("classify", body)
+            direct_ms = (time.perf_counter() - t) * 1e3
+            params = {"wait": 60, **request.get("params", {})}
+            sent = time.time()
+            response = http.post("/v1/grasps/classify", params=params,
+                                 **{k: v for k, v in request.items() if k != "params"})
+            received = time.time()
+            if response.status_code != 200:
+                raise RuntimeError(f"classify: {response.status_code} {response.text[:200]}")
+            record = jobs.get(jobs.redis.zrevrange(JOBS_INDEX, 0, 0)[0].decode())
+            if i:
+                rows.append({"direct": direct_ms, "http": (received - sent) * 1e3,
+                             "gateway_in": (record.created_at - sent) * 1e3,
+                             "queue": (record.started_at - record.created_at) * 1e3,
+                             "worker": (record.finished_at - record.started_at) * 1e3,
+                             "gateway_out": (received - record.finished_at) * 1e3})
+    jobs.redis.close()
+    column = {k: [r[k] for r in rows] for k in rows[0]}
+    wire = len(request["content"]) if binary else len(json.dumps(request["json"]))
+    return {"points": int(len(points)), "candidates": candidates, "body": "binary" if binary else "base64 JSON",
+            "wire_bytes": wire, "n": len(rows),
+            "http_best_ms": float(np.min(column["http"])), "http_p50_ms": float(np.median(column["http"])),
+            "direct_best_ms": float(np.min(column["direct"])), "direct_p50_ms": float(np.median(column["direct"])),
+            "phases_p50_ms": {k: float(np.median(column[k])) for k in ("gateway_in", "queue", "worker", "gateway_out")}}
+
+
+def frames_only(args: argparse.Namespace) -> None:
+    """Part 9 on a fresh one-worker stack of the served store, merged into the last full run's numbers."""
+    from graspdb.settings import get_settings
+
+    result = json.loads((RESULTS / "bench_service.json").read_text())
+    store = args.store or get_settings().store_path()
+    direct = Direct(store)
+    scenes = frame_scenes(args.frame_seed)
+    rows = []
+    with Stack(Path(tempfile.mkdtemp(prefix="graspdb-bench-")) / DEFAULT_FSYNC, store, DEFAULT_FSYNC) as stack:
+        for candidates in FRAME_CANDIDATES:
+            for name, (points, viewpoint) in scenes.items():
+                for binary in (False, True) if args.binary else (False,):
+                    row = frame_latency(stack.api.url, stack.redis.url, direct, points, viewpoint, candidates, binary,
+                                        args.frame_requests)
+                    rows.append({"scene": name, **row})
+                    print("frame:", json.dumps(rows[-1]), flush=True)
+    result["frames"] = {"date": time.strftime("%Y-%m-%d"), "loadavg": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+                        "store": str(store), "frame_seed": args.frame_seed, "rows": rows}
+    before = RESULTS / "bench_service_frames_before.json"
+    if before.exists():
+        result["frames"]["before"] = json.loads(before.read_text())["rows"]
+    write_report(result)
+    print((RESULTS / "service.md").read_text())
+
+
+def frame_table(rows: list[dict]) -> str:
+    """Markdown rows of part 9's table."""
+    return "\n".join(
+        f"| {r['scene']} | {r['points']} | {r['candidates']} | {r['body']} | {r['wire_bytes'] / 1e6:.2f} | "
+        f"**{r['http_best_ms']:.0f}** | {r['http_p50_ms']:.0f} | {r['direct_best_ms']:.0f} | "
+        + " | ".join(f"{r['phases_p50_ms'][k]:.0f}" for k in ("gateway_in", "queue", "worker", "gateway_out")) + " |"
+        for r in rows)
+
+
+def frame_section(frames: dict | None) -> str:
+    """The report's part 9, or nothing before it was measured."""
+    if not frames:
+        return ""
+    ratios = []
+    for c in FRAME_CANDIDATES:
+        best = {(r["scene"], r["body"]): r["http_best_ms"] for r in frames["rows"] if r["candidates"] == c}
+        if ("frame", "binary") in best:
+            ratios.append(f"{c} candidates: the frame (binary) {best['frame', 'binary']:.0f} ms, "
+                          f"{best['frame', 'binary'] / best['cropped', 'binary']:.2f}× the cropped scene's "
+                          f"{best['cropped', 'binary']:.0f} ms and "
+                          f"{best['frame', 'binary'] / best['cropped view', 'binary']:.2f}× its own view's crop's "
+                          f"{best['cropped view', 'binary']:.0f} ms (base64 JSON: {best['frame', 'base64 JSON']:.0f} ms)")
+    header = ("| scene | points | candidates | body | MB on the wire | HTTP best ms | HTTP p50 ms | in-process best ms "
+              "| gateway in ms | queue ms | worker ms | gateway out ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
+    before = "" if not frames.get("before") else (
+        "\nBefore (the parent commit's code, same stack, scenes and requests, measured in the same session by "
+        "`--frames-only --no-binary`, `bench_service_frames_before.json`; it took no binary body):\n\n"
+        f"{header}\n{frame_table(frames['before'])}\n")
+    return f"""
+## Full frames
+
+`python bench/service.py --frames-only` ({frames['date']}; load average {frames['loadavg']} at the end),
+one worker, the `{Path(frames['store']).name}` store. `POST /v1/grasps/classify?wait=60`, `top_k` 10, on
+bench/classify.py's three scenes: *cropped* (the store's crop of a view of the mug), *frame* (the whole
+640×480 frame of the store's sensor, seed {frames['frame_seed']}, the table in every pixel) and *cropped view*
+(the store's crop of the frame's own view, nearer the mug); the cloud as
+base64 JSON (`points_b64`) or as the binary body (`application/octet-stream`, api/binary.py). *in-process*:
+the same work in this process (decode, handler, JSON). Best of {frames['rows'][0]['n']} after a warm-up;
+phases are medians, as above.
+
+{header}
+{frame_table(frames['rows'])}
+
+{'; '.join(ratios)}.
+{before}"""
 
 
 def write_latency(root: Path, fsync: str, n: int = 300) -> dict:
@@ -775,6 +918,13 @@ def main() -> None:
     parser.add_argument("--admission-seconds", type=float, default=20, help="duration of the admission run")
     parser.add_argument("--only-hardening", action="store_true",
                         help="run sections 6-8 only and merge them into the previous bench_service.json")
+    parser.add_argument("--frames-only", action="store_true",
+                        help="run part 9 only (full frames, the served store) and merge it into bench_service.json")
+    parser.add_argument("--frame-requests", type=int, default=3, help="requests of each frame row (best, median)")
+    parser.add_argument("--frame-seed", type=int, default=1, help="seed of the full frame's scene")
+    parser.add_argument("--store", type=Path, default=None, help="store of part 9 (default: the served one)")
+    parser.add_argument("--no-binary", dest="binary", action="store_false",
+                        help="part 9 with base64 JSON bodies only (a server without the binary body)")
     args = parser.parse_args()
     if args.repeat < 1 or (args.repeat > 1 and not args.overhead_only):
         parser.error("--repeat takes a count of at least 1 and goes with --overhead-only")
@@ -783,6 +933,8 @@ def main() -> None:
         return
     if args.only_hardening:
         return hardening_only(args)
+    if args.frames_only:
+        return frames_only(args)
 
     store = tiny_store_path()
     direct = Direct(store)

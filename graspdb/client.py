@@ -1,6 +1,8 @@
 """A small typed Python client for the graspdb service (httpx; imports nothing of the server).
 
-Clouds go as base64 little-endian float32 (``graspdb.wire``, 12 bytes a point); an endpoint call
+Clouds go as base64 little-endian float32 (``graspdb.wire``, 12 bytes a point) in a job's JSON,
+and as the binary body itself (``application/octet-stream``, ``api.binary``) to an endpoint, so a
+full depth frame is 3.7 MB on the wire, not 4.9 MB of base64 in JSON; an endpoint call
 that comes back ``202`` is followed to its job and waited on; batch jobs show a tqdm progress
 bar; every failure is an exception saying what went wrong: :class:`ServiceError` (``status``,
 ``detail``), :class:`ServiceUnreachable`, :class:`JobTimeout`. Waiting rides out a short
@@ -16,6 +18,7 @@ Example::
 """
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -34,6 +37,11 @@ KIND_PATHS = {
     "plan": "/v1/grasps/plan",
     "affordance": "/v1/affordance",
 }
+
+#: Longest ``request`` query parameter of a binary body (characters); longer requests go as JSON.
+MAX_QUERY_REQUEST = 4096
+#: The binary body's media type: little-endian float32 x, y, z (``api.binary``).
+OCTET_STREAM = "application/octet-stream"
 
 # What the endpoint answers for an item error of each type (api.kinds.item_response).
 ITEM_ERROR_STATUS = {"input_error": 422, "store_error": 503}
@@ -78,12 +86,42 @@ def _listify(value: Any) -> Any:
     return value
 
 
+class WirePoints(str):
+    """``points_b64`` text that also keeps its points' little-endian float32 bytes (``raw``), for a binary body."""
+
+    raw: bytes
+
+    @classmethod
+    def of(cls, points: np.ndarray) -> "WirePoints":
+        points = np.asarray(points, dtype=np.float64)
+        text = cls(encode_b64_points(points))
+        text.raw = np.ascontiguousarray(points, dtype="<f4").tobytes()
+        return text
+
+
 def cloud(points: np.ndarray | str, frame_id: str = "", **extra: Any) -> dict:
     """A request cloud: an (n, 3) array as ``points_b64``, or an uploaded cloud's id."""
     if isinstance(points, str):
         return {"cloud_id": points, "frame_id": frame_id, **_listify(extra)}
-    return {"points_b64": encode_b64_points(np.asarray(points, dtype=np.float64)), "frame_id": frame_id,
-            **_listify(extra)}
+    return {"points_b64": WirePoints.of(points), "frame_id": frame_id, **_listify(extra)}
+
+
+def binary_form(body: dict) -> tuple[bytes, dict] | None:
+    """A request with one array cloud as a binary body (``api.binary``): ``(body bytes, query parameters)``, else None."""
+    fields = [k for k, v in body.items() if isinstance(v, dict) and isinstance(v.get("points_b64"), WirePoints)]
+    if len(fields) != 1:
+        return None
+    given = body[fields[0]]
+    if set(given) - {"points_b64", "viewpoint", "frame_id"}:
+        return None
+    params = {"request": json.dumps(_listify({k: v for k, v in body.items() if k != fields[0]}))}
+    if len(params["request"]) > MAX_QUERY_REQUEST:  # many client poses: the JSON body, not a long URL
+        return None
+    if given.get("viewpoint") is not None:
+        params["viewpoint"] = ",".join(repr(float(v)) for v in given["viewpoint"])
+    if given.get("frame_id"):
+        params["frame_id"] = given["frame_id"]
+    return given["points_b64"].raw, params
 
 
 def item_error(result: dict, method: str = "", url: str = "") -> ServiceError:
@@ -110,12 +148,16 @@ class Client:
         Seconds per HTTP request (waiting on a job has its own timeout).
     transport : httpx transport, optional
         For tests (e.g. ``httpx.ASGITransport(app)``).
+    binary : bool
+        Send an endpoint request's one array cloud as the binary body (default); False: as
+        ``points_b64`` inside the JSON (servers before the binary body).
     """
 
     def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None,
-                 timeout: float = 60.0, transport: httpx.BaseTransport | None = None):
+                 timeout: float = 60.0, transport: httpx.BaseTransport | None = None, binary: bool = True):
         headers = {"X-API-Key": api_key} if api_key else {}
         self.base_url = base_url
+        self.binary = binary
         self.http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout, transport=transport)
 
     def close(self) -> None:
@@ -185,6 +227,11 @@ class Client:
         with open(path, "rb") as fh:
             return self._json("POST", "/v1/clouds", files={"file": (path.name, fh)})["cloud_id"]
 
+    def upload_points(self, points: np.ndarray) -> str:
+        """Upload an (n, 3) array as a binary body (little-endian float32); returns its ``cloud_id``."""
+        data = np.ascontiguousarray(points, dtype="<f4").tobytes()
+        return self._json("POST", "/v1/clouds", content=data, headers={"content-type": OCTET_STREAM})["cloud_id"]
+
     # -- algorithm endpoints -------------------------------------------------------------
     def run(self, kind: str, request: dict, wait: float | None = None, timeout: float = 300.0) -> dict:
         """Run one request of ``kind`` (see :data:`KIND_PATHS`) at its endpoint; the answer."""
@@ -193,7 +240,12 @@ class Client:
     def call(self, path: str, body: dict, wait: float | None = None, timeout: float = 300.0) -> dict:
         """POST an algorithm request; follow a 202 to its job; return the answer."""
         params = {} if wait is None else {"wait": wait}
-        response = self._request("POST", path, json=_listify(body), params=params)
+        binary = binary_form(body) if self.binary else None
+        if binary is None:
+            response = self._request("POST", path, json=_listify(body), params=params)
+        else:
+            response = self._request("POST", path, content=binary[0], params=params | binary[1],
+                                     headers={"content-type": OCTET_STREAM})
         if response.status_code != 202:
             return response.json()
         job = self.wait(response.json()["id"], timeout=timeout, progress=False)

@@ -19,5 +19,7 @@ numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 #: ``@parallel_kernel`` compiles a function whose ``numba.prange`` loops run on all cores.
 parallel_kernel = functools.partial(numba.njit, parallel=True, cache=True)
+#: ``@serial_kernel`` compiles a function that runs on one core (a loop with a carried state).
+serial_kernel = functools.partial(numba.njit, cache=True)
 #: ``@inline_kernel`` compiles a scalar helper inlined into its callers.
 inline_kernel = functools.partial(numba.njit, cache=True, inline="always")

@@ -8,7 +8,8 @@ that frame (metres). ``--json`` prints exactly the ``POST /v1/grasps/classify`` 
 (``{"grasps": [{"pose", "pregrasp", "width", "score", "standoff", "roll"}, …]}``, best first);
 without it, a table. ``--grasps FILE`` scores the hand poses in a JSON file (a list of
 ``{"position", "orientation"}``, or ``{"grasps": […]}`` as ``--json`` prints it) instead of
-sampling candidates.
+sampling candidates. ``--server URL`` asks a running service instead of computing in-process:
+the cloud goes as the binary body (``graspdb.client``, ``api.binary``), the answer is the same.
 """
 from __future__ import annotations
 
@@ -40,6 +41,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scene_arguments(parser)
     parser.add_argument("--top-k", type=int, default=DEFAULT_TOP_K, help=f"grasps to print ({DEFAULT_TOP_K})")
+    parser.add_argument("--server", metavar="URL", default=None,
+                        help="ask the service at URL (e.g. http://127.0.0.1:8000; key: GRASPDB_API_KEY) "
+                             "instead of computing in-process (--seed and --store are then the server's)")
     parser.set_defaults(func=run)
 
 
@@ -115,14 +119,32 @@ def grasp_row(rank: int, g: dict) -> str:
 GRASP_HEADER = "rank  score  s-off roll  TCP position (mm)            approach"
 
 
+def ask_server(url: str, points, viewpoint, grasps: list[dict] | None, **options) -> dict:
+    """``POST /v1/grasps/classify`` at ``url`` with the cloud as the binary body; the answer (CLIError on failure)."""
+    from graspdb.cli import CLIError
+    from graspdb.client import Client, JobTimeout, ServiceError, ServiceUnreachable
+    from graspdb.settings import get_settings
+
+    key = get_settings().api_key
+    try:
+        with Client(url, api_key=key.get_secret_value() if key else None) as gdb:
+            return gdb.classify(points, viewpoint, grasps, wait=30, **options)
+    except (ServiceError, ServiceUnreachable, JobTimeout) as exc:
+        raise CLIError(str(exc)) from exc
+
+
 def run(args: argparse.Namespace) -> int:
     from graspdb.cli import CLIError
     from models_store.errors import GraspdbError
     from workers.classify.service import classify_cloud
 
     try:
-        answer = classify_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,
-                                max_candidates=args.max_candidates, grasps=read_grasps(args.grasps), seed=args.seed)
+        if getattr(args, "server", None):
+            answer = ask_server(args.server, read_cloud(args.cloud), args.viewpoint, read_grasps(args.grasps),
+                                top_k=args.top_k, max_candidates=args.max_candidates)
+        else:
+            answer = classify_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,
+                                    max_candidates=args.max_candidates, grasps=read_grasps(args.grasps), seed=args.seed)
     except GraspdbError as exc:
         raise CLIError(str(exc)) from exc
     if args.json:

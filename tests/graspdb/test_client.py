@@ -42,3 +42,17 @@ def test_item_errors_map_to_the_endpoint_status():
     assert item_error({"error": {"type": "input_error", "field": "cloud", "message": "no objects"}}).status == 422
     assert item_error({"error": {"type": "store_error", "message": "no forest"}}).status == 503
     assert item_error({"error": {"type": "internal_error", "message": "bug"}}).status == 500
+
+
+def test_an_array_cloud_goes_as_the_binary_body_with_the_rest_in_the_query():
+    import json
+
+    from graspdb.client import binary_form
+
+    points = np.array([[0.0, 0.1, 0.2], [1.0, 2.0, 3.0]])
+    body, params = binary_form(Client.classify_request(points, [0.1, -0.5, 0.6], frame_id="camera", top_k=3))
+    assert body == points.astype("<f4").tobytes()
+    assert params["viewpoint"] == "0.1,-0.5,0.6" and params["frame_id"] == "camera"
+    assert json.loads(params["request"]) == {"top_k": 3}
+    assert binary_form(Client.classify_request("ab" * 16, [0.1, -0.5, 0.6])) is None  # an uploaded cloud: JSON
+

@@ -61,3 +61,28 @@ def test_classify_and_retrieve_through_the_client(gdb):
     top = ranked["grasps"][0]["pose"]
     shapes = gdb.retrieve(points, eye, grasps=[top], frame_id="table", max_exemplars=3, wait=60)
     assert len(shapes["results"]) == 1 and len(shapes["results"][0]["exemplars"]) <= 3
+
+
+def test_binary_and_json_bodies_give_the_same_answer(api):
+    with Client(api.url) as binary, Client(api.url, binary=False) as as_json:
+        one = binary.affordance(POINTS, HISTORY, query_points=POINTS[:3], frame_id="tray_link", wait=30)
+        other = as_json.affordance(POINTS, HISTORY, query_points=POINTS[:3], frame_id="tray_link", wait=30)
+        assert one == other
+        cloud_id = binary.upload_points(POINTS)
+        assert binary.affordance(cloud_id, HISTORY, query_points=POINTS[:3], frame_id="tray_link", wait=30) == one
+
+
+def test_the_cli_asks_a_server_with_the_binary_body_and_prints_its_json_answer(api, tmp_path, capsys):
+    import json
+
+    import numpy as np
+
+    from graspdb.cli import main
+    from tests.scenes import box_view
+
+    points, eye = box_view()
+    np.save(tmp_path / "box.npy", points)
+    assert main(["classify", str(tmp_path / "box.npy"), "--viewpoint", ",".join(map(repr, eye.tolist())), "--top-k", "3",
+                 "--max-candidates", "10", "--server", api.url, "--json"]) == 0
+    with Client(api.url, binary=False) as as_json:
+        assert json.loads(capsys.readouterr().out) == as_json.classify(points, eye, top_k=3, max_candidates=10, wait=30)

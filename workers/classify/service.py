@@ -199,14 +199,28 @@ def pose_matrices(grasps: list[dict]) -> np.ndarray:
     return pose_to_matrix(position, q / norm[:, None])
 
 
+def template_reach(spec: TemplateSpec) -> float:
+    """Farthest a template's cells and lines reach from its origin, metres: ``hypot(D/2, h)``."""
+    return float(np.hypot(spec.diameter / 2.0, spec.height))
+
+
+def within_box(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``(k,)`` int, ascending: the indices of ``points (n, 3)`` inside the box ``[lo, hi]``."""
+    return np.flatnonzero(((points >= lo) & (points <= hi)).all(axis=1))
+
+
 def scene_templates(points: np.ndarray, origins: np.ndarray, frames: np.ndarray, visibility: Visibility,
                     spec: TemplateSpec) -> np.ndarray:
     """Base templates ``(g, 3, cells, cells)`` of many origins, one batched extraction.
 
-    Rounded through float16, the precision the store keeps its training templates in, so a
-    scene's features are computed from exactly what the forests were trained on.
+    Only the points within :func:`template_reach` of the origins' box are read (the surface
+    channel sees no others). Rounded through float16, the precision the store keeps its
+    training templates in, so a scene's features are computed from exactly what the forests
+    were trained on.
     """
-    return extract_templates(points, origins, frames, visibility, spec).astype(np.float16).astype(np.float32)
+    reach = template_reach(spec)
+    near = points[within_box(points, origins.min(axis=0) - reach, origins.max(axis=0) + reach)]
+    return extract_templates(near, origins, frames, visibility, spec).astype(np.float16).astype(np.float32)
 
 
 def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
@@ -218,8 +232,7 @@ def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray) -> 
     radius (a k-d tree of the whole cloud cost more than the rest of this).
     """
     origins = points[index]
-    inside = ((points >= origins.min(axis=0) - NORMAL_RADIUS) & (points <= origins.max(axis=0) + NORMAL_RADIUS)).all(axis=1)
-    crop = np.flatnonzero(inside)
+    crop = within_box(points, origins.min(axis=0) - NORMAL_RADIUS, origins.max(axis=0) + NORMAL_RADIUS)
     found = cKDTree(points[crop]).query_ball_point(origins, NORMAL_RADIUS)
     near = crop[np.unique(np.concatenate([np.asarray(nb, dtype=np.int64) for nb in found]))]
     normals = estimate_normals(points[near], viewpoint)
@@ -227,12 +240,19 @@ def normals_at(points: np.ndarray, index: np.ndarray, viewpoint: np.ndarray) -> 
 
 
 def score_sampled(model: TemplateClassifier, obs: SceneObservation, max_candidates: int) -> ScoredGrasps:
-    """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps."""
+    """Sample candidates on the segmented scene and score all ``g × n_rolls × s`` grasps.
+
+    Per-point work past the segmentation is bounded by the candidates: normals and templates
+    read the points within reach of the origins, the visibility model those seen through there.
+    """
     points, viewpoint, scene = obs.points, obs.viewpoint, obs.segmentation()
     index = sample_origins(scene, points, max_candidates, model.origin_voxel, np.random.default_rng([obs.seed, 1]))
-    cand = sampled_candidates(index, points[index], normals_at(points, index, viewpoint), scene.table.normal,
-                              model.standoffs, model.n_rolls)
-    templates = scene_templates(points, cand.origins, cand.frames, obs.visibility(), model.spec)
+    reach = template_reach(model.spec)
+    near = within_box(points, points[index].min(axis=0) - reach, points[index].max(axis=0) + reach)
+    local = points[near]
+    cand = sampled_candidates(index, points[index], normals_at(local, np.searchsorted(near, index), viewpoint),
+                              scene.table.normal, model.standoffs, model.n_rolls)
+    templates = scene_templates(local, cand.origins, cand.frames, obs.visibility(cand.origins, reach), model.spec)
     g, r, s = len(cand.origins), model.n_rolls, len(model.standoffs)
     features = probe_features(templates, model.pairs, r).reshape(g * r, -1)
     votes = np.stack([positive_probability(f, features) for f in model.forests], axis=1).reshape(-1)  # (g·r·s,)
@@ -261,7 +281,8 @@ def score_client(model: TemplateClassifier, obs: SceneObservation, grasps: list[
     poses = pose_matrices(grasps)
     linked = client_templates(obs.points, poses, model.standoffs, reach=model.spec.height,
                               axis_radius=2 * model.spec.cell_size)
-    templates = scene_templates(obs.points, linked.origins, linked.frames, obs.visibility(), model.spec)
+    templates = scene_templates(obs.points, linked.origins, linked.frames,
+                                obs.visibility(linked.origins, template_reach(model.spec)), model.spec)
     features = probe_features(templates, model.pairs, 1)[:, 0]
     votes, calibrated = np.empty(len(poses)), np.empty(len(poses))
     for s, (forest, calibration) in enumerate(zip(model.forests, model.calibrations)):

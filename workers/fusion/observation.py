@@ -17,15 +17,16 @@ import numpy as np
 from models_store.errors import InputError
 from workers.shared.geometry import invert, normalize, transform_points
 from workers.shared.observation import SceneObservation
-from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene
+from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, segment_scene, voxel_thin
 
 #: Fewest cluster points the planner accepts (recognition and the box fit need a surface).
 MIN_CLUSTER_POINTS = 50
 #: Cell of the thinning before segmentation, metres.
 VOXEL = 0.004
 #: The segmentation of :mod:`workers.shared.scene`, its RANSAC hypotheses scored on 5,000 points
-#: (the thinned table holds a few thousand; more samples only cost time).
-SEGMENTATION = SceneParams(ransac_sample=5000)
+#: (the thinned table holds a few thousand; more samples only cost time), on the cloud
+#: :func:`thinned` already thinned (its own thinning, at the same voxel, would keep it whole).
+SEGMENTATION = SceneParams(ransac_sample=5000, voxel=0.0)
 
 
 @dataclass(frozen=True)
@@ -101,27 +102,12 @@ def table_frame(normal: np.ndarray, origin: np.ndarray, viewpoint: np.ndarray) -
 
 
 def thinned(points: np.ndarray, voxel: float = VOXEL) -> tuple[np.ndarray, np.ndarray]:
-    """One point per ``voxel`` cell (the first in cloud order), and every point's cell.
+    """:func:`workers.shared.scene.voxel_thin` at the planner's ``VOXEL``.
 
     A 640×480 view holds ~60k points at 1–2 mm spacing; recognition and the cluster planner
-    use a few hundred, and RANSAC and DBSCAN cost scales with the count, so segmentation runs
-    on the thinned cloud (deterministic: no random draw).
-
-    Returns
-    -------
-    keep : (m,) int, ascending — indices of the kept points
-    cell : (n,) int — each point's cell, as an index into ``keep`` (``keep[cell[i]]`` is the
-        point that represents point ``i``)
+    use a few hundred (deterministic: no random draw).
     """
-    cell = np.floor(points / voxel).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
-    _, first, inverse = np.unique((cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2], return_index=True,
-                                  return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return first[order], rank[inverse.reshape(-1)]
+    return voxel_thin(points, voxel)
 
 
 def observe(points: np.ndarray, viewpoint: np.ndarray, seed: int = 0) -> Observation:

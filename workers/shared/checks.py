@@ -18,6 +18,8 @@ def check_xyz(points: np.ndarray, field: str) -> None:
     """
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(field, f"expected N×3 coordinates, got shape {list(points.shape)}")
+    if np.isfinite(points).all():
+        return
     bad = ~np.isfinite(points).all(axis=1)
     if bad.any():
         raise InputError(field, f"{int(bad.sum())} points are NaN or infinite (first: #{int(np.argmax(bad))})")

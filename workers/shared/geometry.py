@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from workers.jit import serial_kernel
+
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a rigid transform.
@@ -25,6 +27,28 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
         Points in frame a.
     """
     return points @ T[:3, :3].T + T[:3, 3]
+
+
+@serial_kernel
+def _in_frame(points: np.ndarray, R: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Kernel of :func:`in_frame`."""
+    out = np.empty((points.shape[0], 3))
+    for i in range(points.shape[0]):
+        a, b, c = points[i, 0] - origin[0], points[i, 1] - origin[1], points[i, 2] - origin[2]
+        for j in range(3):
+            out[i, j] = a * R[0, j] + b * R[1, j] + c * R[2, j]
+    return out
+
+
+def in_frame(points: np.ndarray, R: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """``(points - origin) @ R``, ``(n, 3)``: coordinates of ``points (n, 3)`` in the frame whose
+    axes are the columns of ``R (3, 3)`` and whose origin is ``origin (3,)``.
+
+    One compiled pass: numpy's ``(n, 3) @ (3, 3)`` goes through a BLAS call many times slower on
+    large clouds (and erratic on a loaded machine, its threads spinning).
+    """
+    return _in_frame(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(R, dtype=np.float64),
+                     np.ascontiguousarray(origin, dtype=np.float64))
 
 
 def invert(T: np.ndarray) -> np.ndarray:

@@ -3,7 +3,9 @@ visibility model made once and passed to every method that reads them.
 
 Frames and units are the request's: points ``(n, 3)`` float64 metres, the viewpoint (the
 sensor origin) in the same frame. The segmentation is [Bohg16] Fig. 1's table plane (RANSAC)
-and object clusters (DBSCAN), :func:`workers.shared.scene.segment_scene`.
+and object clusters (DBSCAN), :func:`workers.shared.scene.segment_scene`, fitted on the cloud
+thinned to the method's resolution; the visibility model may be asked for a region only (the
+templates' reach around their origins): then its z-buffer is the window that sees it.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
-from workers.shared.visibility import Visibility
+from workers.shared.visibility import WINDOW_MARGIN, Visibility
 
 
 @dataclass
@@ -37,6 +39,7 @@ class SceneObservation:
     _segmentation: Segmentation | None = None
     _table: Plane | None = None
     _visibility: Visibility | None = None
+    _visibility_box: np.ndarray | None = None
 
     @classmethod
     def checked(cls, points: np.ndarray, viewpoint: np.ndarray, seed: int = 0, params: SceneParams | None = None,
@@ -61,8 +64,23 @@ class SceneObservation:
             self._table = fit_table_plane(self.points, self.viewpoint, np.random.default_rng(self.seed), self.params)[0]
         return self._table
 
-    def visibility(self) -> Visibility:
-        """What the sensor could and could not see from the viewpoint (:class:`Visibility`)."""
-        if self._visibility is None:
-            self._visibility = Visibility(self.points, self.viewpoint)
+    def visibility(self, around: np.ndarray | None = None, reach: float = 0.0) -> Visibility:
+        """What the sensor could and could not see from the viewpoint (:class:`Visibility`).
+
+        Parameters
+        ----------
+        around : (k, 3) float, metres, optional
+            Points the caller queries within ``reach`` of: the model's z-buffer is then only the
+            window of the whole cloud's that sees their box (grown by ``WINDOW_MARGIN``; the
+            same answers there, :class:`workers.shared.visibility.Visibility`); default the
+            whole image. A model made for a box holding this one (or for all) is reused.
+        reach : float, metres
+        """
+        box = None if around is None else np.stack([around.min(axis=0) - reach - WINDOW_MARGIN,
+                                                    around.max(axis=0) + reach + WINDOW_MARGIN])
+        made = self._visibility_box
+        if self._visibility is not None and (made is None or (box is not None and (made[0] <= box[0]).all()
+                                                               and (box[1] <= made[1]).all())):
+            return self._visibility
+        self._visibility, self._visibility_box = Visibility(self.points, self.viewpoint, box), box
         return self._visibility

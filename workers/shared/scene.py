@@ -4,7 +4,8 @@ In the cloud's frame, metres: (1) the table is the plane with the most inliers a
 ``ransac_iterations`` random triples, refined by least squares, its normal towards the viewpoint;
 (2) object points lie more than ``min_height`` above it; (3) DBSCAN (open3d ``cluster_dbscan``)
 clusters them, dropping clusters under ``MIN_TEMPLATE_POINTS``. Bad scenes raise
-:class:`InputError` naming the field.
+:class:`InputError` naming the field. Steps 1 and 3 run on the cloud thinned to one point a
+``voxel`` (the method's resolution, not the sensor's); the answer is at full resolution.
 
 Simplification, named: the table is the *largest* plane of the cloud
 (docs/methods/shared.md § Scene segmentation).
@@ -19,9 +20,8 @@ import open3d as o3d
 from scipy.spatial import ConvexHull, QhullError
 
 from models_store.errors import InputError
-from workers.jit import parallel_kernel
+from workers.jit import parallel_kernel, serial_kernel
 from workers.shared.checks import check_xyz
-from workers.shared.geometry import normalize
 
 #: Observed points a template's disk needs for its channels to describe a surface; also the
 #: smallest cluster counted as an object (the store build skips views with fewer).
@@ -50,7 +50,10 @@ class SceneParams:
     cluster_eps : float
         DBSCAN neighbourhood radius.
     cluster_min_points : int
-        DBSCAN core-point neighbour count.
+        DBSCAN core-point neighbour count (of thinned points).
+    voxel : float
+        Cell of the thinning the plane fit and DBSCAN run on (:func:`voxel_thin`); 0: none.
+        A quarter of ``cluster_eps`` keeps a surface's DBSCAN neighbourhood ≈ 40 cells.
     """
 
     table_threshold: float = 0.006
@@ -60,6 +63,7 @@ class SceneParams:
     min_height: float = 0.008
     cluster_eps: float = 0.015
     cluster_min_points: int = 10
+    voxel: float = 0.004
 
 
 @dataclass(frozen=True)
@@ -97,6 +101,33 @@ class Segmentation:
         return np.sort(np.concatenate(self.clusters))
 
 
+@serial_kernel
+def view_spread(points: np.ndarray, viewpoint: np.ndarray) -> tuple[float, float]:
+    """The nearest point's distance from ``viewpoint`` (metres) and the smallest cosine between a
+    point's ray and the mean viewing direction (of the unit rays), in two passes over ``points (n, 3)``.
+
+    The widest angle of the view from that direction is the arccos of the cosine.
+    """
+    nearest = np.inf
+    mean = np.zeros(3)
+    for i in range(points.shape[0]):
+        a, b, c = points[i, 0] - viewpoint[0], points[i, 1] - viewpoint[1], points[i, 2] - viewpoint[2]
+        d = np.sqrt(a * a + b * b + c * c)
+        nearest = min(nearest, d)
+        if d > 0:
+            mean[0] += a / d
+            mean[1] += b / d
+            mean[2] += c / d
+    norm = np.sqrt(mean[0] ** 2 + mean[1] ** 2 + mean[2] ** 2)
+    if norm == 0 or nearest == 0:
+        return nearest, -1.0
+    cosine = 1.0
+    for i in range(points.shape[0]):
+        a, b, c = points[i, 0] - viewpoint[0], points[i, 1] - viewpoint[1], points[i, 2] - viewpoint[2]
+        cosine = min(cosine, (a * mean[0] + b * mean[1] + c * mean[2]) / (norm * np.sqrt(a * a + b * b + c * c)))
+    return nearest, cosine
+
+
 def check_cloud(points: np.ndarray, viewpoint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The cloud and viewpoint as float64 arrays, or InputError naming what is wrong.
 
@@ -114,13 +145,10 @@ def check_cloud(points: np.ndarray, viewpoint: np.ndarray) -> tuple[np.ndarray, 
     viewpoint = np.asarray(viewpoint, dtype=np.float64)
     if viewpoint.shape != (3,) or not np.isfinite(viewpoint).all():
         raise InputError("cloud.viewpoint", f"expected three finite numbers [x, y, z], got {viewpoint.tolist()}")
-    offsets = points - viewpoint
-    distance = np.sqrt(np.einsum("ij,ij->i", offsets, offsets))
-    if distance.min() < 1e-6:
+    nearest, cosine = view_spread(points, viewpoint)
+    if nearest < 1e-6:
         raise InputError("cloud.viewpoint", "coincides with an observed point")
-    rays = offsets / distance[:, None]
-    # the widest angle from the mean viewing direction is the arccos of the smallest cosine
-    spread = float(np.degrees(np.arccos(np.clip((rays @ normalize(rays.mean(axis=0))).min(), -1.0, 1.0))))
+    spread = float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
     if spread > MAX_VIEW_HALF_ANGLE_DEG:
         raise InputError(
             "cloud.viewpoint",
@@ -147,16 +175,64 @@ def inlier_counts(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, 
     return out
 
 
-def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Generator,
-                    params: SceneParams = SceneParams()) -> tuple[Plane, np.ndarray]:
-    """The dominant plane by RANSAC, normal towards the viewpoint.
+@serial_kernel
+def _first_of_cells(cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kernel of :func:`voxel_thin`: ``cells (n, 3)`` int64 → first index of each distinct cell, each row's cell.
+
+    One pass with an open-addressing hash table (no sort); cells are numbered in order of first appearance.
+    """
+    n = cells.shape[0]
+    bits = 1
+    while (1 << bits) < 2 * n:
+        bits += 1
+    mask = (1 << bits) - 1
+    slot_cell = np.empty((1 << bits, 3), dtype=np.int64)
+    slot_id = np.full(1 << bits, -1, dtype=np.int64)
+    first = np.empty(n, dtype=np.int64)
+    cell = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        a, b, c = cells[i, 0], cells[i, 1], cells[i, 2]
+        h = ((a * 73856093) ^ (b * 19349663) ^ (c * 83492791)) & mask
+        while True:
+            k = slot_id[h]
+            if k < 0:
+                slot_id[h] = m
+                slot_cell[h, 0], slot_cell[h, 1], slot_cell[h, 2] = a, b, c
+                first[m] = i
+                cell[i] = m
+                m += 1
+                break
+            if slot_cell[h, 0] == a and slot_cell[h, 1] == b and slot_cell[h, 2] == c:
+                cell[i] = k
+                break
+            h = (h + 1) & mask
+    return first[:m].copy(), cell
+
+
+def voxel_thin(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """One point per ``voxel`` cell of the grid ``floor(p / voxel)`` (the first in cloud order), and every point's cell.
+
+    The grid is absolute, so thinning a thinned cloud again at the same ``voxel`` keeps it whole.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres
+    voxel : float, metres; 0 keeps every point
 
     Returns
     -------
-    plane : Plane
-    inliers : (n,) bool
-        Points within ``table_threshold`` of the refined plane.
+    keep : (m,) int, ascending — indices of the kept points
+    cell : (n,) int — each point's cell as an index into ``keep`` (``keep[cell[i]]`` represents point ``i``)
     """
+    if voxel <= 0 or len(points) == 0:
+        return np.arange(len(points)), np.arange(len(points))
+    return _first_of_cells(np.floor(np.asarray(points) / voxel).astype(np.int64))
+
+
+def ransac_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Generator,
+                 params: SceneParams = SceneParams()) -> Plane:
+    """The dominant plane of ``points (n, 3)`` by RANSAC and a least-squares refit of its inliers, normal towards the viewpoint."""
     n = len(points)
     sample = points[rng.choice(n, size=min(n, params.ransac_sample), replace=False)]
     triples = points[rng.integers(0, n, size=(params.ransac_iterations, 3))]
@@ -174,7 +250,20 @@ def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Ge
     normal = np.linalg.svd(points[near] - centre, full_matrices=False)[2][2]  # least-squares refit
     if normal @ (viewpoint - centre) < 0:
         normal = -normal
-    plane = Plane(normal=normal, offset=float(-normal @ centre))
+    return Plane(normal=normal, offset=float(-normal @ centre))
+
+
+def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Generator,
+                    params: SceneParams = SceneParams()) -> tuple[Plane, np.ndarray]:
+    """The dominant plane (:func:`ransac_plane` of the cloud thinned to one point a ``params.voxel``).
+
+    Returns
+    -------
+    plane : Plane
+    inliers : (n,) bool
+        Points of the full cloud within ``table_threshold`` of the refined plane.
+    """
+    plane = ransac_plane(points[voxel_thin(points, params.voxel)[0]], viewpoint, rng, params)
     inliers = np.abs(plane.height(points)) < params.table_threshold
     if inliers.sum() < params.min_table_points:
         raise InputError("cloud", f"no table plane: the largest plane holds {int(inliers.sum())} points, "
@@ -185,10 +274,12 @@ def fit_table_plane(points: np.ndarray, viewpoint: np.ndarray, rng: np.random.Ge
 def cluster_objects(points: np.ndarray, params: SceneParams = SceneParams()) -> list[np.ndarray]:
     """DBSCAN clusters of ``points (k, 3)`` with at least ``MIN_TEMPLATE_POINTS`` points, largest first.
 
-    Returns index arrays into ``points``.
+    DBSCAN runs on the points thinned to one a ``params.voxel``; a cluster is every point whose
+    cell's point it holds, counted at full resolution. Returns index arrays into ``points``.
     """
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    labels = np.asarray(pcd.cluster_dbscan(eps=params.cluster_eps, min_points=params.cluster_min_points))
+    keep, cell = voxel_thin(points, params.voxel)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[keep]))
+    labels = np.asarray(pcd.cluster_dbscan(eps=params.cluster_eps, min_points=params.cluster_min_points))[cell]
     counts = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, dtype=np.int64)
     keep = [c for c in np.argsort(-counts, kind="stable") if counts[c] >= MIN_TEMPLATE_POINTS]
     return [np.flatnonzero(labels == c) for c in keep]

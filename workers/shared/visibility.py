@@ -19,8 +19,8 @@ import open3d as o3d
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from workers.jit import inline_kernel, parallel_kernel
-from workers.shared.geometry import normalize
+from workers.jit import inline_kernel, parallel_kernel, serial_kernel
+from workers.shared.geometry import in_frame, normalize
 
 #: Depth (metres) beyond the farthest observed point given to pixels through which the sensor
 #: saw nothing: the mesh still closes there, and template lines (within h + D/2 ≈ 0.09 m of an
@@ -28,6 +28,11 @@ from workers.shared.geometry import normalize
 FAR_MARGIN = 0.25
 #: Hidden means beyond the observed depth by more than this (metres): absorbs sensor noise.
 DEPTH_TOLERANCE = 0.004
+#: Margin (metres) added around the region a windowed visibility model answers for
+#: (:meth:`VirtualCamera.window`): the march's last step and bisection near the edge.
+WINDOW_MARGIN = 0.01
+#: Pixels added around that window's image: its z-buffer's hole filling (``fill_radius``) and rounding.
+WINDOW_MARGIN_PX = 4
 
 
 @dataclass(frozen=True)
@@ -43,7 +48,10 @@ class VirtualCamera:
     f : float
         Focal length in pixels.
     width, height : int
-        Image size; the principal point is the image centre.
+        Image size.
+    cx, cy : float
+        Principal point (column, row): the image centre, or where a :meth:`window` of a
+        larger image puts it.
     """
 
     R: np.ndarray
@@ -51,21 +59,40 @@ class VirtualCamera:
     f: float
     width: int
     height: int
+    cx: float
+    cy: float
+
+    def window(self, lo: np.ndarray, hi: np.ndarray, margin_px: int = WINDOW_MARGIN_PX) -> "VirtualCamera":
+        """The part of this image that sees the box ``[lo, hi]`` (metres), grown by ``margin_px``.
+
+        Same pixels, same rays: a z-buffer of the window equals the whole image's there. The
+        whole camera when part of the box is behind it.
+        """
+        corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
+        col, row, z = self.project(corners)
+        if (z <= 1e-6).any():
+            return self
+        c0 = min(max(int(np.floor(col.min())) - margin_px, 0), self.width - 1)
+        r0 = min(max(int(np.floor(row.min())) - margin_px, 0), self.height - 1)
+        c1 = max(min(int(np.ceil(col.max())) + margin_px + 1, self.width), c0 + 1)
+        r1 = max(min(int(np.ceil(row.max())) + margin_px + 1, self.height), r0 + 1)
+        return VirtualCamera(R=self.R, origin=self.origin, f=self.f, width=c1 - c0, height=r1 - r0,
+                             cx=self.cx - c0, cy=self.cy - r0)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixel column, row (float) and depth along the optical axis of ``points (n, 3)``."""
-        pc = (points - self.origin) @ self.R
+        pc = in_frame(points, self.R, self.origin)
         z = pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            col = self.f * pc[:, 0] / z + (self.width - 1) / 2.0
-            row = self.f * pc[:, 1] / z + (self.height - 1) / 2.0
+            col = self.f * pc[:, 0] / z + self.cx
+            row = self.f * pc[:, 1] / z + self.cy
         return col, row, z
 
     def pixel_points(self, depth: np.ndarray) -> np.ndarray:
         """Back-project a full depth image ``(height, width)`` to ``(height, width, 3)`` points."""
         rows, cols = np.mgrid[0 : self.height, 0 : self.width]
-        x = (cols - (self.width - 1) / 2.0) / self.f * depth
-        y = (rows - (self.height - 1) / 2.0) / self.f * depth
+        x = (cols - self.cx) / self.f * depth
+        y = (rows - self.cy) / self.f * depth
         pc = np.stack([x, y, depth], axis=-1)
         return pc @ self.R.T + self.origin
 
@@ -87,27 +114,60 @@ def fit_virtual_camera(
         Cap on image width/height.
     """
     viewpoint = np.asarray(viewpoint, dtype=np.float64)
-    rays = points - viewpoint
-    axis = normalize(rays.mean(axis=0))
+    axis = normalize(points.mean(axis=0) - viewpoint)
     up = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
     x = normalize(np.cross(axis, up))
     y = np.cross(axis, x)
     R = np.stack([x, y, axis], axis=1)
-    pc = rays @ R
-    tan = pc[:, :2] / pc[:, 2:3]
     # Median nearest-neighbour spacing on the image plane of unit focal length.
-    sample = tan if len(tan) <= 20000 else tan[:: len(tan) // 20000 + 1]
+    pc = in_frame(points if len(points) <= 20000 else points[:: len(points) // 20000 + 1], R, viewpoint)
+    sample = pc[:, :2] / pc[:, 2:3]
     # exact either way: a sliding-midpoint tree builds in half the time, the query uses both cores
     d, _ = cKDTree(sample, balanced_tree=False).query(sample, k=2, workers=-1)
     spacing = float(np.median(d[:, 1])) if len(sample) > 1 else 1e-3
     spacing = max(spacing * pixel_pitch_factor, 1e-4)
-    half = np.abs(tan).max(axis=0) + 3 * spacing
+    half = _tan_extent(np.ascontiguousarray(points, dtype=np.float64), R, viewpoint) + 3 * spacing
     f = 1.0 / spacing
     width, height = (np.ceil(2 * half * f).astype(int) + 1).tolist()
     if max(width, height) > max_pixels:
         f *= max_pixels / max(width, height)
         width, height = (np.ceil(2 * half * f).astype(int) + 1).tolist()
-    return VirtualCamera(R=R, origin=viewpoint, f=float(f), width=int(width), height=int(height))
+    return VirtualCamera(R=R, origin=viewpoint, f=float(f), width=int(width), height=int(height),
+                         cx=(width - 1) / 2.0, cy=(height - 1) / 2.0)
+
+
+@serial_kernel
+def _tan_extent(points: np.ndarray, R: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """``(2,)``: the largest ``|x / z|`` and ``|y / z|`` of ``points (n, 3)`` in the camera frame ``(R, origin)``."""
+    out = np.zeros(2)
+    for i in range(points.shape[0]):
+        a, b, c = points[i, 0] - origin[0], points[i, 1] - origin[1], points[i, 2] - origin[2]
+        z = a * R[0, 2] + b * R[1, 2] + c * R[2, 2]
+        out[0] = max(out[0], abs((a * R[0, 0] + b * R[1, 0] + c * R[2, 0]) / z))
+        out[1] = max(out[1], abs((a * R[0, 1] + b * R[1, 1] + c * R[2, 1]) / z))
+    return out
+
+
+@serial_kernel
+def _nearest_depths(points: np.ndarray, R: np.ndarray, origin: np.ndarray, f: float, cx: float, cy: float,
+                    width: int, height: int, depth: np.ndarray) -> float:
+    """Kernel of :func:`zbuffer`: the least depth of the points projected into each pixel of
+    ``depth (height * width,)`` (as :meth:`VirtualCamera.project` and ``np.rint``); returns the
+    largest depth of any point (in or out of the image)."""
+    deepest = -np.inf
+    for i in range(points.shape[0]):
+        a, b, c = points[i, 0] - origin[0], points[i, 1] - origin[1], points[i, 2] - origin[2]
+        z = a * R[0, 2] + b * R[1, 2] + c * R[2, 2]
+        deepest = max(deepest, z)
+        if not z > 0:
+            continue
+        col = np.rint(f * (a * R[0, 0] + b * R[1, 0] + c * R[2, 0]) / z + cx)
+        row = np.rint(f * (a * R[0, 1] + b * R[1, 1] + c * R[2, 1]) / z + cy)
+        if 0 <= col < width and 0 <= row < height:
+            k = int(row) * width + int(col)
+            if z < depth[k]:
+                depth[k] = z
+    return deepest
 
 
 def zbuffer(points: np.ndarray, camera: VirtualCamera, fill_radius: int = 2) -> np.ndarray:
@@ -116,21 +176,30 @@ def zbuffer(points: np.ndarray, camera: VirtualCamera, fill_radius: int = 2) -> 
     Empty pixels within ``fill_radius`` of an observed one take the minimum depth of that
     neighbourhood (docs/methods/shared.md § Visibility).
     """
-    col, row, z = camera.project(points)
-    c = np.rint(col).astype(np.int64)
-    r = np.rint(row).astype(np.int64)
-    ok = (z > 0) & (c >= 0) & (c < camera.width) & (r >= 0) & (r < camera.height)
+    return _zbuffer(points, camera, fill_radius)[0]
+
+
+def _zbuffer(points: np.ndarray, camera: VirtualCamera, fill_radius: int = 2) -> tuple[np.ndarray, float]:
+    """:func:`zbuffer` and the largest depth of any point along the optical axis (one pass)."""
     depth = np.full(camera.height * camera.width, np.inf)
-    np.minimum.at(depth, r[ok] * camera.width + c[ok], z[ok])
+    deepest = _nearest_depths(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(camera.R),
+                              np.ascontiguousarray(camera.origin, dtype=np.float64), camera.f, camera.cx, camera.cy,
+                              camera.width, camera.height, depth)
     depth = depth.reshape(camera.height, camera.width)
     if fill_radius > 0:
         filled = ndimage.minimum_filter(depth, size=2 * fill_radius + 1, mode="constant", cval=np.inf)
         depth = np.where(np.isinf(depth), filled, depth)
-    return depth
+    return depth, float(deepest)
 
 
-def range_surface(depth: np.ndarray, camera: VirtualCamera) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulate a z-buffer into the visible/hidden boundary mesh.
+def far_depth(depth: np.ndarray) -> float:
+    """The depth given to unseen pixels: ``FAR_MARGIN`` beyond the farthest observed one."""
+    seen = np.isfinite(depth)
+    return float(depth[seen].max() if seen.any() else 0.0) + FAR_MARGIN
+
+
+def range_surface(depth: np.ndarray, camera: VirtualCamera, far: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate a z-buffer into the visible/hidden boundary mesh (unseen pixels at ``far``, default :func:`far_depth`).
 
     Returns
     -------
@@ -143,7 +212,7 @@ def range_surface(depth: np.ndarray, camera: VirtualCamera) -> tuple[np.ndarray,
     """
     h, w = depth.shape
     seen = np.isfinite(depth)
-    far = (depth[seen].max() if seen.any() else 0.0) + FAR_MARGIN
+    far = far_depth(depth) if far is None else far
     vertices = camera.pixel_points(np.where(seen, depth, far)).reshape(-1, 3)
     idx = np.arange(h * w).reshape(h, w)
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
@@ -154,8 +223,8 @@ def range_surface(depth: np.ndarray, camera: VirtualCamera) -> tuple[np.ndarray,
     return vertices.astype(np.float32), triangles.astype(np.uint32)
 
 
-def triangle_planes(depth: np.ndarray) -> np.ndarray:
-    """Inverse depth of :func:`range_surface`'s triangles as planes over the image.
+def triangle_planes(depth: np.ndarray, far: float | None = None) -> np.ndarray:
+    """Inverse depth of :func:`range_surface`'s triangles as planes over the image (unseen pixels at ``far``).
 
     Parameters
     ----------
@@ -170,7 +239,7 @@ def triangle_planes(depth: np.ndarray) -> np.ndarray:
         all zero where the triangle is left out (nothing is behind it).
     """
     seen = np.isfinite(depth)
-    far = (depth[seen].max() if seen.any() else 0.0) + FAR_MARGIN
+    far = far_depth(depth) if far is None else far
     rho = 1.0 / np.where(seen, depth, far)
     ra, rb, rc, rd = rho[:-1, :-1], rho[:-1, 1:], rho[1:, :-1], rho[1:, 1:]
     sa, sb, sc, sd = seen[:-1, :-1], seen[:-1, 1:], seen[1:, :-1], seen[1:, 1:]
@@ -306,11 +375,17 @@ class Visibility:
         The observed cloud (object and surroundings), any frame.
     viewpoint : (3,) float, metres
         Sensor centre in the same frame.
+    box : (2, 3) float, metres, optional
+        Corners of the region the model is asked about: its z-buffer is then the window of the
+        whole cloud's that sees the box (:meth:`VirtualCamera.window`, same pixels and depths,
+        so the same answers there) and only the points seen through it are projected into it.
     """
 
-    def __init__(self, points: np.ndarray, viewpoint: np.ndarray):
-        self.camera = fit_virtual_camera(points, viewpoint)
-        self.depth = zbuffer(points, self.camera)
+    def __init__(self, points: np.ndarray, viewpoint: np.ndarray, box: np.ndarray | None = None):
+        camera = fit_virtual_camera(points, viewpoint)
+        self.camera = camera if box is None else camera.window(box[0], box[1])
+        self.depth, deepest = _zbuffer(points, self.camera)
+        self.far = deepest + FAR_MARGIN  # the deepest point's, window or not
         self._scene: o3d.t.geometry.RaycastingScene | None = None
         self._planes: np.ndarray | None = None
         self._pyramid: np.ndarray | None = None
@@ -319,7 +394,7 @@ class Visibility:
     def scene(self) -> o3d.t.geometry.RaycastingScene:
         """The range surface in an open3d ray-casting scene, built on first use (the exact method's)."""
         if self._scene is None:
-            vertices, triangles = range_surface(self.depth, self.camera)
+            vertices, triangles = range_surface(self.depth, self.camera, self.far)
             self._scene = o3d.t.geometry.RaycastingScene()
             self._scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
         return self._scene
@@ -328,7 +403,7 @@ class Visibility:
     def planes(self) -> np.ndarray:
         """:func:`triangle_planes` of the z-buffer, built on first use (the march's)."""
         if self._planes is None:
-            self._planes = triangle_planes(self.depth)
+            self._planes = triangle_planes(self.depth, self.far)
         return self._planes
 
     @property
@@ -403,6 +478,6 @@ class Visibility:
         start_hidden = np.empty((len(origins), len(uv)), dtype=bool)
         _march_grids(np.ascontiguousarray((origins - cam.origin) @ cam.R),
                      np.ascontiguousarray(np.einsum("ji,gjk->gik", cam.R, axes)), np.ascontiguousarray(uv, dtype=np.float64),
-                     float(length), float(step), int(n_bisect), int(chunk), cam.f, (cam.width - 1) / 2.0,
-                     (cam.height - 1) / 2.0, self.planes, self.pyramid, self.depth, DEPTH_TOLERANCE, t, start_hidden)
+                     float(length), float(step), int(n_bisect), int(chunk), cam.f, cam.cx,
+                     cam.cy, self.planes, self.pyramid, self.depth, DEPTH_TOLERANCE, t, start_hidden)
         return t, start_hidden

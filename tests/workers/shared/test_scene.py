@@ -95,3 +95,24 @@ def test_segment_labels_are_table_zero_and_clusters_by_size(view):
     assert [c["points"] for c in answer["clusters"]] == [int(above[:len(points)].sum()), len(near[::2])]
     np.testing.assert_allclose(answer["clusters"][1]["centroid"], near[::2].mean(axis=0))
     np.testing.assert_allclose(answer["table"]["normal"], [0, 0, 1], atol=1e-3)
+
+
+def test_voxel_thinning_keeps_the_first_point_of_each_cell_and_is_idempotent():
+    from workers.shared.scene import voxel_thin
+
+    points = np.random.default_rng(0).uniform(-0.1, 0.1, size=(5000, 3))
+    keep, cell = voxel_thin(points, 0.01)
+    cells = np.floor(points / 0.01).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    assert np.array_equal(keep, np.sort(first))
+    assert np.array_equal(cells[keep[cell]], cells)  # every point's representative shares its cell
+    again, _ = voxel_thin(points[keep], 0.01)
+    assert np.array_equal(again, np.arange(len(keep)))
+
+
+def test_a_denser_cloud_of_the_same_scene_segments_alike(view):
+    points, eye = view
+    dense = np.concatenate([points, points + np.random.default_rng(1).normal(0, 2e-4, points.shape)])
+    scene, twice = segment_scene(*check_cloud(points, eye)), segment_scene(*check_cloud(dense, eye))
+    np.testing.assert_allclose(twice.table.normal, scene.table.normal, atol=2e-3)
+    assert len(twice.clusters) == 1 and abs(len(twice.clusters[0]) - 2 * len(scene.clusters[0])) <= 0.02 * len(dense)

@@ -77,3 +77,19 @@ def test_a_line_that_misses_everything_has_no_crossing(vis):
     frames = frames_from_normals(np.array([[0.0, 0.0, -1.0]]))
     t, hidden = vis.march_line_grids(starts, frames, np.zeros((1, 2)), LENGTH, step=0.0025)
     assert np.isinf(t[0, 0]) and not hidden[0, 0]
+
+
+def test_a_window_for_a_box_answers_there_as_the_whole_view():
+    points = observe(box_on_table(SIZE), EYE, target=[0, 0, SIZE / 2], pixels=600)
+    whole = Visibility(points, EYE)
+    starts, frames, uv = line_grids(20, 3)
+    reach = 0.06 + np.abs(uv).max() * np.sqrt(2)
+    box = np.stack([starts.min(axis=0) - reach, starts.max(axis=0) + reach])
+    box[0, 2] = max(box[0, 2], 0.02)  # a window smaller than the whole view
+    part = Visibility(points, EYE, box)
+    assert part.depth.size < whole.depth.size
+    inside = np.all((starts > box[0] + reach) & (starts < box[1] - reach), axis=1)
+    t_whole, hidden_whole = whole.march_line_grids(starts[inside], frames[inside], uv, LENGTH, 0.0025)
+    t_part, hidden_part = part.march_line_grids(starts[inside], frames[inside], uv, LENGTH, 0.0025)
+    np.testing.assert_allclose(t_part, t_whole, atol=1e-9)
+    assert np.array_equal(hidden_part, hidden_whole)

@@ -56,8 +56,16 @@ class PrototypeFitRequest(Schema):
     approach_cone: ApproachCone | None = Field(default=None,
                                                description="default: not from below (90° about −table normal)")
     seed: int = Field(default=DEFAULT_SEED, ge=0, le=2**31 - 1, description="seed of RANSAC and the annealing")
-    visibility: bool = Field(default=False, description="also require the prototype surface the sensor should "
-                                                        "have seen to be observed ([Detry13] §IV, Fig. 5g)")
+    visibility: bool = Field(default=True, description="the fit scores the prototype surface the sensor should have "
+                                                       "seen ([Detry13] eq. 7, Fig. 5g): always on, so only true is "
+                                                       "accepted (kept for clients that send it)")
+
+    @field_validator("visibility")
+    @classmethod
+    def _always_on(cls, value: bool) -> bool:
+        if not value:
+            raise ValueError("the visibility term is part of the fit score and cannot be turned off; leave it out")
+        return value
 
 
 class PrototypeGraspOut(GraspOut):
@@ -66,13 +74,13 @@ class PrototypeGraspOut(GraspOut):
 
     score: FiniteFloat = Field(description="the fit score s*·R (eq. 7) in [0, 1] (not calibrated)")
     forest_probability: FiniteFloat | None = Field(default=None, description="null: no forest scored it")
-    standoff: int = Field(description="index of the store stand-off that is the prototype's preshape")
+    standoff: int = Field(description="index of the store stand-off of the prototype's grasp")
     roll: int | None = Field(default=None, description="null: the pose carries its own roll")
 
 
 class PrototypeFit(Schema):
     prototype_id: str
-    preshape: str = Field(description="the prototype's preshape (here: a stand-off)")
+    preshape: str = Field(description="the prototype's preshape: how the hand is used (top or side)")
     score: FiniteFloat = Field(description="fit score s*·R (eq. 7) in [0, 1]")
     fitted_pose: Pose = Field(description="pose of the prototype's part frame in the cloud's frame")
     grasp: PrototypeGraspOut
@@ -108,7 +116,6 @@ def to_payload(request: PrototypeFitRequest, ctx: Context) -> dict:
         "workspace": None if request.workspace is None else request.workspace.model_dump(),
         "approach_cone": None if request.approach_cone is None else request.approach_cone.model_dump(),
         "seed": request.seed,
-        "visibility": request.visibility,
     }
 
 

@@ -1,8 +1,8 @@
 """Prototype dictionary and fit speed (issue 9, "Must show"; [Detry13] §IV).
 
 Two measurements, each against a naive Python loop of the same maths in the same run: the
-dissimilarity matrix D (eq. 4) of 96 part candidates as the store stage computes it, and the
-fit of the store's first five prototypes to one rendered mug view
+dissimilarity matrix D (eq. 4) of the store profile's part candidates as the store stage
+computes it, and the fit of the whole dictionary to one rendered mug view
 (:func:`workers.prototypes.service.fit_all`). The naive loops run on ``--naive-pairs`` pairs and
 ``--naive-poses`` poses and are extrapolated; their values are checked against the vectorised
 ones. Writes ``docs/results/bench_prototypes.md`` / ``.json``. Details and the paper's figures:
@@ -52,29 +52,37 @@ def naive_d(P: Density, Q: Density, T: np.ndarray, p: SimilarityParams) -> float
     return (1.0 - best) ** p.exponent
 
 
-def naive_score(obj: Objective, T: np.ndarray) -> float:
-    """The fit objective of one pose, one sample and one observed point at a time (no reachability shortcut)."""
-    stop = obj.stops(T[None])
+def naive_score(obj: Objective, T: np.ndarray, k: int) -> float:
+    """s*·R of one pose of prototype ``k``, one point at a time (no collision shortcut, no k-d tree)."""
+    stop = obj.stops(T[None], np.array([k]))
     if not stop.reachable[0]:
         return 0.0
     hand = stop.poses[0]
     table = obj.snapshot.table
-    for corner in obj.corners_hand:
+    for corner in obj.corners_hand[k]:
         if (hand[:3, :3] @ corner + hand[:3, 3]) @ table.normal + table.offset < 0:
             return 0.0
     for q in obj.snapshot.collision_points:
         local = hand[:3, :3].T @ (q - hand[:3, 3])
-        if any(((local >= box[0]) & (local <= box[1])).all() for box in obj.boxes_hand):
+        if any(((local >= box[0]) & (local <= box[1])).all() for box in obj.boxes_hand[k]):
             return 0.0
     if not obj.reach.allows(hand[None])[0]:
         return 0.0
-    total = sum(naive_kernel(obj.points, T[:3, :3].T @ (x - T[:3, 3]), obj.sim) for x in obj.snapshot.samples)
-    return total / len(obj.snapshot.samples) / obj.self_overlap
+    snap, sigma = obj.snapshot, obj.sim.kernel_sigma
+    total, count = 0.0, 0
+    for p, n in zip(obj.points[k], obj.normals[k]):
+        x, normal = T[:3, :3] @ p + T[:3, 3], T[:3, :3] @ n
+        if normal @ (snap.viewpoint - x) <= 0 or snap.visibility.hidden(x[None])[0]:
+            continue
+        d = float(np.sqrt(((snap.object_points - x) ** 2).sum(axis=1)).min())
+        count += 1
+        total += float(np.exp(-0.5 * (d / sigma) ** 2)) if d <= obj.sim.cutoff * sigma else 0.0
+    return total / count if count >= obj.params.min_visible else 0.0
 
 
 def bench_similarity(store: Store, args) -> dict:
     sim = SimilarityParams()
-    examples = select_examples(store, 16, seed=0)
+    examples = select_examples(store, int(store.manifest["build"]["profile"]["prototype_examples"]), seed=0)
     rng = np.random.default_rng(0)
     parts = part_candidates(store, examples, default_rois(Gripper.from_dict(store.manifest["gripper"])),
                             PartParams(), rng)
@@ -102,27 +110,30 @@ def bench_similarity(store: Store, args) -> dict:
 
 def bench_fit(store: Store, args) -> dict:
     model = load_prototype_model(store)
-    five = min(5, len(model.dictionary))
+    n = len(model.dictionary)
     _, view, _ = mug_view(0)
     params = FitParams()
     t0 = time.perf_counter()
-    snap = prepare_snapshot(SceneObservation.checked(view.points, view.viewpoint), min_points=model.min_points,
-                            params=params, sim=model.similarity)
+    snap = prepare_snapshot(SceneObservation.checked(view.points, view.viewpoint), min_points=model.min_points)
     t_prep = time.perf_counter() - t0
     reach = reachability(snap.table, None, None)
     t0, c0 = time.perf_counter(), time.process_time()
-    fits = fit_all(model, snap, reach, params, seed=0, indices=range(five))
+    fits = fit_all(model, snap, reach, params, seed=0)
     t_fit, c_fit = time.perf_counter() - t0, time.process_time() - c0
     evaluations = sum(f.evaluations for f in fits)
-    obj = objective(model, 0, snap, reach, params, np.random.default_rng(0))
-    poses = global_proposals(obj, args.naive_poses, np.random.default_rng(2))
+    obj = objective(model, range(n), snap, reach, params, np.random.default_rng(0))
+    k = np.random.default_rng(3).integers(0, n, size=args.naive_poses)
+    poses = global_proposals(obj, k, np.random.default_rng(2))
+    poses[: args.naive_poses // 2] = np.stack([fits[int(j)].T_cloud_part for j in k[: args.naive_poses // 2]])
     c0 = time.process_time()
-    naive = np.array([naive_score(obj, T) for T in poses])
+    naive = np.array([naive_score(obj, T, int(j)) for T, j in zip(poses, k)])
     t_naive_pose = (time.process_time() - c0) / args.naive_poses
-    vec = obj(poses)
+    vec = obj(poses, k)
     return {
-        "prototypes": five, "snapshot_points": int(len(view.points)), "object_points": int(len(snap.object_points)),
-        "snapshot_prep_s": t_prep, "five_fits_s": t_fit, "five_fits_cpu_s": c_fit, "evaluations": evaluations,
+        "prototypes": n, "snapshot_points": int(len(view.points)), "object_points": int(len(snap.object_points)),
+        "snapshot_prep_s": t_prep, "fits_s": t_fit, "fits_cpu_s": c_fit, "evaluations": evaluations,
+        "chains": params.n_chains, "steps": params.n_steps, "global_probability": params.global_probability,
+        "beta": [params.beta_start, params.beta_end],
         "scores": [f.score for f in fits], "naive_cpu_s_per_pose": t_naive_pose,
         "naive_cpu_s_extrapolated": t_naive_pose * evaluations, "speedup_cpu": t_naive_pose * evaluations / c_fit,
         "naive_poses": args.naive_poses, "max_abs_difference": float(np.max(np.abs(naive - vec))),
@@ -156,10 +167,10 @@ def main() -> None:
         f"| similarity matrix, {sim['candidates']} candidates ({' + '.join(map(str, sim['candidates_per_preshape']))} "
         f"per preshape, {sim['ordered_pairs']} ordered pairs) | {sim['naive_cpu_s_extrapolated']:.0f} s "
         f"(extrapolated from {sim['naive_pairs']} pairs) | {sim['vectorised_s']:.2f} s | {sim['vectorised_cpu_s']:.2f} s | "
-        f"{sim['speedup_cpu']:.0f}× | < 10 s: {'met' if sim['vectorised_s'] < 10 else 'not met'} on this run | 25 min (C++, 1 thread) |",
+        f"{sim['speedup_cpu']:.0f}× | < 60 s: {'met' if sim['vectorised_s'] < 60 else 'not met'} on this run | 25 min (C++, 1 thread) |",
         f"| fit of {fit['prototypes']} prototypes to one snapshot ({fit['evaluations']} pose evaluations) | "
-        f"{fit['naive_cpu_s_extrapolated']:.0f} s (extrapolated from {fit['naive_poses']} poses) | {fit['five_fits_s']:.2f} s "
-        f"| {fit['five_fits_cpu_s']:.2f} s | {fit['speedup_cpu']:.0f}× | < 1 s: {'met' if fit['five_fits_s'] < 1 else 'not met'} "
+        f"{fit['naive_cpu_s_extrapolated']:.0f} s (extrapolated from {fit['naive_poses']} poses) | {fit['fits_s']:.2f} s "
+        f"| {fit['fits_cpu_s']:.2f} s | {fit['speedup_cpu']:.0f}× | < 2 s: {'met' if fit['fits_s'] < 2 else 'not met'} "
         "on this run | 90 s |",
         "",
         f"Similarity: ℓ = {sim['perturbations']} perturbations (identity included) × M = {sim['samples']} "
@@ -169,7 +180,9 @@ def main() -> None:
         "",
         f"Fit: one rendered mug view ({fit['snapshot_points']} points, {fit['object_points']} on the object); "
         f"segmenting and sampling the snapshot takes {fit['snapshot_prep_s']:.2f} s once per request and is not in "
-        f"the fit time. Best scores: {', '.join(f'{s:.2f}' for s in fit['scores'])}. The naive objective and the "
+        f"the fit time. Search per prototype: {fit['chains']} chains × {fit['steps']} steps, "
+        f"{fit['global_probability']:.0%} global proposals, β {fit['beta'][0]:g} → {fit['beta'][1]:g}. "
+        f"Best scores: {', '.join(f'{s:.2f}' for s in fit['scores'])}. The naive objective and the "
         f"vectorised one agree to {fit['max_abs_difference']:.1e} on the poses both evaluated.",
     ]
     write_report("prototypes", lines, result)

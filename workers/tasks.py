@@ -210,7 +210,7 @@ def prototypes(resources: Resources, request: dict) -> dict:
     model = resources.model("prototypes", load_prototype_model)
     return fit_cloud(model, request["points"], request["viewpoint"], top_k=request["top_k"],
                      workspace=request["workspace"], approach_cone=request["approach_cone"], seed=request["seed"],
-                     visibility=request["visibility"], frame_id=request["frame_id"])
+                     frame_id=request["frame_id"])
 
 
 @kind("retrieve")

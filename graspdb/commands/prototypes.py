@@ -40,12 +40,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     fit.add_argument("cloud", type=Path, help="PLY, PCD or .npy (N×3) point cloud, metres")
     fit.add_argument("--viewpoint", type=parse_vector, default=None, metavar="X,Y,Z",
                      help="sensor origin in the cloud's frame, metres")
+    fit.add_argument("--visibility", action="store_true",
+                     help="accepted for scripts that pass it: the visibility term is always part of the score")
     fit.add_argument("--top-k", type=int, default=DEFAULT_PROTOTYPES_TOP_K, help=f"fits to print ({DEFAULT_PROTOTYPES_TOP_K})")
     fit.add_argument("--workspace", type=parse_numbers(6), metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
                      help="box the TCP must stay in (default: anywhere above the table)")
     fit.add_argument("--approach-cone", type=parse_numbers(4), metavar="AX,AY,AZ,DEG",
                      help="allowed approach directions (default: not from below)")
-    fit.add_argument("--visibility", action="store_true", help="use the visibility term (Fig. 5g)")
     fit.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of RANSAC and the annealing ({DEFAULT_SEED})")
     fit.set_defaults(func=run_fit)
     listing = sub.add_parser("list", help="the prototype dictionary")
@@ -75,7 +76,7 @@ def run_fit(args: argparse.Namespace) -> int:
                                                     "max_angle_deg": args.approach_cone[3]}
     try:
         answer = fit_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,
-                           workspace=workspace, approach_cone=cone, seed=args.seed, visibility=args.visibility)
+                           workspace=workspace, approach_cone=cone, seed=args.seed)
     except GraspdbError as exc:
         raise CLIError(str(exc)) from exc
     if args.json:

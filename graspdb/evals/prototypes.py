@@ -3,8 +3,9 @@
 The store's dictionary: prototypes per preshape and the eigengap criterion that chose them, a
 2-D embedding like Fig. 4 (the PSD approximation of eq. 5) and a gallery of prototype parts.
 Then, on the views ``graspdb eval topgrasp`` renders of every test object, the best-fitting
-prototype's grasp (without and with the visibility term), the template classifier's top grasp
-and a random surface grasp, each judged on the full mesh by the store's labeller.
+prototype's grasp, the template classifier's top grasp and a random surface grasp, each judged
+on the full mesh by the store's labeller (the prototype's failure cause recorded), the wins per
+prototype, and the mean best fit score at the old and the new search budget.
 
 Writes ``docs/results/prototypes.md``, ``prototypes.json`` and the PNGs. Protocol and the
 paper's anchor: docs/methods/evaluations.md "eval prototypes".
@@ -20,15 +21,20 @@ from tqdm import tqdm
 from graspdb.defaults import DEFAULT_CANDIDATES
 from graspdb.evals import _common as common
 from graspdb.evals import topgrasp
+from models_store.build.labeller import FAILURES
 from models_store.errors import InputError
 from models_store.sets import SETS
 from workers.prototypes.artifacts import load_candidates, load_prototype_model
+from workers.prototypes.fit import OLD_BUDGET, FitParams
 from workers.prototypes.parts import ROI_NAMES
 from workers.prototypes.service import PrototypeModel, fit_cloud
 from workers.shared.geometry import pose_to_matrix
 
 ANCHOR = (46, 55)
-METHODS = ("prototype", "prototype + visibility", "template", "random")
+METHODS = ("prototype", "template", "random")
+#: The prototype's outcome on a scene: a labeller failure (:data:`FAILURES` but ``ok``), ``not
+#: robust`` (the nominal grasp holds, the perturbed ones mostly not), ``no fit``, or ``success``.
+CAUSES = ("success", *(f.replace("_", " ") for f in FAILURES[1:]), "not robust", "no fit")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,17 +55,33 @@ class Trial:
     object_set: str
     outcome: dict[str, float]
     prototype_ids: dict[str, str | None]
+    cause: str = "success"
+    best_score: float = 0.0
+    best_score_old_budget: float = 0.0
 
 
-def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.random.Generator, *,
-              visibility: bool, seed: int) -> tuple[float, str | None]:
-    """Label of the best-fitting prototype's grasp on one scene (0 when nothing fits), and its id."""
-    answer = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed, visibility=visibility)
+@dataclass(frozen=True)
+class Judged:
+    """The best-fitting prototype's grasp on one scene, judged (:func:`judge_fit`)."""
+
+    label: float
+    prototype_id: str | None
+    cause: str
+    score: float
+
+
+def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.random.Generator, *, seed: int,
+              params: FitParams | None = None) -> Judged:
+    """Label (0 when nothing fits), id, outcome (one of :data:`CAUSES`) and fit score of the best fit on one scene."""
+    answer = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed, params=params)
     if not answer["fits"]:
-        return 0.0, None
-    pose = answer["fits"][0]["grasp"]["pose"]
-    _, label, _ = scene.labeller.label(pose_to_matrix(pose["position"], pose["orientation"])[None], rng)
-    return float(label[0]), answer["fits"][0]["prototype_id"]
+        return Judged(0.0, None, "no fit", 0.0)
+    best = answer["fits"][0]
+    pose = best["grasp"]["pose"]
+    _, label, nominal = scene.labeller.label(pose_to_matrix(pose["position"], pose["orientation"])[None], rng)
+    failure = int(nominal.failure[0])
+    cause = "success" if label[0] else FAILURES[failure].replace("_", " ") if failure else "not robust"
+    return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]))
 
 
 def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int, views: int, candidates: int,
@@ -77,10 +99,12 @@ def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int,
             except InputError:
                 skipped += 1
                 continue
-            outcome, ids = {"template": float(classified.label[0]), "random": classified.random}, {}
-            for name, visibility in (("prototype", False), ("prototype + visibility", True)):
-                outcome[name], ids[name] = judge_fit(model, scene, judge, visibility=visibility, seed=seed)
-            trials.append(Trial(scene.object_id, scene.object_set, outcome, ids))
+            fit = judge_fit(model, scene, judge, seed=seed)
+            old = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed,
+                            params=FitParams(**OLD_BUDGET))["fits"]
+            outcome = {"template": float(classified.label[0]), "random": classified.random, "prototype": fit.label}
+            trials.append(Trial(scene.object_id, scene.object_set, outcome, {"prototype": fit.prototype_id}, fit.cause,
+                                fit.score, old[0]["score"] if old else 0.0))
     return {"trials": trials, "skipped": skipped, "objects": len(test)}
 
 
@@ -92,7 +116,35 @@ def summarise(trials: list[Trial]) -> dict:
         out[m] = common.mean_or_nan(values)
         out[f"{m} se"] = float(values.std() / np.sqrt(len(values))) if len(values) else float("nan")
         out[f"{m} successes"] = float(values.sum())
+    out["prototype causes"] = causes(trials)
+    out["mean best score"] = common.mean_or_nan(np.array([t.best_score for t in trials]))
+    out["mean best score, old budget"] = common.mean_or_nan(np.array([t.best_score_old_budget for t in trials]))
     return out
+
+
+def recurrence(model: PrototypeModel) -> dict:
+    """Per prototype the objects its cluster's members come from, and the share of clusters with ≥ 2 objects."""
+    d = model.dictionary
+    objects = d.info["examples"]["object_id"]
+    counts = [len({objects[m] for m in d.members[i]}) for i in range(len(d))]
+    return {"objects_per_cluster": dict(zip(d.ids, counts)),
+            "share_multi_object": float(np.mean([c >= 2 for c in counts])) if counts else float("nan")}
+
+
+def wins(trials: list[Trial], model: PrototypeModel) -> dict[str, dict]:
+    """Per prototype: scenes it won (was the best fit) and how many of those its grasp held."""
+    out = {i: {"wins": 0, "successes": 0} for i in model.dictionary.ids}
+    for t in trials:
+        won = t.prototype_ids.get("prototype")
+        if won is not None:
+            out[won]["wins"] += 1
+            out[won]["successes"] += int(t.outcome["prototype"])
+    return out
+
+
+def causes(trials: list[Trial]) -> dict[str, int]:
+    """How many of ``trials`` ended in each of :data:`CAUSES` (the prototype's grasp)."""
+    return {c: sum(t.cause == c for t in trials) for c in CAUSES}
 
 
 def by_set(trials: list[Trial]) -> dict[str, dict]:
@@ -108,7 +160,9 @@ def dictionary_rows(model: PrototypeModel) -> list[list]:
     for s, name in enumerate(d.preshape_names):
         mine = np.flatnonzero(d.preshape == s)
         curve = d.info["curves"].get(name, {})
-        rows.append([name, int(np.sum(np.asarray(d.info["examples"]["preshape"]) == s)),
+        ex = d.info["examples"]
+        rows.append([name, int(np.sum(np.asarray(ex["preshape"]) == s)),
+                     len({o for o, q in zip(ex["object_id"], ex["preshape"]) if q == s}),
                      int(d.cluster_size[mine].sum()), len(mine),
                      ", ".join(f"{d.ids[i]} ({ROI_NAMES[int(d.roi[i])]}, {int(d.cluster_size[i])} parts)" for i in mine),
                      ", ".join(f"k={k}: {g:.3f}" for k, g in zip(curve.get("k", []), curve.get("eigengap", [])))])
@@ -121,6 +175,14 @@ def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, po
             for name, s in summary.items()]
     every = summary["every test object"]
     profile = data.store.manifest["profile"]
+    rec = recurrence(model)
+    won = wins(result["trials"], model)
+    cause_rows = [[name, s["scenes"], *[s["prototype causes"][c] for c in CAUSES]] for name, s in summary.items()]
+    win_rows = [[i, ROI_NAMES[int(model.dictionary.roi[j])], int(model.dictionary.cluster_size[j]),
+                 rec["objects_per_cluster"][i], won[i]["wins"], won[i]["successes"]]
+                for j, i in enumerate(model.dictionary.ids)]
+    winners = sorted((w["wins"] for w in won.values()), reverse=True)
+    top_share = winners[0] / max(1, sum(winners)) if winners else float("nan")
     return "\n".join([
         "# Prototype dictionary and prototype grasps on unseen objects ([Detry13] Fig. 4, Table I)",
         "",
@@ -136,8 +198,11 @@ def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, po
         "`prototypes_embedding.png` (Fig. 4: first two coordinates of the PSD embedding, cluster colours, "
         "prototypes black), `prototypes_gallery.png` (each prototype with the open gripper).",
         "",
-        common.markdown_table(["preshape", "examples", "candidates", "prototypes", "prototypes (ROI, cluster size)",
-                               "eigengap by k"], dictionary_rows(model)),
+        common.markdown_table(["preshape", "examples", "objects", "candidates", "prototypes",
+                               "prototypes (ROI, cluster size)", "eigengap by k"], dictionary_rows(model)),
+        "",
+        f"Recurrence: {rec['share_multi_object']:.0%} of the {len(model.dictionary)} clusters have members from at least "
+        "two objects (the table below: objects per cluster).",
         "",
         "## Top-1 grasp success on rendered views of test objects",
         "",
@@ -148,9 +213,34 @@ def render(result: dict, data: common.Data, model: PrototypeModel, seed: int, po
         "",
         common.markdown_table(["set", "objects", "scenes", *[f"{m} top-1" for m in METHODS]], rows),
         "",
+        "### Why the prototype's grasp failed",
+        "",
+        "The labeller's verdict on the best fit's grasp: the first failed step of the nominal grasp (collision of "
+        "the closing hand, no contact on a pad, contact line outside a friction cone, gravity wrench not resisted, "
+        "guarded stop off the pads), *not robust* when the nominal grasp holds but the perturbed ones mostly do "
+        "not, *no fit* when no collision-free reachable pose was found.",
+        "",
+        common.markdown_table(["set", "scenes", *CAUSES], cause_rows),
+        "",
+        "### Wins per prototype",
+        "",
+        f"Scenes each prototype won (best fit score) and how many of those its grasp held; the most frequent winner "
+        f"took {top_share:.0%} of the scenes, {sum(w > 0 for w in winners)} of {len(winners)} prototypes won at least "
+        "one.",
+        "",
+        common.markdown_table(["prototype", "ROI", "cluster size", "objects", "wins", "held"], win_rows),
+        "",
+        "### Search budget",
+        "",
+        f"Mean best fit score over the {every['scenes']} scenes: {common.fmt(every['mean best score'])} with the "
+        f"search of `FitParams` ({FitParams().n_chains} chains × {FitParams().n_steps} steps per prototype, "
+        f"{FitParams().global_probability:.0%} global proposals, β {FitParams().beta_start:g} → "
+        f"{FitParams().beta_end:g}), {common.fmt(every['mean best score, old budget'])} with the old budget "
+        f"({OLD_BUDGET['n_chains']} chains × {OLD_BUDGET['n_steps']} steps, "
+        f"{OLD_BUDGET['global_probability']:.0%} global, β 2 → {OLD_BUDGET['beta_end']:g}) on the same objective.",
+        "",
         f"Over every test object the best-fitting prototype's grasp succeeds in {common.fmt(every['prototype'])} "
-        f"of the scenes ({every['prototype successes']:.0f}/{every['scenes']}), "
-        f"{common.fmt(every['prototype + visibility'])} with the visibility term, against "
+        f"of the scenes ({every['prototype successes']:.0f}/{every['scenes']}), against "
         f"{common.fmt(every['template'])} for the template classifier's top grasp and {common.fmt(every['random'])} "
         f"for a random surface grasp. [Detry13]'s anchor: {ANCHOR[0] / ANCHOR[1]:.0%} ({ANCHOR[0]}/{ANCHOR[1]}) on "
         "a real robot, with a three-finger hand, one novel object class and a looser success criterion (the object "
@@ -244,6 +334,8 @@ def run(args: argparse.Namespace) -> int:
            "dictionary": {"ids": model.dictionary.ids, "cluster_size": model.dictionary.cluster_size.tolist(),
                           "curves": model.dictionary.info["curves"]},
            "summary": by_set(result["trials"]),
-           "trials": [{"object_id": t.object_id, "set": t.object_set, **t.outcome, "prototype_ids": t.prototype_ids}
-                      for t in result["trials"]]}
+           "recurrence": recurrence(model), "wins": wins(result["trials"], model),
+           "trials": [{"object_id": t.object_id, "set": t.object_set, **t.outcome, "prototype_ids": t.prototype_ids,
+                       "prototype_outcome": t.cause, "best_score": t.best_score,
+                       "best_score_old_budget": t.best_score_old_budget} for t in result["trials"]]}
     return common.printed([*paths, common.write_json(args.out, "prototypes", doc)])

@@ -30,8 +30,9 @@ class Profile:
     n_perturbations : int
         Perturbed poses per grasp for the robustness label.
     prototype_examples : int
-        Grasp examples per preshape the prototype dictionary learns from ([Detry13] §IV-A used
-        32 in all); each gives up to 3 part candidates.
+        Grasp examples per preshape the prototype dictionary learns from, 4 on each of
+        ``prototype_examples / 4`` train objects ([Detry13] §IV-A: 32 on 8 objects); each gives
+        up to 3 part candidates.
     seed : int
         Master seed; every object's generator derives from it.
     """
@@ -42,7 +43,7 @@ class Profile:
     views_per_pose: int
     points_per_view: int
     n_perturbations: int = 8
-    prototype_examples: int = 16
+    prototype_examples: int = 64
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -50,12 +51,12 @@ class Profile:
 
 
 PROFILES: dict[str, Profile] = {
-    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40, prototype_examples=8),
+    "tiny": Profile("tiny", n_objects=16, n_poses=1, views_per_pose=2, points_per_view=40, prototype_examples=32),
     # 64 origins a view: enough that thin parts (handles, rims) get a few candidates in every view
-    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=16),
+    "small": Profile("small", n_objects=64, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=64),
     # 240 objects, the small profile's views: the object count is what [Bohg16]'s tables need at
     # scale; why not more views: docs/methods/store.md "Profiles".
-    "full": Profile("full", n_objects=240, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=32),
+    "full": Profile("full", n_objects=240, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=128),
 }
 
 

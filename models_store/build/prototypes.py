@@ -36,9 +36,15 @@ def part_candidates(store: Store, examples: GraspExamples, rois: np.ndarray, par
     return parts
 
 
+#: Fewest and most clusters per preshape the eigengap chooses among: with the two preshapes a
+#: dictionary of 16–24 prototypes, the most the whole dictionary can be fitted to one snapshot in
+#: under 2 s (bench_prototypes.md) and about 8 examples a prototype (docs/methods/prototypes.md).
+MIN_CLUSTERS, MAX_CLUSTERS = 8, 12
+
+
 def prototypes_of(parts: list[Part], clustering: Clustering, densities: list, gripper: Gripper,
-                  rois: np.ndarray, standoff: float) -> list[dict]:
-    """One prototype record per cluster centre (part frame = hand axes at the part centroid)."""
+                  rois: np.ndarray, examples: GraspExamples, standoffs: np.ndarray) -> list[dict]:
+    """One prototype record per cluster centre (part frame = hand axes at the part centroid), with its example's stand-off."""
     out = []
     for c, centre in enumerate(clustering.centres):
         part = parts[centre]
@@ -48,7 +54,9 @@ def prototypes_of(parts: list[Part], clustering: Clustering, densities: list, gr
         out.append({
             "cluster": c, "roi": part.roi, "points": part.points - centroid, "normals": part.normals,
             "T_part_hand": T_part_hand, "hand_boxes": gripper.boxes(), "roi_box": rois[part.roi],
-            "self_overlap": densities[centre].self_overlap, "standoff": standoff,
+            "self_overlap": densities[centre].self_overlap,
+            "standoff_index": int(examples.standoff[part.example]),
+            "standoff": float(standoffs[examples.standoff[part.example]]),
             "members": sorted({int(parts[j].example) for j in np.flatnonzero(clustering.labels == c)}),
             "size": int((clustering.labels == c).sum()),
         })
@@ -81,12 +89,15 @@ def learn_dictionary(store: Store, n_per_preshape: int, seed: int, *, sim: Simil
                   "roi": np.array([p.roi for p in parts], dtype=np.int64), "preshape": preshape}
     records, curves = [], {}
     standoffs = np.asarray(store.manifest["standoffs"], dtype=np.float64)
+    t_similarity = 0.0
     for s in tqdm(np.unique(preshape), desc="store: prototypes", unit="preshape", disable=not progress):
         index = np.flatnonzero(preshape == s)
         mine = [parts[j] for j in index]
+        t0 = time.perf_counter()
         D = dissimilarity_matrix([densities[j] for j in index], sim, seed=seed + int(s), n_jobs=n_jobs)
-        clustering = cluster_parts(D, seed)
-        for r in prototypes_of(mine, clustering, [densities[j] for j in index], gripper, rois, float(standoffs[s])):
+        t_similarity += time.perf_counter() - t0
+        clustering = cluster_parts(D, seed, max_clusters=MAX_CLUSTERS, min_clusters=MIN_CLUSTERS)
+        for r in prototypes_of(mine, clustering, [densities[j] for j in index], gripper, rois, examples, standoffs):
             records.append(r | {"preshape": int(s)})
         candidates |= {f"D_{s}": D, f"labels_{s}": clustering.labels, f"embedding_{s}": clustering.embedding[:, :2],
                        f"centres_{s}": clustering.centres, f"index_{s}": index, f"k_{s}": clustering.candidates_k,
@@ -112,8 +123,12 @@ def learn_dictionary(store: Store, n_per_preshape: int, seed: int, *, sim: Simil
         cluster_size=np.array([r["size"] for r in records], dtype=np.int64),
         members=[r["members"] for r in records],
         info={"examples": {"row": examples.row.tolist(), "object_id": examples.object_id.tolist(),
-                           "category": examples.category.tolist(), "preshape": examples.preshape.tolist()},
-              "criterion": "eigengap of the normalised Laplacian", "curves": curves,
+                           "category": examples.category.tolist(), "preshape": examples.preshape.tolist(),
+                           "standoff": examples.standoff.tolist()},
+              "standoff_index": [r["standoff_index"] for r in records],
+              "criterion": f"eigengap of the normalised Laplacian, {MIN_CLUSTERS} ≤ k ≤ {MAX_CLUSTERS} per preshape",
+              "curves": curves,
+              "similarity_seconds": round(t_similarity, 1),
               "similarity": sim.to_dict(), "parts": part_params.to_dict(),
               "rois": {name: {"min": rois[k, 0].tolist(), "max": rois[k, 1].tolist()} for k, name in enumerate(ROI_NAMES)}},
     )
@@ -147,6 +162,9 @@ def prototypes_stage(root: Path, config, manifest: dict, progress: bool) -> dict
         "parts": info["parts"],
         "similarity": info["similarity"],
         "criterion": info["criterion"],
+        "objects_per_preshape": {n: len({o for o, q in zip(info["examples"]["object_id"], info["examples"]["preshape"])
+                                         if q == s}) for s, n in enumerate(names)},
+        "similarity_seconds": info["similarity_seconds"],
         "seconds": round(time.time() - t0, 1),
         "files": sorted(p.relative_to(root).as_posix() for p in [*written, out / CANDIDATES_FILE]),
     }

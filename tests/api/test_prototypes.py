@@ -67,3 +67,15 @@ def test_fit_and_list_are_in_the_openapi_contract(client):
     fit = doc["components"]["schemas"]["PrototypeFit"]["properties"]
     assert {"prototype_id", "preshape", "score", "fitted_pose", "grasp"} <= set(fit)
     assert "prototypes" in str(doc["components"]["schemas"])
+
+
+def test_visibility_is_accepted_when_true_and_refused_naming_the_field_when_false():
+    from pydantic import ValidationError
+
+    from api.prototypes import PrototypeFitRequest
+
+    cloud = {"points": [[0.0, 0.0, 0.0]] * 3, "viewpoint": [0.5, 0.0, 0.5]}
+    assert PrototypeFitRequest.model_validate({"cloud": cloud, "visibility": True}).visibility is True
+    with pytest.raises(ValidationError) as refused:
+        PrototypeFitRequest.model_validate({"cloud": cloud, "visibility": False})
+    assert refused.value.errors()[0]["loc"] == ("visibility",)

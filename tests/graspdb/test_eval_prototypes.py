@@ -24,15 +24,21 @@ def test_the_command_is_registered():
 
 
 def test_summary_counts_successes_per_method():
-    trials = [ev.Trial("a", "bottles", {"prototype": 1.0, "prototype + visibility": 0.0, "template": 1.0,
-                                        "random": 0.2}, {}),
-              ev.Trial("b", "small", {"prototype": 0.0, "prototype + visibility": 0.0, "template": 1.0,
-                                      "random": 0.4}, {})]
+    trials = [ev.Trial("a", "bottles", {"prototype": 1.0, "template": 1.0, "random": 0.2}, {"prototype": "top/0"},
+                       "success", 0.9, 0.7),
+              ev.Trial("b", "small", {"prototype": 0.0, "template": 1.0, "random": 0.4}, {"prototype": "top/0"},
+                       "friction cone", 0.5, 0.1),
+              ev.Trial("c", "small", {"prototype": 0.0, "template": 0.0, "random": 0.0}, {"prototype": None},
+                       "no fit", 0.0, 0.0)]
     s = ev.by_set(trials)
     assert set(s) == {"bottles", "small", "every test object"}
     every = s["every test object"]
-    assert every["prototype"] == 0.5 and every["prototype successes"] == 1 and every["template"] == 1.0
-    assert every["random"] == pytest.approx(0.3) and every["scenes"] == 2 and every["objects"] == 2
+    assert every["prototype"] == pytest.approx(1 / 3) and every["prototype successes"] == 1
+    assert every["template"] == pytest.approx(2 / 3) and every["random"] == pytest.approx(0.2)
+    assert every["scenes"] == 3 and every["objects"] == 3
+    assert every["prototype causes"] == {c: int(c in ("success", "friction cone", "no fit")) for c in ev.CAUSES}
+    assert s["small"]["prototype causes"]["no fit"] == 1 and s["small"]["prototype causes"]["success"] == 0
+    assert every["mean best score"] == pytest.approx(1.4 / 3) and every["mean best score, old budget"] == pytest.approx(0.8 / 3)
 
 
 def test_the_best_fit_on_a_rendered_test_view_is_judged_by_the_labeller(store):
@@ -44,8 +50,10 @@ def test_the_best_fit_on_a_rendered_test_view_is_judged_by_the_labeller(store):
     rng = topgrasp.scene_object_rng(0, i)
     scene = next(topgrasp.rendered_scenes(store, data.table, classifier.spec, i, rng,
                                           poses=1, views=1))
-    label, prototype_id = ev.judge_fit(model, scene, topgrasp.judge_rng(0, i), visibility=False, seed=0)
-    assert label in (0.0, 1.0) and prototype_id in model.dictionary.ids
+    judged = ev.judge_fit(model, scene, topgrasp.judge_rng(0, i), seed=0)
+    assert judged.label in (0.0, 1.0) and judged.prototype_id in model.dictionary.ids
+    assert (judged.cause == "success") == (judged.label == 1.0) and judged.cause in ev.CAUSES
+    assert 0.0 < judged.score <= 1.0
     # the same scenes as eval topgrasp: the generator is the one it judges on
     again = next(topgrasp.rendered_scenes(store, data.table, classifier.spec, i,
                                           topgrasp.scene_object_rng(0, i), poses=1, views=1))
@@ -60,4 +68,10 @@ def test_figures_show_every_prototype_and_candidate(store):
     assert len(embedding.axes) == len(model.dictionary.preshape_names)
     assert len(ev.box_edges(np.zeros(3), np.ones(3))) == 12
     rows = ev.dictionary_rows(model)
-    assert sum(r[3] for r in rows) == len(model.dictionary)
+    assert sum(r[4] for r in rows) == len(model.dictionary)
+    rec = ev.recurrence(model)
+    assert set(rec["objects_per_cluster"]) == set(model.dictionary.ids) and 0.0 <= rec["share_multi_object"] <= 1.0
+    trial = ev.Trial("a", "small", {"prototype": 1.0, "template": 1.0, "random": 0.0},
+                     {"prototype": model.dictionary.ids[0]})
+    won = ev.wins([trial, trial], model)
+    assert won[model.dictionary.ids[0]] == {"wins": 2, "successes": 2} and sum(w["wins"] for w in won.values()) == 2

@@ -36,7 +36,7 @@ def test_fit_table_names_the_prototypes(cloud, tiny_store, capsys):
     assert main(["prototypes", "fit", str(path), "--viewpoint", ",".join(map(str, eye)), "--top-k", "1",
                  "--store", str(tiny_store)]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0].startswith("prototype") and out[1].startswith("standoff-")
+    assert out[0].startswith("prototype") and out[1].split("/")[0] in ("top", "side")
 
 
 def test_a_workspace_without_the_object_is_a_named_cli_error(cloud, tiny_store, capsys):

@@ -254,7 +254,7 @@ def prototype_fits(prototypes, obs: Observation, scene: SceneObservation):
 
     params = FitParams()
     try:
-        snapshot = prepare_snapshot(scene, min_points=prototypes.min_points, params=params, sim=prototypes.similarity)
+        snapshot = prepare_snapshot(scene, min_points=prototypes.min_points)
     except InputError:
         return None
     fits = fit_all(prototypes, snapshot, reachability(snapshot.table, None, None), params, scene.seed)

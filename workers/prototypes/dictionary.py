@@ -4,7 +4,7 @@ Per preshape: D (eq. 4) symmetrised as (D + Dᵀ)/2 and treated as squared dista
 inner-product matrix K = −½ J D J, J = I − 11ᵀ/n; its best positive semi-definite approximation
 Ĉ = V max(Λ, 0) Vᵀ (eq. 5), which embeds the parts as X = V √max(Λ, 0); normalised-cuts spectral
 clustering of A_ij = exp(−δ²_ij / 2τ²) (δ the embedding distance, τ its median); k by the
-eigengap of the normalised Laplacian, 2 ≤ k ≤ ``max_clusters``; each cluster's prototype is the
+eigengap of the normalised Laplacian, ``min_clusters`` ≤ k ≤ ``max_clusters``; each cluster's prototype is the
 member nearest its mean (Fig. 4). Each step's reason: docs/methods/prototypes.md § Clustering.
 """
 from __future__ import annotations
@@ -117,8 +117,11 @@ def spectral_labels(A: np.ndarray, k: int, seed: int) -> np.ndarray:
     return model.fit_predict(A)
 
 
-def cluster_parts(D: np.ndarray, seed: int, max_clusters: int = 8) -> Clustering:
-    """Steps 1–6 of docs/methods/prototypes.md § Clustering for one preshape's dissimilarity matrix ``D (n, n)``."""
+def cluster_parts(D: np.ndarray, seed: int, max_clusters: int = 8, min_clusters: int = 2) -> Clustering:
+    """Steps 1–6 of docs/methods/prototypes.md § Clustering for one preshape's dissimilarity matrix ``D (n, n)``.
+
+    The eigengap chooses k in ``[min_clusters, max_clusters]`` (both at most a third of the parts).
+    """
     S = symmetrise(np.asarray(D, dtype=np.float64))
     C, eigenvalues, X = psd_approximation(double_centre(S))
     n = len(S)
@@ -127,7 +130,8 @@ def cluster_parts(D: np.ndarray, seed: int, max_clusters: int = 8) -> Clustering
         return Clustering(labels, np.arange(n), X, eigenvalues, np.zeros(n), np.zeros(0, int), np.zeros(0), np.zeros(0))
     A = affinity(C)
     lap = laplacian_spectrum(A)
-    ks = np.arange(2, max(2, min(max_clusters, n // 3)) + 1)
+    hi = max(2, min(max_clusters, n // 3))
+    ks = np.arange(min(max(2, min_clusters), hi), hi + 1)
     gaps = lap[ks] - lap[ks - 1]
     k = int(ks[np.argmax(gaps)])
     runs = {int(j): spectral_labels(A, int(j), seed) for j in ks}

@@ -2,10 +2,12 @@
 
 An example is one store grasp with its object (mesh id, category), the object's resting pose in
 the view it was sampled from (``T_table_object``), the hand pose at closing in the object frame
-(``T_object_hand``, metres) and its *preshape*: an index into ``preshape_names``, here the
-hand's stand-offs. :func:`select_examples` takes train rows with robust success probability ≥
-``min_probability``, ``n_per_preshape`` per preshape, round-robin over categories and objects in
-a seeded order. Why: docs/methods/prototypes.md § Grasp examples.
+(``T_object_hand``, metres), its stand-off and its *preshape*, an index into :data:`PRESHAPES`:
+how the hand is used, ``top`` (approach within :data:`TOP_ANGLE_DEG` of straight down) or
+``side``. :func:`select_examples` takes train grasps with robust success probability ≥
+``min_probability``, :data:`PER_OBJECT` on each of ``n_per_preshape / PER_OBJECT`` objects per
+preshape, objects round-robin over categories in a seeded order, so parts can recur on an
+object and across a category. Why: docs/methods/prototypes.md § Grasp examples.
 """
 from __future__ import annotations
 
@@ -19,6 +21,14 @@ from models_store.store import Store
 #: Robust success probability an example needs (the labeller's 8 perturbations + nominal:
 #: 0.9 means at most one of nine poses failed).
 MIN_PROBABILITY = 0.9
+#: The two uses of the parallel-jaw hand the dictionary is learnt per (docs/methods/prototypes.md
+#: § Preshapes): from above (rims, caps, box tops; the table never in the way) and from the side
+#: (around a body, the lower finger near the table).
+PRESHAPES = ("top", "side")
+#: A grasp is ``top`` when its approach axis is within this angle of straight down (degrees).
+TOP_ANGLE_DEG = 45.0
+#: Examples per object: several grasps on one object, so a part recurs ([Detry13] §IV-A: 32 on 8).
+PER_OBJECT = 4
 
 
 @dataclass(frozen=True)
@@ -33,8 +43,10 @@ class GraspExamples:
         Manifest index of the object.
     object_id, category : (n,) str
     preshape : (n,) int64
-        Index into ``preshape_names``.
+        Index into ``preshape_names`` (:data:`PRESHAPES`).
     preshape_names : tuple of str
+    standoff : (n,) int64
+        Index of the store stand-off of the grasp.
     T_object_hand : (n, 4, 4) float
         Hand frame at closing, metres, object frame.
     T_table_object : (n, 4, 4) float
@@ -49,6 +61,7 @@ class GraspExamples:
     category: np.ndarray
     preshape: np.ndarray
     preshape_names: tuple[str, ...]
+    standoff: np.ndarray
     T_object_hand: np.ndarray
     T_table_object: np.ndarray
     probability: np.ndarray
@@ -57,9 +70,12 @@ class GraspExamples:
         return len(self.row)
 
 
-def preshape_names(standoffs: np.ndarray) -> tuple[str, ...]:
-    """One preshape name per stand-off, e.g. ``"standoff-0.008"`` (metres)."""
-    return tuple(f"standoff-{float(s):.3f}" for s in standoffs)
+def approach_preshape(T_table_hand: np.ndarray) -> np.ndarray:
+    """Preshape index ``(n,)`` (:data:`PRESHAPES`) of hand poses ``(n, 4, 4)`` in the table frame (+z up).
+
+    ``top`` (0) when the approach axis (hand +z) is within :data:`TOP_ANGLE_DEG` of −z, else ``side`` (1).
+    """
+    return np.where(-T_table_hand[:, 2, 2] >= np.cos(np.radians(TOP_ANGLE_DEG)), 0, 1).astype(np.int64)
 
 
 def stratified_order(groups: np.ndarray, subgroups: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -85,42 +101,52 @@ def stratified_order(groups: np.ndarray, subgroups: np.ndarray, rng: np.random.G
 
 
 def select_examples(store: Store, n_per_preshape: int, seed: int, *, min_probability: float = MIN_PROBABILITY,
-                    table: ExemplarTable | None = None) -> GraspExamples:
-    """The stratified grasp examples of the module docstring.
+                    per_object: int = PER_OBJECT, table: ExemplarTable | None = None) -> GraspExamples:
+    """The grasp examples of the module docstring.
 
     Parameters
     ----------
     store : Store
     n_per_preshape : int
-        Examples per preshape (fewer when the store has fewer qualifying rows).
+        Examples per preshape: ``per_object`` on each of ``n_per_preshape // per_object`` train
+        objects (fewer when fewer objects have ``per_object`` qualifying grasps of the preshape).
     seed : int
     min_probability : float
+    per_object : int
     table : ExemplarTable, optional
         The store's exemplar table, if already loaded.
     """
     table = exemplar_table(store) if table is None else table
     rng = np.random.default_rng(np.random.SeedSequence([seed, 9, 1]))
-    train = table.split == "train"
-    chosen_rows, chosen_preshape = [], []
-    for s in range(len(table.standoffs)):
-        rows = np.flatnonzero(train & (np.asarray(table.probability[:, s]) >= min_probability))
-        order = stratified_order(table.category[rows], table.object[rows], rng)
-        pick = rows[order[:n_per_preshape]]
-        chosen_rows.append(pick)
-        chosen_preshape.append(np.full(len(pick), s, dtype=np.int64))
-    row = np.concatenate(chosen_rows).astype(np.int64)
-    preshape = np.concatenate(chosen_preshape)
+    probability = np.asarray(table.probability)
+    rows = np.flatnonzero((table.split == "train") & (probability.max(axis=1) >= min_probability))
+    standoff = np.argmax(probability[rows], axis=1)  # a template's better stand-off (the first on ties)
+    T_table_object = np.stack([store.object_array(str(table.object_ids[table.object[r]]), "view_pose")[int(table.view[r])]
+                               for r in rows]) if len(rows) else np.zeros((0, 4, 4))
+    T_object_hand = np.asarray(table.grasp_matrix[rows, standoff], dtype=np.float64)
+    preshape = approach_preshape(T_table_object @ T_object_hand)
+    pick = []
+    for s in range(len(PRESHAPES)):
+        mine = np.flatnonzero(preshape == s)
+        objects, counts = np.unique(table.object[rows[mine]], return_counts=True)
+        eligible = objects[counts >= per_object]
+        categories = np.asarray(table.object_category)[eligible]
+        chosen = eligible[stratified_order(categories, eligible, rng)[: n_per_preshape // per_object]]
+        for o in chosen:
+            own = mine[table.object[rows[mine]] == o]
+            pick += sorted(rng.choice(own, size=per_object, replace=False).tolist())
+    pick = np.asarray(pick, dtype=np.int64)
+    row = rows[pick]
     obj = np.asarray(table.object[row], dtype=np.int64)
-    T_table_object = np.stack([store.object_array(str(table.object_ids[o]), "view_pose")[int(table.view[r])]
-                               for o, r in zip(obj, row)]) if len(row) else np.zeros((0, 4, 4))
     return GraspExamples(
-        row=row,
+        row=row.astype(np.int64),
         object_index=obj,
         object_id=np.asarray(table.object_ids)[obj],
         category=np.asarray(table.object_category)[obj],
-        preshape=preshape,
-        preshape_names=preshape_names(table.standoffs),
-        T_object_hand=np.asarray(table.grasp_matrix[row, preshape], dtype=np.float64),
-        T_table_object=np.asarray(T_table_object, dtype=np.float64),
-        probability=np.asarray(table.probability[row, preshape], dtype=np.float64),
+        preshape=preshape[pick],
+        preshape_names=PRESHAPES,
+        standoff=standoff[pick].astype(np.int64),
+        T_object_hand=T_object_hand[pick],
+        T_table_object=np.asarray(T_table_object[pick], dtype=np.float64),
+        probability=probability[row, standoff[pick]].astype(np.float64),
     )

@@ -1,15 +1,15 @@
 """Fitting prototypes to a snapshot: collision-free, reachable best-fitting pose ([Detry13] §III-E, eq. 6–7).
 
-For a prototype P (points in its part frame) and a snapshot S (the observed cloud, any frame),
-the pose (t, r) of the part frame maximises ``s*(T_{t,r}(P), S) · R_{t,r}(B, S) · V`` (eq. 7):
-**s*** (eq. 1–2) = ``mean_k f_P(T⁻¹ x_k) / E_{φ_P}[f_P]`` over samples x_k from the segmented
-object points (:func:`workers.shared.scene.segment_scene`), reported as ``min(1, ·)``; **R**
-(eq. 6) = 0 where the guarded stop (:func:`workers.shared.execution.guarded_stop`) misses the pads,
-the swept open hand hits an observed point or the table, or the grasp leaves the client's
-``workspace`` box / ``approach_cone``; **V** (optional, beyond the paper) = the fraction of the
-prototype points the sensor should have seen that have an observed point within
-``explained_radius``. Search: simulated annealing of (s*·R·V)^β on ``n_chains`` chains, global and
-local proposals, Metropolis–Hastings acceptance; seeded.
+For prototypes P (points in their part frames) and a snapshot S (the observed cloud, any frame),
+each part pose (t, r) is scored ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)`` (eq. 7) from the prototype's
+side: **s*** = the mean, over the prototype points the visibility model predicts the sensor sees
+(facing the viewpoint, not behind the observed surface, :class:`workers.shared.visibility.Visibility`),
+of the kernel ``exp(−d²/2σ²)`` to the nearest observed object point; **R** (eq. 6) = 0 where the
+guarded stop (:func:`workers.shared.execution.guarded_stop`) misses the pads, the swept open hand
+hits an observed point or the table, or the grasp leaves the client's ``workspace`` /
+``approach_cone``. Search: simulated annealing of (s*·R)^β, every prototype's chains stacked in
+one array, global proposals (a prototype point put on an observed point, so it is seen) and
+local moves, Metropolis–Hastings acceptance; seeded.
 
 Simplification, named: the global proposal is treated as symmetric (an annealed search for the
 maximum, not an exact sampler). Why each choice: docs/methods/prototypes.md § Fitting prototypes.
@@ -24,8 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from models_store.errors import InputError
 from workers.prototypes.model import PrototypeModel
-from workers.prototypes.parts import in_box
-from workers.prototypes.similarity import SimilarityParams, draw_samples, kernel_sum
+from workers.prototypes.similarity import SimilarityParams
 from workers.shared.execution import Stop, box_corners, guarded_stop
 from workers.shared.geometry import compose, normalize, random_rotations_small
 from workers.shared.gripper import Gripper
@@ -37,15 +36,16 @@ from workers.shared.visibility import Visibility
 
 @dataclass(frozen=True)
 class FitParams:
-    """Annealing and scoring parameters.
+    """Annealing and scoring parameters (the paper's budget: docs/methods/prototypes.md § Search).
 
     Attributes
     ----------
     n_chains, n_steps : int
+        Chains per prototype, and annealing steps of each.
     polish_steps : int
-        Greedy local steps from the best pose after the annealing.
+        Greedy local steps from each prototype's best pose after the annealing.
     init_factor : int
-        The chains start at the best ``n_chains`` of ``init_factor × n_chains`` global draws.
+        Each prototype's chains start at the best ``n_chains`` of ``init_factor × n_chains`` global draws.
     global_probability : float
         Chance a step proposes a global jump.
     local_translation : float, metres
@@ -54,32 +54,32 @@ class FitParams:
         σ of each axis-angle component of the local rotation step, likewise shrinking.
     beta_start, beta_end : float
         Power of the target at the first and last step.
-    n_samples : int
-        Monte-Carlo samples of φ_S.
-    visibility : bool
-        Multiply by the visibility term (module docstring).
-    visibility_points : int
-        Prototype points the visibility term checks (a fixed subset).
-    explained_radius : float, metres
-        An observed point this close explains a prototype point.
+    score_points : int
+        Prototype points s* is averaged over (a fixed seeded subset of the part).
+    min_visible : int
+        Fewest of them that must be predicted visible; fewer score 0 (the sensor could not have
+        told whether the part is there).
     """
 
-    n_chains: int = 12
-    n_steps: int = 60
+    n_chains: int = 2
+    n_steps: int = 600
     polish_steps: int = 20
     init_factor: int = 16
-    global_probability: float = 0.15
+    global_probability: float = 0.6
     local_translation: float = 0.006
     local_rotation_deg: float = 6.0
     beta_start: float = 2.0
-    beta_end: float = 200.0
-    n_samples: int = 160
-    visibility: bool = False
-    visibility_points: int = 120
-    explained_radius: float = 0.008
+    beta_end: float = 30.0
+    score_points: int = 96
+    min_visible: int = 12
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+#: The budget of the search before issue 26 (12 chains × 60 steps, 15 % global proposals,
+#: β 2 → 200), kept to measure the new one against (bench/prototypes.py).
+OLD_BUDGET = {"n_chains": 12, "n_steps": 60, "global_probability": 0.15, "beta_end": 200.0}
 
 
 @dataclass(frozen=True)
@@ -164,9 +164,8 @@ class Snapshot:
     collision_points : (q, 3) float
         ``object_points`` thinned to one per ``COLLISION_VOXEL`` cube (what the finger boxes
         are tested against).
-    samples : (M, 3) float
-        Draws from φ_S.
-    visibility : Visibility or None
+    visibility : Visibility
+        What the sensor could see from ``viewpoint`` (the whole cloud's range surface).
     """
 
     points: np.ndarray
@@ -176,13 +175,11 @@ class Snapshot:
     object_normals: np.ndarray
     tree: cKDTree
     collision_points: np.ndarray
-    samples: np.ndarray
-    visibility: Visibility | None
+    visibility: Visibility
 
 
-def prepare_snapshot(obs: SceneObservation, *, min_points: int, params: FitParams,
-                     sim: SimilarityParams) -> Snapshot:
-    """Segment and sample a snapshot of a checked observation.
+def prepare_snapshot(obs: SceneObservation, *, min_points: int) -> Snapshot:
+    """Segment a snapshot of a checked observation and build its visibility model.
 
     ``obs`` carries the segmentation when the caller has it already (the planner shares one
     among its representations); otherwise its table plane is fitted first (the same RANSAC
@@ -207,12 +204,10 @@ def prepare_snapshot(obs: SceneObservation, *, min_points: int, params: FitParam
     if len(obj) < min_points:
         raise InputError("cloud", f"{len(obj)} object points above the table; a prototype part needs at least "
                                   f"{min_points}")
-    rng = np.random.default_rng([obs.seed, 11])
     return Snapshot(
         points=points, viewpoint=viewpoint, table=segmentation.table, object_points=obj,
         object_normals=estimate_normals(obj, viewpoint), tree=cKDTree(obj), collision_points=thin(obj, COLLISION_VOXEL),
-        samples=draw_samples(obj, params.n_samples, sim.kernel_sigma, rng),
-        visibility=obs.visibility() if params.visibility else None,
+        visibility=obs.visibility(),
     )
 
 
@@ -225,100 +220,122 @@ def swept_boxes(boxes: np.ndarray, approach: float) -> np.ndarray:
 
 @dataclass
 class Objective:
-    """s*·R(·V) of one prototype on one snapshot, for many part poses at once (eq. 7)."""
+    """s*·R (eq. 7) of ``P`` prototypes on one snapshot, for many (pose, prototype) pairs at once.
+
+    Attributes
+    ----------
+    points, normals : (P, n, 3) float, metres, part frames
+        Each prototype's ``score_points`` points (a seeded subset, repeated when the part has fewer).
+    T_part_hand : (P, 4, 4) float
+    standoff : (P,) float, metres
+    boxes_hand : (P, 3, 2, 3) float, metres, hand frame
+        B of eq. 6: fingers and palm swept back along the approach.
+    corners_hand : (P, 24, 3) float
+        Their corners.
+    """
 
     points: np.ndarray
     normals: np.ndarray
-    tree: cKDTree
-    self_overlap: float
     T_part_hand: np.ndarray
-    standoff: float
-    gripper: Gripper
-    clearance: float
+    standoff: np.ndarray
     boxes_hand: np.ndarray
     corners_hand: np.ndarray
+    gripper: Gripper
+    clearance: float
     snapshot: Snapshot
     reach: Reachability
     sim: SimilarityParams
     params: FitParams
-    visible_subset: np.ndarray
-    reach_box: np.ndarray
 
-    def stops(self, T: np.ndarray) -> Stop:
-        """Where the guarded approach of the grasp of part poses ``T (c, 4, 4)`` stops above the table."""
+    def __post_init__(self):
+        self.points_normals = np.concatenate([self.points, self.normals], axis=1)  # one product places both
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def stops(self, T: np.ndarray, k: np.ndarray) -> Stop:
+        """Where the guarded approach of prototype ``k (c,)``'s grasp at part poses ``T (c, 4, 4)`` stops."""
         table = self.snapshot.table
-        return guarded_stop(T @ self.T_part_hand, self.standoff, self.gripper, table.normal, table.offset,
+        return guarded_stop(T @ self.T_part_hand[k], self.standoff[k], self.gripper, table.normal, table.offset,
                             self.clearance)
 
-    def __call__(self, T: np.ndarray) -> np.ndarray:
-        """Scores ``(c,)`` ≥ 0 (unclipped, module docstring) of part poses ``T (c, 4, 4)`` (cloud frame)."""
-        stop = self.stops(T)
+    def __call__(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """Scores s*·R ``(c,)`` in [0, 1] of part poses ``T (c, 4, 4)`` (cloud frame) of prototypes ``k (c,)``."""
+        return self.support(T, k) * self.feasible(T, k)
+
+    def feasible(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """R (eq. 6) ``(c,)`` bool: the guarded stop is on the pads, reachable, and the swept hand collides with nothing."""
+        stop = self.stops(T, k)
         ok = stop.reachable & self.reach.allows(stop.poses)
-        ok[ok] = ~self.collides(stop.poses[ok])
-        score = np.zeros(len(T))
-        if ok.any():
-            score[ok] = self.similarity(T[ok])
-            if self.params.visibility:
-                score[ok] *= self.visible_explained(T[ok])
-        return score
+        ok[ok] = ~self.collides(stop.poses[ok], k[ok])
+        return ok
 
-    def collides(self, hands: np.ndarray) -> np.ndarray:
-        """``(c,)`` bool: a swept hand box reaching below the table plane or holding an observed object point.
+    def collides(self, hands: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """``(c,)`` bool: a swept hand box of prototype ``k`` reaching below the table plane or holding an observed point.
 
-        The boxes are thin across the hand's y axis, so the points' y in each hand frame (one
-        matrix product) rules most of them out before the full box test.
+        Every collision point's coordinates in every hand frame are three matrix products.
         """
         table = self.snapshot.table
-        corners = np.einsum("cij,kj->cki", hands[:, :3, :3], self.corners_hand) + hands[:, None, :3, 3]
+        R, t = hands[:, :3, :3], hands[:, :3, 3]
+        corners = np.matmul(self.corners_hand[k], R.transpose(0, 2, 1)) + t[:, None]
         below = (corners @ table.normal + table.offset).min(axis=1) < 0.0
         points = self.snapshot.collision_points
-        y = points @ hands[:, :3, 1].T - np.einsum("ci,ci->c", hands[:, :3, 3], hands[:, :3, 1])  # (q, c)
-        near = (y >= self.boxes_hand[:, 0, 1].min()) & (y <= self.boxes_hand[:, 1, 1].max())
-        q, c = np.nonzero(near)
-        local = np.einsum("kj,kji->ki", points[q] - hands[c, :3, 3], hands[c, :3, :3])
-        inside = np.zeros(len(q), dtype=bool)
-        for box in self.boxes_hand:
-            inside |= in_box(local, box)
+        # each point's x, y, z in each hand frame, (q, c) each: three matrix products
+        local = [points @ R[:, :, i].T - np.einsum("ci,ci->c", t, R[:, :, i]) for i in range(3)]
+        boxes = self.boxes_hand[k]  # (c, 3, 2, 3)
         hit = np.zeros(len(hands), dtype=bool)
-        hit[c[inside]] = True
+        for b in range(boxes.shape[1]):
+            inside = np.ones(local[0].shape, dtype=bool)
+            for i in (1, 0, 2):  # y first: the boxes are thin across it
+                inside &= (local[i] >= boxes[:, b, 0, i]) & (local[i] <= boxes[:, b, 1, i])
+            hit |= inside.any(axis=0)
         return below | hit
 
-    def similarity(self, T: np.ndarray) -> np.ndarray:
-        """s*(T(P), S) for poses ``(c, 4, 4)``: samples of φ_S in each part frame (one query)."""
-        x = np.matmul(self.snapshot.samples[None] - T[:, None, :3, 3], T[:, :3, :3])
-        near = in_box(x, self.reach_box)  # beyond the kernel support of every point f_P is 0
-        f = np.zeros(x.shape[:2])
-        if near.any():
-            f[near] = kernel_sum(self.tree, x[near], self.sim)
-        return f.mean(axis=1) / self.self_overlap
+    def visible(self, T: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The placed score points ``(c, n, 3)`` and which of them the sensor should see ``(c, n)`` bool.
 
-    def visible_explained(self, T: np.ndarray) -> np.ndarray:
-        """Fraction ``(c,)`` of the should-be-visible prototype points with an observed point nearby."""
+        Seen: the outward normal faces the viewpoint and the point is not behind the observed
+        range surface (:meth:`workers.shared.visibility.Visibility.hidden`).
+        """
         snap = self.snapshot
-        p = np.einsum("cij,nj->cni", T[:, :3, :3], self.points[self.visible_subset]) + T[:, None, :3, 3]
-        n = np.einsum("cij,nj->cni", T[:, :3, :3], self.normals[self.visible_subset])
-        flat = p.reshape(-1, 3)
-        facing = (np.einsum("cni,cni->cn", n, snap.viewpoint - p) > 0).reshape(-1)
-        should = facing & ~snap.visibility.hidden(flat)
-        d, _ = snap.tree.query(flat, k=1, distance_upper_bound=self.params.explained_radius)
-        explained = should & np.isfinite(d)
-        should, explained = should.reshape(p.shape[:2]), explained.reshape(p.shape[:2])
-        count = should.sum(axis=1)
-        return np.where(count > 0, explained.sum(axis=1) / np.maximum(count, 1), 1.0)
+        n = self.points.shape[1]
+        placed = np.matmul(self.points_normals[k], T[:, :3, :3].transpose(0, 2, 1))  # (c, 2n, 3)
+        p = placed[:, :n] + T[:, None, :3, 3]
+        facing = ((snap.viewpoint - p) * placed[:, n:]).sum(axis=2) > 0
+        seen = facing.copy()
+        seen[facing] = ~snap.visibility.hidden(p[facing])
+        return p, seen
+
+    def support(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """s* ``(c,)`` in [0, 1]: mean kernel from each should-be-seen prototype point to its nearest observed point.
+
+        0 where fewer than ``min_visible`` points should be seen.
+        """
+        p, seen = self.visible(T, k)
+        sigma = self.sim.kernel_sigma
+        d, _ = self.snapshot.tree.query(p[seen], k=1, distance_upper_bound=self.sim.cutoff * sigma)
+        kernel = np.zeros(seen.shape)
+        kernel[seen] = np.exp(-0.5 * (d / sigma) ** 2)  # exp(-inf) = 0 beyond the cutoff
+        count = seen.sum(axis=1)
+        return np.where(count >= self.params.min_visible, kernel.sum(axis=1) / np.maximum(count, 1), 0.0)
 
 
-def objective(model: PrototypeModel, i: int, snapshot: Snapshot, reach: Reachability, params: FitParams,
+def objective(model: PrototypeModel, indices, snapshot: Snapshot, reach: Reachability, params: FitParams,
               rng: np.random.Generator) -> Objective:
-    """The eq. 7 objective of prototype ``i`` of ``model``."""
-    d, sim = model.dictionary, model.similarity
-    points, normals = d.part(i)
-    boxes = swept_boxes(d.hand_boxes[i], float(model.gripper.approach_distance(d.standoff[i])))
-    subset = np.sort(rng.choice(len(points), size=min(params.visibility_points, len(points)), replace=False))
-    support = sim.cutoff * sim.kernel_sigma
-    reach_box = np.stack([points.min(axis=0) - support, points.max(axis=0) + support])
-    return Objective(points, normals, cKDTree(points), float(d.self_overlap[i]), d.T_part_hand[i], float(d.standoff[i]),
-                     model.gripper, model.table_clearance, boxes, box_corners(boxes), snapshot, reach, sim, params,
-                     subset, reach_box)
+    """The eq. 7 objective of the prototypes ``indices`` of ``model`` (their score points drawn from ``rng``)."""
+    d = model.dictionary
+    points, normals, boxes = [], [], []
+    for i in indices:
+        part, part_normals = d.part(int(i))
+        pick = rng.choice(len(part), size=params.score_points, replace=len(part) < params.score_points)
+        points.append(part[pick])
+        normals.append(part_normals[pick])
+        boxes.append(swept_boxes(d.hand_boxes[i], float(model.gripper.approach_distance(d.standoff[i]))))
+    boxes = np.stack(boxes)
+    idx = np.asarray(list(indices), dtype=np.int64)
+    return Objective(np.stack(points), np.stack(normals), d.T_part_hand[idx], np.asarray(d.standoff[idx], dtype=float),
+                     boxes, np.stack([box_corners(b) for b in boxes]), model.gripper, model.table_clearance, snapshot,
+                     reach, model.similarity, params)
 
 
 def align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -333,20 +350,22 @@ def align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(normalize(axis) * angle[:, None]).as_matrix()
 
 
-def global_proposals(obj: Objective, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` part poses ``(n, 4, 4)``: a random prototype point on a random observed point, normals aligned.
+def global_proposals(obj: Objective, k: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Part poses ``(c, 4, 4)`` of prototypes ``k (c,)``: a random point of each on a random observed point.
 
-    The prototype's outward normal is turned onto the observed normal (both point out of the
-    surface, towards the sensor for the observed one), then spun by a uniform angle about it.
+    The prototype point's outward normal is turned onto the observed normal (which points
+    towards the sensor), then spun by a uniform angle about it: the drawn prototype point faces
+    the viewpoint and lies on the observed surface, so it is one the sensor sees.
     """
     snap = obj.snapshot
-    k = rng.integers(0, len(obj.points), size=n)
-    j = rng.integers(0, len(snap.object_points), size=n)
+    c = len(k)
+    m = rng.integers(0, obj.points.shape[1], size=c)
+    j = rng.integers(0, len(snap.object_points), size=c)
     target_n = snap.object_normals[j]
-    R = align(obj.normals[k], target_n)
-    spin = Rotation.from_rotvec(target_n * rng.uniform(0, 2 * np.pi, size=(n, 1))).as_matrix()
+    R = align(obj.normals[k, m], target_n)
+    spin = Rotation.from_rotvec(target_n * rng.uniform(0, 2 * np.pi, size=(c, 1))).as_matrix()
     R = spin @ R
-    t = snap.object_points[j] - np.einsum("cij,cj->ci", R, obj.points[k])
+    t = snap.object_points[j] - np.einsum("cij,cj->ci", R, obj.points[k, m])
     return compose(R, t)
 
 
@@ -362,7 +381,7 @@ class FitResult:
     depth : float, metres
         TCP depth behind the surface at that stop.
     score : float
-        s*·R (·V) at that pose, unclipped (≥ 0); 0 when no collision-free reachable pose was found.
+        s*·R in [0, 1] at that pose; 0 when no collision-free reachable pose was found.
     evaluations : int
     """
 
@@ -380,41 +399,55 @@ def local_moves(T: np.ndarray, translation: float, rotation_rad: float, rng: np.
     return out
 
 
-def anneal(obj: Objective, params: FitParams, rng: np.random.Generator) -> FitResult:
-    """Simulated annealing over mixed local/global Metropolis–Hastings moves, then a local polish.
+def acceptance(g: np.ndarray, f: np.ndarray, beta: float) -> np.ndarray:
+    """Metropolis–Hastings acceptance ``min(1, (g/f)^β)`` ``(c,)`` of proposals scored ``g`` from states scored ``f``; 1 where f = 0."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return np.minimum(np.where(f > 0, (g / np.where(f > 0, f, 1.0)) ** beta, 1.0), 1.0)
 
-    The polish (``polish_steps``, the β → ∞ end of the schedule) restarts every chain at the
-    best pose found and keeps only improving local moves at the smallest step size.
+
+def anneal(obj: Objective, params: FitParams, rng: np.random.Generator) -> list[FitResult]:
+    """Simulated annealing of every prototype of ``obj`` at once, then a local polish; one result per prototype.
+
+    Each prototype runs ``n_chains`` chains (all ``P × n_chains`` are one array, one objective
+    call a step) of mixed local/global Metropolis–Hastings moves under β rising geometrically
+    from ``beta_start`` to ``beta_end``. The polish (``polish_steps``, the β → ∞ end) restarts
+    from each prototype's best pose and keeps only improving local moves at the smallest step.
     """
-    C = params.n_chains
-    T = global_proposals(obj, params.init_factor * C, rng)  # start from the best of many global draws
-    f = obj(T)
-    keep = np.argsort(-f, kind="stable")[:C]
-    T, f = T[keep], f[keep]
+    P, C = len(obj), params.n_chains
+    k = np.repeat(np.arange(P), C)
+    k0 = np.repeat(np.arange(P), C * params.init_factor)
+    T0 = global_proposals(obj, k0, rng)  # each prototype's chains start at the best of many global draws
+    f0 = obj(T0, k0).reshape(P, C * params.init_factor)
+    keep = (np.argsort(-f0, axis=1, kind="stable")[:, :C] + (np.arange(P) * C * params.init_factor)[:, None]).ravel()
+    T, f = T0[keep], f0.ravel()[keep]
     best_T, best_f = T.copy(), f.copy()
     betas = np.geomspace(params.beta_start, params.beta_end, params.n_steps)
     shrink = np.linspace(1.0, 0.25, params.n_steps)
     rotation = np.radians(params.local_rotation_deg)
     for step, beta in enumerate(betas):
-        jump = rng.random(C) < params.global_probability
-        local = local_moves(T, params.local_translation * shrink[step], rotation * shrink[step], rng)
-        proposal = np.where(jump[:, None, None], global_proposals(obj, C, rng), local)
-        g = obj(proposal)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            ratio = np.where(f > 0, (g / np.where(f > 0, f, 1.0)) ** beta, 1.0)
-        accept = rng.random(C) < np.minimum(ratio, 1.0)
+        jump = rng.random(len(k)) < params.global_probability
+        proposal = local_moves(T, params.local_translation * shrink[step], rotation * shrink[step], rng)
+        if jump.any():
+            proposal[jump] = global_proposals(obj, k[jump], rng)
+        # s* bounds s*·R, so R (the costly collision test) is needed only where s* alone would be accepted
+        g = obj.support(proposal, k)
+        u = rng.random(len(k))
+        accept = u < acceptance(g, f, beta)
+        g[accept] *= obj.feasible(proposal[accept], k[accept])
+        accept &= u < acceptance(g, f, beta)
         T[accept], f[accept] = proposal[accept], g[accept]
         better = f > best_f
         best_T[better], best_f[better] = T[better], f[better]
-    i = int(np.argmax(best_f))
-    T_best, f_best = best_T[i], best_f[i]
-    for _ in range(params.polish_steps if f_best > 0 else 0):
-        proposal = local_moves(np.repeat(T_best[None], C, axis=0), params.local_translation * shrink[-1],
+    top = np.argmax(best_f.reshape(P, C), axis=1) + np.arange(P) * C
+    T_best, f_best = best_T[top], best_f[top]
+    polish = np.repeat(np.arange(P), C)
+    for _ in range(params.polish_steps):
+        proposal = local_moves(np.repeat(T_best, C, axis=0), params.local_translation * shrink[-1],
                                rotation * shrink[-1], rng)
-        g = obj(proposal)
-        j = int(np.argmax(g))
-        if g[j] > f_best:
-            T_best, f_best = proposal[j], g[j]
-    stop = obj.stops(T_best[None])
-    return FitResult(T_best, stop.poses[0], float(stop.depth[0]), float(f_best),
-                     C * (params.init_factor + params.n_steps + params.polish_steps))
+        g = np.where(np.repeat(f_best, C) > 0, obj(proposal, polish), 0.0).reshape(P, C)
+        j = np.argmax(g, axis=1)
+        up = g[np.arange(P), j] > f_best
+        T_best[up], f_best[up] = proposal[(np.arange(P) * C + j)[up]], g[np.arange(P), j][up]
+    stop = obj.stops(T_best, np.arange(P))
+    evaluations = C * (params.init_factor + params.n_steps + params.polish_steps)
+    return [FitResult(T_best[i], stop.poses[i], float(stop.depth[i]), float(f_best[i]), evaluations) for i in range(P)]

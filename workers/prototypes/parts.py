@@ -6,7 +6,7 @@ preshape into parts of growing size (*small*, *medium*, *long*; fixed boxes in t
 derived from the gripper, :func:`default_rois`, recorded in the store manifest). A part keeps at
 most ``max_points`` points and is dropped with fewer than ``min_points``.
 
-Simplification, named: the two stand-off preshapes share one set of ROI boxes. The boxes and why:
+Simplification, named: the two preshapes (top, side) share one set of ROI boxes. The boxes and why:
 docs/methods/prototypes.md § Part candidates.
 """
 from __future__ import annotations

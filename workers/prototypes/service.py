@@ -8,7 +8,7 @@ RANSAC table plane (:func:`workers.shared.execution.guarded_stop`); ``depth`` th
 the surface there; ``width`` the full aperture. Field by field: docs/methods/prototypes.md §
 The served answer.
 
-Simplification, named: ``score`` is the fit score s*·R(·V) in [0, 1] (eq. 7), not a calibrated
+Simplification, named: ``score`` is the fit score s*·R in [0, 1] (eq. 7), not a calibrated
 success probability as classify's is.
 """
 from __future__ import annotations
@@ -30,18 +30,22 @@ FIT_THREADS = 2
 
 def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int,
             indices=None) -> list[FitResult]:
-    """One annealed fit per prototype (prototype ``i`` seeded by ``[seed, i]``); all, or those of ``indices``.
+    """One annealed fit per prototype, all or those of ``indices``, in that order.
 
-    The fits run on ``FIT_THREADS`` threads (the k-d tree queries and the larger array
-    operations release the GIL); each has its own generator, so the results are those of a
-    sequential loop, in ``indices`` order.
+    The prototypes are split into ``FIT_THREADS`` contiguous groups, each annealed as one
+    stacked array (:func:`workers.prototypes.fit.anneal`) on its own thread (the k-d tree
+    queries and the larger array operations release the GIL) with its own generator
+    ``[seed, 13, g]``: one seed and one set of indices give one answer.
     """
-    def fit(i: int) -> FitResult:
-        rng = np.random.default_rng([seed, 13, i])
-        return anneal(objective(model, i, snapshot, reach, params, rng), params, rng)
+    order = np.arange(len(model.dictionary)) if indices is None else np.asarray(list(indices), dtype=np.int64)
+    groups = [g for g in np.array_split(order, FIT_THREADS) if len(g)]
+
+    def fit(g: int) -> list[FitResult]:
+        rng = np.random.default_rng([seed, 13, g])
+        return anneal(objective(model, groups[g], snapshot, reach, params, rng), params, rng)
 
     with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
-        return list(pool.map(fit, range(len(model.dictionary)) if indices is None else indices))
+        return [r for results in pool.map(fit, range(len(groups))) for r in results]
 
 
 def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
@@ -55,7 +59,7 @@ def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
         "grasp": AnswerGrasp(fit.T_cloud_hand, fit.depth, min(1.0, fit.score), {
             "forest_probability": None,
             "depth": fit.depth,
-            "standoff": int(d.preshape[i]),
+            "standoff": int(d.info["standoff_index"][i]),
             "roll": None,
         }).doc(model.gripper),
     }
@@ -63,7 +67,7 @@ def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:
 
 def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, *, top_k: int = DEFAULT_PROTOTYPES_TOP_K,
               workspace: dict | None = None, approach_cone: dict | None = None, seed: int = 0,
-              visibility: bool = False, frame_id: str = "", params: FitParams | None = None) -> dict:
+              frame_id: str = "", params: FitParams | None = None) -> dict:
     """Fit every prototype to a snapshot; the ``top_k`` best fits with their grasps ([Detry13] eq. 7).
 
     Parameters
@@ -78,10 +82,10 @@ def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, 
     approach_cone : {"axis": [x, y, z], "max_angle_deg": a}, optional
         Allowed approach directions (default: not from below the table, 90° about −normal).
     seed : int
-    visibility : bool
-        Use the visibility term (:mod:`workers.prototypes.fit`).
     frame_id : str
         Echoed.
+    params : FitParams, optional
+        The search budget (default :class:`workers.prototypes.fit.FitParams`).
 
     Returns
     -------
@@ -97,9 +101,8 @@ def fit_cloud(model: PrototypeModel, points: np.ndarray, viewpoint: np.ndarray, 
     """
     if int(top_k) < 1:
         raise InputError("top_k", f"must be at least 1, got {top_k}")
-    params = params or FitParams(visibility=bool(visibility))
-    snapshot = prepare_snapshot(SceneObservation.checked(points, viewpoint, seed), min_points=model.min_points,
-                                params=params, sim=model.similarity)
+    params = params or FitParams()
+    snapshot = prepare_snapshot(SceneObservation.checked(points, viewpoint, seed), min_points=model.min_points)
     reach = reachability(snapshot.table, workspace, approach_cone)
     if workspace is not None and not ((snapshot.object_points >= reach.lo)
                                       & (snapshot.object_points <= reach.hi)).all(axis=1).any():

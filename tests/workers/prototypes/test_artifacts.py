@@ -16,11 +16,13 @@ def test_the_store_build_runs_the_prototypes_stage():
 def test_the_manifest_records_rois_parameters_and_counts(tiny_store):
     store = Store.open(tiny_store)
     entry = store.manifest["models"][STAGE]
-    assert set(entry["rois"]) == set(entry["preshapes"]) == {"standoff-0.008", "standoff-0.020"}
+    assert set(entry["rois"]) == set(entry["preshapes"]) == {"top", "side"}
     for rois in entry["rois"].values():
         assert set(rois) == {"small", "medium", "long"} and rois["small"]["max"][1] < rois["long"]["max"][1]
     assert entry["similarity"]["exponent"] == 2.0 and entry["similarity"]["translation_sigma"] == 0.01
-    assert entry["examples_per_preshape"] == {"standoff-0.008": 8, "standoff-0.020": 8}
+    for name, count in entry["examples_per_preshape"].items():  # 4 on each object, at most 8 objects (32)
+        assert 0 < count == 4 * entry["objects_per_preshape"][name] <= 32
+    assert entry["similarity"]["n_perturbations"] == 16 and entry["similarity"]["n_samples"] == 48
     assert all(f in store.manifest["files"] for f in entry["files"])
     for name, count in entry["prototypes_per_preshape"].items():
         assert 1 <= count <= entry["candidates_per_preshape"][name]

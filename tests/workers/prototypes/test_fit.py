@@ -1,4 +1,4 @@
-"""The prototype fit ([Detry13] eq. 6–7) on a synthetic box with a known pose, and its refusals."""
+"""The prototype fit ([Detry13] eq. 6–7) on a synthetic box with a known pose, its score from the prototype's side, and its refusals."""
 from __future__ import annotations
 
 import numpy as np
@@ -39,7 +39,7 @@ def box_prototype(extents=EXTENTS, seed: int = 0) -> tuple[PrototypeModel, np.nd
         standoff=np.array([0.008]), points=part.points - centroid, normals=part.normals,
         offsets=np.array([0, len(part.points)]), T_part_hand=T_part_hand[None], hand_boxes=gripper.boxes()[None],
         roi_box=default_rois(gripper)[2:], self_overlap=np.array([density(part.points, sim, rng).self_overlap]),
-        cluster_size=np.array([1]), members=[[0]], info={"examples": {"row": [0]}})
+        cluster_size=np.array([1]), members=[[0]], info={"examples": {"row": [0]}, "standoff_index": [0]})
     return PrototypeModel(d, gripper, sim, PartParams().min_points, 0.003), T_BOX_HAND @ invert(T_part_hand)
 
 
@@ -73,7 +73,7 @@ def test_the_fit_recovers_the_known_pose_of_the_box_and_its_grasp(model_and_trut
     truth = transform_points(T_TABLE_BOX @ T_box_part, points)
     # the box is symmetric under a half turn about its axis: compare the placed surfaces, not the frames
     from scipy.spatial import cKDTree
-    assert np.median(cKDTree(truth).query(placed)[0]) < 0.004
+    assert np.median(cKDTree(truth).query(placed)[0]) < 0.005  # within σ: the score is flat inside the kernel
     hand = pose_to_matrix(fit["grasp"]["pose"]["position"], fit["grasp"]["pose"]["orientation"])
     true_hand = T_TABLE_BOX @ T_BOX_HAND
     assert np.linalg.norm(hand[:3, 3] - true_hand[:3, 3]) < 0.008
@@ -146,32 +146,67 @@ def test_an_object_with_fewer_points_than_a_part_needs_is_refused(model_and_trut
     assert info.value.field == "cloud" and "object points" in info.value.message
 
 
-def test_visibility_term_penalises_prototype_surface_the_sensor_should_have_seen(model_and_truth):
-    """Fig. 5g: a prototype hanging above a short box — the sensor would have seen its overhang, and did not."""
+def snapshot_objective(model, points, params=FitParams()) -> Objective:
+    snap = prepare_snapshot(SceneObservation.checked(points, EYE), min_points=30)
+    return objective(model, [0], snap, reachability(snap.table, None, None), params, np.random.default_rng(0))
+
+
+def test_the_score_is_how_well_the_scene_supports_the_prototype_where_it_should_be_seen(model_and_truth, scene):
+    """At the true pose nearly every visible prototype point has an observed point under it; shifted, few do."""
+    model, T_box_part = model_and_truth
+    obj = snapshot_objective(model, scene)
+    true = T_TABLE_BOX @ T_box_part
+    shifted = true.copy()
+    shifted[:3, 3] += 0.02 * true[:3, 0]  # 2 cm along the closing axis: half the part off the box
+    k = np.zeros(2, dtype=np.int64)
+    at_truth, off = obj.support(np.stack([true, shifted]), k)
+    assert at_truth > 0.85 and off < at_truth - 0.2
+    _, seen = obj.visible(true[None], k[:1])
+    assert 0.2 < seen.mean() < 0.9  # the back of the part (facing away, or behind the box) is not asked for
+    assert obj(true[None], k[:1])[0] == pytest.approx(at_truth)  # collision-free and reachable: R = 1
+
+
+def test_a_prototype_overhanging_a_shorter_box_loses_the_surface_the_sensor_should_have_seen(model_and_truth):
+    """Fig. 5g: the tall box's prototype standing where a short box stands — its top 3 cm is in free space the
+    sensor saw through."""
     model, T_box_part = model_and_truth
     short = (0.04, 0.06, 0.05)
     T_short = compose(T_TABLE_BOX[:3, :3], [0.02, -0.01, 0.025])
-    points = box_scene(short, T_short)
-    params = FitParams(visibility=True)
-    snap = prepare_snapshot(SceneObservation.checked(points, EYE), min_points=30, params=params, sim=model.similarity)
-    obj: Objective = objective(model, 0, snap, reachability(snap.table, None, None), params,
-                               np.random.default_rng(0))
-    # the tall prototype's top on the short box's top, and lifted 3 cm into the free space above it
-    T_top = T_short @ compose(np.eye(3), [0, 0, short[2] / 2 - EXTENTS[2] / 2]) @ T_box_part
-    lifted = T_top.copy()
-    lifted[:3, 3] += [0.0, 0.0, 0.03]
-    v_top, v_lifted = obj.visible_explained(np.stack([T_top, lifted]))
-    assert v_top > 0.8 and v_lifted < v_top - 0.2
+    obj = snapshot_objective(model, box_scene(short, T_short))
+    tall = snapshot_objective(model, box_scene())
+    standing = T_short @ compose(np.eye(3), [0, 0, EXTENTS[2] / 2 - short[2] / 2]) @ T_box_part
+    on_short = obj.support(standing[None], np.zeros(1, dtype=np.int64))[0]
+    on_tall = tall.support((T_TABLE_BOX @ T_box_part)[None], np.zeros(1, dtype=np.int64))[0]
+    assert on_tall > 0.85 and on_short < on_tall - 0.15
+
+
+def test_too_few_visible_points_score_zero(model_and_truth, scene):
+    model, T_box_part = model_and_truth
+    obj = snapshot_objective(model, scene, FitParams(min_visible=10**6))
+    assert obj.support((T_TABLE_BOX @ T_box_part)[None], np.zeros(1, dtype=np.int64))[0] == 0.0
 
 
 def test_the_returned_grasp_is_where_the_guarded_approach_stops_above_the_table(model_and_truth, scene):
     model, T_box_part = model_and_truth
-    snap = prepare_snapshot(SceneObservation.checked(scene, EYE), min_points=30, params=FitParams(), sim=model.similarity)
-    obj = objective(model, 0, snap, reachability(snap.table, None, None), FitParams(), np.random.default_rng(0))
+    obj = snapshot_objective(model, scene)
+    snap = obj.snapshot
     sunk = T_TABLE_BOX @ T_box_part
     sunk[:3, 3] += [0.0, 0.0, -0.06]  # the taught top grasp 6 cm lower: the fingers would reach into the table
-    stop = obj.stops(sunk[None])
+    stop = obj.stops(sunk[None], np.zeros(1, dtype=np.int64))
     corners = transform_points(stop.poses[0], model.gripper.boxes().reshape(-1, 3))
     height = corners @ snap.table.normal + snap.table.offset
     assert height.min() == pytest.approx(model.table_clearance, abs=1e-6)
-    assert stop.depth[0] < 0.008 and np.allclose(stop.poses[0][:3, :3], (sunk @ obj.T_part_hand)[:3, :3])
+    assert stop.depth[0] < 0.008 and np.allclose(stop.poses[0][:3, :3], (sunk @ obj.T_part_hand[0])[:3, :3])
+
+
+def test_each_fit_reports_the_eq7_score_of_its_pose_and_the_old_budget_finds_no_better(model_and_truth, scene):
+    """The annealer skips the collision test where s* alone is rejected; the pose it returns still scores what it says."""
+    from workers.prototypes.fit import OLD_BUDGET, anneal
+
+    model, _ = model_and_truth
+    obj = snapshot_objective(model, scene)
+    new = anneal(obj, FitParams(), np.random.default_rng(5))[0]
+    assert obj(new.T_cloud_part[None], np.zeros(1, dtype=np.int64))[0] == pytest.approx(new.score)
+    old = anneal(obj, FitParams(**OLD_BUDGET), np.random.default_rng(5))[0]
+    assert new.score > 0.85 and new.score >= old.score - 0.02
+    assert new.evaluations == 2 * (16 + 600 + 20)

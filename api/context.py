@@ -42,27 +42,26 @@ class StoreHolder:
         with self._lock:
             if self._store is not None:
                 return self._store
-            if self._error is None or time.time() - self._failed_at >= STORE_RETRY_SECONDS \
-                    or self._build_finished_since_failure():
+            status = read_status(self.settings.store_path())
+            built_since = status is not None and status["state"] == "done" and status["updated"] > self._failed_at
+            if self._error is None or time.time() - self._failed_at >= STORE_RETRY_SECONDS or built_since:
                 try:
                     self._store = Store.open(self.settings.store_path(), verify=True)
                     self._error = None
                     return self._store
                 except StoreError as exc:
                     self._error, self._failed_at = str(exc), time.time()
-            status = self.build_status()
-            raise StoreError(self._error + (f"; the store is being built ({describe(status)})" if status else ""))
+            building = unfinished(status)
+            raise StoreError(self._error + (f"; the store is being built ({describe(building)})" if building else ""))
 
     def build_status(self) -> dict | None:
         """The progress of a build of the configured store, while no usable store is open."""
-        if self._store is not None:
-            return None
-        status = read_status(self.settings.store_path())
-        return status if status is not None and status["state"] != "done" else None
+        return None if self._store is not None else unfinished(read_status(self.settings.store_path()))
 
-    def _build_finished_since_failure(self) -> bool:
-        status = read_status(self.settings.store_path())
-        return status is not None and status["state"] == "done" and status["updated"] > self._failed_at
+
+def unfinished(status: dict | None) -> dict | None:
+    """``status`` while its build has not finished (None: no build, or a finished one)."""
+    return status if status is not None and status["state"] != "done" else None
 
 
 @dataclass

@@ -348,12 +348,6 @@ def consolidate(root: Path, records: list[dict]) -> dict[str, int]:
 Stage = Callable[[Path, BuildConfig, dict, bool], dict]
 
 
-def model_stages() -> list[tuple[str, Stage]]:
-    """The model-fitting stages run after consolidation, in order."""
-
-    return STAGES
-
-
 def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest: dict, progress: bool) -> dict:
     """Run one model stage, or reuse its output when its inputs are unchanged (resume).
 
@@ -492,15 +486,14 @@ def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, worker
         "counts": counts | {"views": sum(r["views"] for r in records), "feature_dim": 3 * N_PROBE_PAIRS},
         "models": {},
     }
-    stages = model_stages()
-    for i, (name, stage) in enumerate(stages):
-        write_status(root, "building", name, i, len(stages))
+    for i, (name, stage) in enumerate(STAGES):
+        write_status(root, "building", name, i, len(STAGES))
         manifest["models"][name] = run_stage(root, name, stage, config, manifest, progress)
     manifest["files"] = checksum_tree(root, ["objects", "exemplars", *manifest["models"]])
     manifest["complete"] = True
     manifest["build_seconds"] = round(time.time() - t0, 1)
     write_json_atomic(manifest_path, manifest)
-    write_status(root, "done", "manifest", len(stages), len(stages))
+    write_status(root, "done", "manifest", len(STAGES), len(STAGES))
 
 
 def _run(todo: list, workers: int) -> Iterable[str]:

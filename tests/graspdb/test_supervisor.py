@@ -13,6 +13,15 @@ from tests.integration.servers import alive
 SLEEPER = [sys.executable, "-c", "import time; time.sleep(120)"]
 
 
+def supervise_until(supervisor: Supervisor, done, seconds: float = 10.0) -> None:
+    """Step ``supervisor`` until ``done()`` holds (failing after ``seconds``)."""
+    deadline = time.monotonic() + seconds
+    while not done():
+        supervisor.poll()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+
+
 def test_killed_child_is_restarted_with_a_new_pid():
     child = Child("sleeper", SLEEPER)
     supervisor = Supervisor([child], grace=5)
@@ -20,11 +29,7 @@ def test_killed_child_is_restarted_with_a_new_pid():
     try:
         first = child.pid
         os.kill(first, signal.SIGKILL)
-        deadline = time.monotonic() + 10
-        while child.restarts == 0:
-            supervisor.poll()
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
+        supervise_until(supervisor, lambda: child.restarts > 0)
         assert child.history == [-signal.SIGKILL]
         assert child.pid != first and alive(child.pid)
     finally:
@@ -36,11 +41,7 @@ def test_backoff_doubles_on_a_crash_loop():
     child = Child("crasher", [sys.executable, "-c", "raise SystemExit(3)"])
     supervisor = Supervisor([child], grace=5)
     supervisor.start()
-    deadline = time.monotonic() + 10
-    while child.restarts < 2:
-        supervisor.poll()
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    supervise_until(supervisor, lambda: child.restarts >= 2)
     supervisor.stop()
     assert child.history[:2] == [3, 3]
     assert child.backoff == 2.0  # 0.5 → 1 → 2 after three exits
@@ -63,11 +64,7 @@ def test_a_one_shot_child_that_succeeds_is_done_and_one_that_fails_is_restarted(
     failing = Child("broken-build", [sys.executable, "-c", "raise SystemExit(2)"], one_shot=True)
     supervisor = Supervisor([done, failing], grace=5)
     supervisor.start()
-    deadline = time.monotonic() + 10
-    while failing.restarts < 1:
-        supervisor.poll()
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
+    supervise_until(supervisor, lambda: failing.restarts >= 1)
     supervisor.stop()
     assert done.finished and done.restarts == 0 and done.history == []
     assert not failing.finished and failing.history[0] == 2

@@ -38,14 +38,15 @@ def alive(pid: int) -> bool:
 
 def store_is_current(path: Path) -> bool:
     """Sound, built by this code revision and holding every model the current build stages make."""
-    from models_store.build.pipeline import BUILD_REVISION, model_stages
+    from models_store.build.pipeline import BUILD_REVISION
+    from models_store.build.stages import STAGES
 
     try:
         store = Store.open(path, verify=True)
     except StoreError:
         return False
     return (store.manifest.get("build_revision") == BUILD_REVISION
-            and {name for name, _ in model_stages()} <= set(store.manifest.get("models", {})))
+            and {name for name, _ in STAGES} <= set(store.manifest.get("models", {})))
 
 
 def tiny_store_path() -> Path:

@@ -4,7 +4,8 @@ The worker runs ``workers.fusion.planner.plan_cloud`` — the function ``graspdb
 on the decoded cloud: the largest object on the table is interpreted by every requested
 representation (the cluster itself, the recognition hypotheses against the store, the
 template classifier, the exploration history when attempts are sent) and the pooled
-candidates are ranked by the fused confidence of eq. 1. ``naive: true`` is the paper's naive
+candidates are ranked by their calibrated ``score`` (fitted on validation objects over eq. 1's
+terms; ``confidence`` stays eq. 1). ``naive: true`` is the paper's naive
 planner (the top recognition result's store grasps with quality > 0.9). ``exclude_objects``
 removes store models from recognition and regression ([Brook11]'s novel-object condition).
 
@@ -39,10 +40,14 @@ class PlannedGrasp(Schema):
     pose: Pose = Field(description="hand frame at closing (TCP; +z approach, +x closing)")
     pregrasp: Pose = Field(description="the closing pose backed off along its −z")
     width: FiniteFloat = Field(description="jaw opening to command before the approach, m")
-    score: FiniteFloat = Field(description="calibrated success probability: the fused confidence C(s|g,o)")
-    confidence: FiniteFloat = Field(description="C(s|g,o) = Σ_r C(r|o)·C(s|g,r), [Brook11] eq. 1")
+    score: FiniteFloat = Field(
+        description="calibrated success probability (fitted on validation objects over eq. 1's terms; the grasps "
+                    "are ranked by it); the naive planner: the store label")
+    confidence: FiniteFloat = Field(
+        description="C(s|g,o) = Σ_r C(r|o)·C(s|g,r), [Brook11] eq. 1, over the representations with information "
+                    "near the grasp (weights renormalised over them)")
     contributions: dict[str, FiniteFloat] = Field(
-        description="per representation, its share C(r|o)·C(s|g,r) of the confidence (they sum to it)")
+        description="per representation, its share of the confidence (they sum to it; 0 where it abstains)")
     source: dict[str, str | int] = Field(
         description="which representation proposed it and the store ids it came from (object_id, grasp, …)")
     hypotheses: dict[str, FiniteFloat] = Field(

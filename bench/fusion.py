@@ -95,6 +95,8 @@ def main() -> None:
         agree_lab.append(labelled)
     n = len(rows["plan"])
     reg, lab = np.concatenate(agree_reg), np.concatenate(agree_lab)
+    speaks = np.isfinite(reg)  # the regression abstains far from every stored grasp
+    abstained, reg, lab = int((~speaks).sum()), reg[speaks], lab[speaks]
     per_grasp_reg = sum(rows["regression_s"]) / sum(rows["grasps"])
     per_grasp_lab = sum(rows["explicit_s"]) / sum(rows["grasps"])
     mean = {k: float(np.mean(v)) for k, v in rows.items()}
@@ -108,7 +110,8 @@ def main() -> None:
         "regression_ms_per_grasp": 1000 * per_grasp_reg, "explicit_ms_per_grasp": 1000 * per_grasp_lab,
         "regression_speedup": per_grasp_lab / per_grasp_reg,
         "agreement": {"pearson_r": float(np.corrcoef(reg, lab)[0, 1]) if reg.std() > 0 and lab.std() > 0 else None,
-                      "mean_abs_difference": float(np.abs(reg - lab).mean()), "grasps": int(len(reg))},
+                      "mean_abs_difference": float(np.abs(reg - lab).mean()), "grasps": int(len(reg)),
+                      "abstained": abstained},
     }
     lines = [
         "# Collaborative planning speed ([Brook11])",
@@ -139,7 +142,8 @@ def main() -> None:
         f"| {result['explicit_ms_per_grasp']:.2f} ms/grasp | {result['regression_ms_per_grasp']:.3f} ms/grasp "
         f"| {result['regression_speedup']:.0f}× |",
         "",
-        f"Agreement of the regression with explicit labelling on the same {result['agreement']['grasps']} grasps: "
+        f"Agreement of the regression with explicit labelling on the same {result['agreement']['grasps']} grasps "
+        f"(the {abstained} it abstains on, with no stored grasp within 2 σ, left out): "
         f"Pearson r = {result['agreement']['pearson_r'] if result['agreement']['pearson_r'] is None else round(result['agreement']['pearson_r'], 3)}, "
         f"mean |difference| = {result['agreement']['mean_abs_difference']:.3f}. [Brook11]: 3.2 s a plan on a desktop, "
         "about 100 ms a grasp for explicit GraspIt! evaluation. Goal here: under 0.3 s a plan on 2 cores.",

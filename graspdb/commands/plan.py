@@ -53,11 +53,11 @@ def read_history(path: Path | None) -> list | None:
 
 
 def grasp_row(rank: int, g: dict) -> str:
-    """Rank, confidence, TCP (mm), the proposer and each representation's contribution."""
+    """Rank, score, eq. 1's confidence, TCP (mm), the proposer and each representation's contribution."""
     x, y, z = (1000 * v for v in g["pose"]["position"])
     parts = " ".join(f"{k}={v:.3f}" for k, v in g["contributions"].items())
     origin = g["source"].get("representation", "?") + (f":{g['source']['object_id']}" if "object_id" in g["source"] else "")
-    return f"{rank:>4} {g['confidence']:6.3f}  ({x:7.1f}, {y:7.1f}, {z:7.1f})  {origin:<24} {parts}"
+    return f"{rank:>4} {g['score']:6.3f} {g['confidence']:6.3f}  ({x:7.1f}, {y:7.1f}, {z:7.1f})  {origin:<24} {parts}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     print("hypotheses: " + ", ".join(f"{h['object_id']} {h['probability']:.3f}" for h in answer["hypotheses"]))
     if answer["reason"]:
         print(f"no grasps: {answer['reason']}")
-    print("rank  conf.  TCP position (mm)            proposed by              contributions")
+    print("rank  score  conf.  TCP position (mm)            proposed by              contributions")
     for rank, g in enumerate(answer["grasps"], 1):
         print(grasp_row(rank, g))
     return 0

@@ -6,7 +6,9 @@ Fitted on the store's own data ([Brook11] §IV-A/B) and written to
 ``recognition`` P(correct | raw score) ([Brook11] Fig. 3), ``cluster`` and ``prototypes`` raw
 score → success probability (binned logistic fits, labels from the store's labeller), and the
 confidences C(r|o) of [Brook11] eq. 1 — Brier skills of ``classify``, ``prototypes`` and
-``history`` (per history length k = 0…5), each measured on objects the fit has not seen.
+``history`` (per history length k = 0…5), each measured on objects the fit has not seen — and,
+planned with those, eq. 4's error model and the ``score`` model on validation objects
+(:mod:`models_store.build.score`, ``score.skops``).
 
 Which views and objects each fit uses, and why: docs/methods/fusion.md.
 """
@@ -29,6 +31,7 @@ from models_store.build.affordance import (
 from models_store.build.forests import fit_forest
 from models_store.build.labeller import GraspLabeller
 from models_store.build.profiles import FUSION_SIZES
+from models_store.build.score import SAMPLES_FILE, choose_score_model, save_samples, save_score_model, score_samples
 from models_store.errors import InputError, StoreError
 from models_store.exemplars import exemplar_table
 from models_store.labels import LabelParams
@@ -38,10 +41,11 @@ from workers.affordance.model import BOOSTER_PARAMS
 from workers.classify.forest import exemplar_features, positive_probability
 from workers.fusion.calibration import BinnedLogistic, brier_skill, cross_fitted_skill
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
-from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, STAGE
+from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, SCORE_FILE, STAGE, fusion_model
 from workers.fusion.observation import observe
 from workers.fusion.recognition import load_models, recognise, resting_transforms
 from workers.fusion.representations import prototype_fits
+from workers.fusion.score import FEATURE_NAMES
 from workers.prototypes.artifacts import load_prototype_model
 from workers.shared.gripper import Gripper
 
@@ -202,6 +206,24 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
                    "history": history_confidences(root, config.seed)}
     doc = {"recognition": recognition.to_dict(), "cluster": cluster.to_dict(), "prototypes": prototypes.to_dict(),
            "confidences": confidences}
+    validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
+    gripper, params = Gripper.from_dict(store.manifest["gripper"]), LabelParams.from_dict(store.manifest["labeller"])
+    rng = np.random.default_rng([config.seed, 16])
+
+    def label(object_id: str, T_table_object: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        return label_on_mesh(store, object_id, T_table_object, poses, gripper, params, rng)
+
+    scored = score_samples(fusion_model(store, doc, None), stored_views(store, validation, sizes["score_views"]),
+                           label, config.seed, progress)
+    if len(np.unique(scored.group)) < 2:
+        raise StoreError(f"{root}: the fusion score needs plans of at least two validation objects")
+    robustness, score_model, comparison = choose_score_model(scored, config.seed)
+    save_score_model(score_model, out / SCORE_FILE)
+    save_samples(scored, out / SAMPLES_FILE)
+    doc |= {"robustness": robustness,
+            "score": {"kind": score_model.kind, "features": list(FEATURE_NAMES), "comparison": comparison,
+                      "samples": int(len(scored.truth)), "scenes": int(len(np.unique(scored.scene))),
+                      "mean_truth": round(float(scored.truth.mean()), 4)}}
     (out / CALIBRATION_FILE).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return {
         "views": samples["views"],
@@ -213,6 +235,9 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
         "prototype_samples": int(len(fits["score"])),
         "prototype_mean_success": round(float(fits["success"].mean()), 4),
         "confidences": confidences,
-        "files": [f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}"],
+        "robustness": robustness,
+        "score": {k: doc["score"][k] for k in ("kind", "samples", "scenes", "mean_truth")},
+        "files": [f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}", f"{STAGE}/{SCORE_FILE}",
+                  f"{STAGE}/{SAMPLES_FILE}"],
         "seconds": round(time.time() - t0, 1),
     }

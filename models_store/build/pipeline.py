@@ -34,7 +34,7 @@ from models_store.build.labeller import UNREACHABLE, GraspLabeller
 from models_store.build.mesh_import import import_directory
 from models_store.build.profiles import Profile, get_profile
 from models_store.build.sensor import NoiseModel, render_view, sample_viewpoints
-from models_store.build.stages import STAGES
+from models_store.build.stages import REVISIONS, STAGES
 from models_store.build_status import read_status, write_status
 from models_store.errors import StoreError
 from models_store.labels import LabelParams
@@ -356,7 +356,8 @@ def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest
     stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
     """
     objects = [(o["id"], sha256_file(_object_dir(root, o["id"]) / "done.json")) for o in manifest["objects"]]
-    key = json.dumps([name, BUILD_REVISION, config.to_dict(), objects], sort_keys=True, default=str)
+    revision = [REVISIONS[name]] if REVISIONS[name] else []  # revision 0 hashes as before stages had one
+    key = json.dumps([name, BUILD_REVISION, *revision, config.to_dict(), objects], sort_keys=True, default=str)
     input_hash = hashlib.sha256(key.encode()).hexdigest()
     record_path = root / name / "stage.json"
     if record_path.is_file():
@@ -469,6 +470,7 @@ def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, worker
     manifest = {
         "format_version": FORMAT_VERSION,
         "build_revision": BUILD_REVISION,
+        "stage_revisions": dict(REVISIONS),
         "complete": False,
         "profile": prof.name,
         "seed": prof.seed,

@@ -70,11 +70,12 @@ def get_profile(name: str) -> Profile:
 
 #: Sizes of the ``fusion`` store stage (models_store/build/fusion.py) per profile: stored views of
 #: train objects used for the calibrations (the small profile's train objects have 4 views
-#: each), views of validation objects the prototype fit is calibrated on, and exemplar rows
-#: fitted/scored for the classifier's confidence. Kept out of
+#: each), views of validation objects the prototype fit is calibrated on, exemplar rows
+#: fitted/scored for the classifier's confidence, and views of validation objects the score
+#: model is fitted on (every one the small store has). Kept out of
 #: :class:`Profile` so adding them does not change the per-object build hash.
 FUSION_SIZES: dict[str, dict[str, int]] = {
-    "tiny": {"views": 16, "prototype_views": 8, "classify_rows": 4000},
-    "small": {"views": 200, "prototype_views": 48, "classify_rows": 20000},
-    "full": {"views": 900, "prototype_views": 160, "classify_rows": 60000},
+    "tiny": {"views": 16, "prototype_views": 8, "classify_rows": 4000, "score_views": 8},
+    "small": {"views": 200, "prototype_views": 48, "classify_rows": 20000, "score_views": 48},
+    "full": {"views": 900, "prototype_views": 160, "classify_rows": 60000, "score_views": 160},
 }

@@ -10,6 +10,10 @@ from models_store.build.forests import forests_stage
 from models_store.build.fusion import fusion_stage
 from models_store.build.prototypes import prototypes_stage
 
+#: Revision of each stage's own code, beside the store's ``BUILD_REVISION``: bump a stage's when
+#: only what it writes changes, and a resumed build reruns that stage alone.
+REVISIONS: dict[str, int] = {"affordance": 0, "forests": 0, "prototypes": 0, "fusion": 1}
+
 STAGES: list = [
     ("affordance", affordance_stage),
     ("forests", forests_stage),

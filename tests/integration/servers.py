@@ -39,13 +39,14 @@ def alive(pid: int) -> bool:
 def store_is_current(path: Path) -> bool:
     """Sound, built by this code revision and holding every model the current build stages make."""
     from models_store.build.pipeline import BUILD_REVISION
-    from models_store.build.stages import STAGES
+    from models_store.build.stages import REVISIONS, STAGES
 
     try:
         store = Store.open(path, verify=True)
     except StoreError:
         return False
     return (store.manifest.get("build_revision") == BUILD_REVISION
+            and store.manifest.get("stage_revisions") == REVISIONS
             and {name for name, _ in STAGES} <= set(store.manifest.get("models", {})))
 
 

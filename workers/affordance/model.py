@@ -24,6 +24,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from threadpoolctl import ThreadpoolController
 
 from models_store.errors import StoreError
+from models_store.skops_file import load_trusted
 from workers.affordance.com import ComEstimate, PhysicsPrior
 from workers.affordance.features import GROUPS, Observation, feature_matrix
 from workers.affordance.history import History, HistoryBatch
@@ -132,15 +133,11 @@ class AffordanceModel:
         """Read a model written by :meth:`save`; refuses unknown formats and untrusted types."""
         try:
             meta = json.loads((directory / META_FILE).read_text())
-            untrusted = sio.get_untrusted_types(file=directory / MODEL_FILE)
         except (OSError, ValueError) as exc:
             raise StoreError(f"affordance model in {directory} is unreadable: {exc}") from exc
         if meta.get("format") != FORMAT or meta.get("variant") not in VARIANTS:
             raise StoreError(f"{directory / META_FILE}: not a {FORMAT} model")
-        unexpected = sorted(set(untrusted) - set(TRUSTED_TYPES))
-        if unexpected:
-            raise StoreError(f"{directory / MODEL_FILE}: refuses to load types {unexpected}")
-        booster = sio.load(directory / MODEL_FILE, trusted=list(untrusted))
+        booster = load_trusted(directory / MODEL_FILE, TRUSTED_TYPES, HistGradientBoostingClassifier)
         model = cls(meta["variant"], booster, PhysicsPrior(**meta["prior"]))
         if model.feature_names != meta["feature_names"]:
             raise StoreError(f"{directory / META_FILE}: features differ from this version's")

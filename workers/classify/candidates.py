@@ -12,9 +12,11 @@ Two sources (docs/methods/classify.md § Candidates, which says why):
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from models_store.errors import InputError
 from workers.shared.geometry import frames_from_normals, grasp_poses
@@ -133,10 +135,11 @@ def sampled_candidates(
                              poses=grasp_poses(origins, frames, np.asarray(standoffs), n_rolls))
 
 
-def client_templates(
-    points: np.ndarray, poses: np.ndarray, standoffs: np.ndarray, *, reach: float, axis_radius: float
-) -> ClientTemplates:
-    """Link client hand poses to templates on the observed surface.
+def link_templates(
+    points: np.ndarray, poses: np.ndarray, standoffs: np.ndarray, *, reach: float, axis_radius: float,
+    tree: cKDTree | None = None,
+) -> tuple[ClientTemplates, list[str | None]]:
+    """Link hand poses to templates on the observed surface where they can be.
 
     Parameters
     ----------
@@ -150,25 +153,60 @@ def client_templates(
         The axis is searched for the surface within ``±reach`` of the TCP (the template height).
     axis_radius : float, metres
         Points this close to the approach axis count as on it.
+    tree : cKDTree, optional
+        Over ``points`` (built here when not given).
+
+    Returns
+    -------
+    linked : ClientTemplates
+        Every pose's template (origin and depth NaN where it has none).
+    problems : list of str or None, (k,)
+        Why a pose has no template: the approach axis meets no observed point within reach, or
+        too few observed points lie around its origin; None where it has one.
+    """
+    origins, depth = np.full((len(poses), 3), np.nan), np.full(len(poses), np.nan)
+    problems: list[str | None] = [None] * len(poses)
+    tree = cKDTree(points) if tree is None else tree
+    # the cylinder about the axis segment is covered by balls centred on it, axis_radius apart
+    steps = np.linspace(-reach, reach, int(np.ceil(2 * reach / axis_radius)) + 1)
+    centres = poses[:, None, :3, 3] + steps[None, :, None] * poses[:, None, :3, 2]
+    balls = tree.query_ball_point(centres.reshape(-1, 3), float(np.hypot(axis_radius, axis_radius / 2)))
+    lengths = np.fromiter(map(len, balls), dtype=np.int64, count=len(balls))
+    found = np.fromiter(itertools.chain.from_iterable(balls), dtype=np.int64, count=int(lengths.sum()))
+    pair = np.unique(np.repeat(np.arange(len(balls)) // len(steps), lengths) * len(points) + found)
+    owner, index = pair // len(points), pair % len(points)
+    local = np.einsum("pi,pij->pj", points[index] - poses[owner, :3, 3], poses[owner, :3, :3])
+    on_axis = (np.hypot(local[:, 0], local[:, 1]) <= axis_radius) & (np.abs(local[:, 2]) <= reach)
+    first = np.full(len(poses), np.inf)  # the surface the approaching hand meets first
+    np.minimum.at(first, owner[on_axis], local[on_axis, 2])
+    hit = np.isfinite(first)
+    origins[hit] = poses[hit, :3, 3] + first[hit, None] * poses[hit, :3, 2]
+    depth[hit] = -first[hit]
+    for i in np.flatnonzero(~hit):
+        problems[i] = f"the approach axis meets no observed point within {reach:g} m of the TCP"
+    linked = np.flatnonzero(np.isfinite(depth))
+    near = tree.query_ball_point(origins[linked], reach, return_length=True) if len(linked) else []
+    for i, count in zip(linked, near):
+        if count < MIN_TEMPLATE_POINTS:
+            problems[i] = f"{int(count)} observed points around its template origin; a template needs at least {MIN_TEMPLATE_POINTS}"
+            origins[i], depth[i] = np.nan, np.nan
+    gap = np.abs(np.nan_to_num(depth, nan=np.inf)[:, None] - np.asarray(standoffs)[None, :])
+    standoff = np.argmin(gap, axis=1)
+    return ClientTemplates(origins=origins, frames=poses[:, :3, :3].copy(), depth=depth, standoff=standoff), problems
+
+
+def client_templates(
+    points: np.ndarray, poses: np.ndarray, standoffs: np.ndarray, *, reach: float, axis_radius: float
+) -> ClientTemplates:
+    """:func:`link_templates` for client poses, every one of which must link.
 
     Raises
     ------
     InputError
-        ``grasps.{i}``: the approach axis meets no observed point within reach, or too few
-        observed points lie around the origin for a template.
+        ``grasps.{i}``: the first pose without a template, and why.
     """
-    origins, depth = np.empty((len(poses), 3)), np.empty(len(poses))
-    for i, T in enumerate(poses):
-        local = (points - T[:3, 3]) @ T[:3, :3]
-        on_axis = (np.hypot(local[:, 0], local[:, 1]) <= axis_radius) & (np.abs(local[:, 2]) <= reach)
-        if not on_axis.any():
-            raise InputError(f"grasps.{i}", f"the approach axis meets no observed point within {reach:g} m of the TCP")
-        first = local[on_axis, 2].min()  # the surface the approaching hand meets first
-        origins[i] = T[:3, 3] + first * T[:3, 2]
-        depth[i] = -first
-        near = np.linalg.norm(points - origins[i], axis=1) <= reach
-        if near.sum() < MIN_TEMPLATE_POINTS:
-            raise InputError(f"grasps.{i}", f"{int(near.sum())} observed points around its template origin; "
-                                            f"a template needs at least {MIN_TEMPLATE_POINTS}")
-    standoff = np.argmin(np.abs(depth[:, None] - np.asarray(standoffs)[None, :]), axis=1)
-    return ClientTemplates(origins=origins, frames=poses[:, :3, :3].copy(), depth=depth, standoff=standoff)
+    linked, problems = link_templates(points, poses, standoffs, reach=reach, axis_radius=axis_radius)
+    for i, problem in enumerate(problems):
+        if problem is not None:
+            raise InputError(f"grasps.{i}", problem)
+    return linked

@@ -12,14 +12,13 @@ skops, never pickle. Why: docs/methods/classify.md § The forests.
 """
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import numpy as np
-import skops.io as sio
 from sklearn.ensemble import RandomForestClassifier
 
-from models_store.errors import InputError, StoreError
+from models_store.errors import InputError
+from models_store.skops_file import load_trusted
 from models_store.store import Store
 from workers.classify.probes import probe_features
 
@@ -28,10 +27,6 @@ TRUSTED_TYPES: tuple[str, ...] = ("sklearn.tree._tree.Tree",)
 
 FEATURE_CHUNK_ROWS = 8192
 """Exemplar rows per feature chunk: the gathered float32 templates of a chunk stay below ~250 MB."""
-
-
-
-
 
 
 def exemplar_features(store: Store, rows: np.ndarray | None = None) -> np.ndarray:
@@ -80,8 +75,6 @@ def exemplar_features(store: Store, rows: np.ndarray | None = None) -> np.ndarra
     return out
 
 
-
-
 def positive_probability(forest: RandomForestClassifier, X: np.ndarray) -> np.ndarray:
     """p(l = 1 | Φ) ([Bohg16] eq. 2, 8) of each row, ``(n,)`` float64 in [0, 1].
 
@@ -95,8 +88,6 @@ def positive_probability(forest: RandomForestClassifier, X: np.ndarray) -> np.nd
     return np.zeros(len(proba))
 
 
-
-
 def load_forest(path: Path) -> RandomForestClassifier:
     """Read a forest written by :func:`save_forest`, trusting only :data:`TRUSTED_TYPES`.
 
@@ -106,18 +97,4 @@ def load_forest(path: Path) -> RandomForestClassifier:
         The file is missing or unreadable, holds types other than a forest's, or is not a
         ``RandomForestClassifier``.
     """
-    path = Path(path)
-    try:
-        untrusted = sio.get_untrusted_types(file=path)
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise StoreError(f"{path}: not a readable skops file ({exc})") from exc
-    unexpected = sorted(set(untrusted) - set(TRUSTED_TYPES))
-    if unexpected:
-        raise StoreError(f"{path}: refuses to load types {unexpected}")
-    try:
-        forest = sio.load(path, trusted=list(untrusted))
-    except Exception as exc:  # skops raises assorted errors for a corrupt archive
-        raise StoreError(f"{path}: cannot load forest ({exc})") from exc
-    if not isinstance(forest, RandomForestClassifier):
-        raise StoreError(f"{path}: holds {type(forest).__name__}, not a RandomForestClassifier")
-    return forest
+    return load_trusted(path, TRUSTED_TYPES, RandomForestClassifier)

@@ -28,7 +28,13 @@ from models_store.exemplars import ExemplarTable, exemplar_table
 from models_store.store import Store
 from workers.classify.artifacts import STAGE, forest_file, leaf_dir, load_calibration
 from workers.classify.calibration import Calibration
-from workers.classify.candidates import client_templates, sample_origins, sampled_candidates
+from workers.classify.candidates import (
+    ClientTemplates,
+    client_templates,
+    link_templates,
+    sample_origins,
+    sampled_candidates,
+)
 from workers.classify.forest import load_forest, positive_probability
 from workers.classify.leaf_index import LeafIndex, load_leaf_index
 from workers.classify.probes import probe_features
@@ -281,6 +287,12 @@ def score_client(model: TemplateClassifier, obs: SceneObservation, grasps: list[
     poses = pose_matrices(grasps)
     linked = client_templates(obs.points, poses, model.standoffs, reach=model.spec.height,
                               axis_radius=2 * model.spec.cell_size)
+    return score_linked(model, obs, poses, linked)
+
+
+def score_linked(model: TemplateClassifier, obs: SceneObservation, poses: np.ndarray,
+                 linked: ClientTemplates) -> ScoredGrasps:
+    """Score hand poses ``(k, 4, 4)`` (the cloud's frame) whose templates ``linked`` every one has."""
     templates = scene_templates(obs.points, linked.origins, linked.frames,
                                 obs.visibility(linked.origins, template_reach(model.spec)), model.spec)
     features = probe_features(templates, model.pairs, 1)[:, 0]
@@ -293,6 +305,21 @@ def score_client(model: TemplateClassifier, obs: SceneObservation, grasps: list[
     return ScoredGrasps(poses=poses, standoff=linked.standoff, roll=np.full(len(poses), -1), depth=linked.depth,
                         features=features, feature_row=np.arange(len(poses)), forest_probability=votes,
                         probability=calibrated)
+
+
+def score_poses(model: TemplateClassifier, obs: SceneObservation, poses: np.ndarray) -> np.ndarray:
+    """The calibrated success probability ``(k,)`` of any hand poses ``(k, 4, 4)`` (cloud frame) by
+    the forests, NaN where a pose has no template on the observed surface (the classifier cannot
+    speak of it: :func:`workers.classify.candidates.link_templates`)."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    linked, problems = link_templates(obs.points, poses, model.standoffs, reach=model.spec.height,
+                                      axis_radius=2 * model.spec.cell_size, tree=obs.tree())
+    ok = np.array([p is None for p in problems], dtype=bool)
+    out = np.full(len(poses), np.nan)
+    if ok.any():
+        part = ClientTemplates(linked.origins[ok], linked.frames[ok], linked.depth[ok], linked.standoff[ok])
+        out[ok] = score_linked(model, obs, poses[ok], part).probability
+    return out
 
 
 def score_scene(model: TemplateClassifier, obs: SceneObservation, *, grasps: list[dict] | None = None,

@@ -2,7 +2,8 @@
 
 Loaded once per worker (``Resources.model("fusion", load_fusion_model)``) from the store and
 its ``fusion`` stage (:mod:`models_store.build.fusion`): the recognition and cluster calibration
-curves and the representations' confidences. The template classifier, the prototype
+curves, the representations' confidences, eq. 4's error model and the ``score`` model
+(:mod:`workers.fusion.score`). The template classifier, the prototype
 dictionary and the affordance model are loaded on first use, from their own stages.
 """
 from __future__ import annotations
@@ -20,13 +21,15 @@ from workers.classify.service import load_classifier
 from workers.fusion.calibration import BinnedLogistic
 from workers.fusion.database import ModelGrasps, load_grasps
 from workers.fusion.recognition import ModelEntry, load_models
-from workers.fusion.robustness import DELTA
+from workers.fusion.robustness import DELTA, mode_delta
+from workers.fusion.score import ScoreModel, load_score_model
 from workers.prototypes.artifacts import load_prototype_model
 from workers.shared.gripper import Gripper
 
 STAGE = "fusion"
 CALIBRATION_FILE = "calibration.json"
 RESTING_FILE = "resting_poses.npz"
+SCORE_FILE = "score.skops"
 #: Recognition hypotheses kept ([Brook11]'s "n model detection results").
 N_HYPOTHESES = 5
 
@@ -45,8 +48,10 @@ class FusionModel:
     recognition_calibration, cluster_calibration, prototype_calibration : BinnedLogistic
         P(correct | recognition score), P(success | cluster raw score), P(success | fit score)
     confidences : dict — ``{"classify": c, "prototypes": c, "history": {k: c}}`` from the stage
+    score_model : ScoreModel or None — eq. 1's terms → the served ``score`` (None while the stage fits it)
+    robustness : str — eq. 4's error model (:data:`workers.fusion.robustness.MODES`) the stage chose
     n_hypotheses : int
-    delta : float, metres — the eq. 4 perturbation size
+    delta : float, metres — the eq. 4 perturbation size of ``robustness`` (0: eq. 4 not applied)
     """
 
     store: Store
@@ -58,6 +63,8 @@ class FusionModel:
     cluster_calibration: BinnedLogistic
     prototype_calibration: BinnedLogistic
     confidences: dict
+    score_model: ScoreModel | None
+    robustness: str = "paper"
     n_hypotheses: int = N_HYPOTHESES
     delta: float = DELTA
     _grasps: dict = field(default_factory=dict, repr=False)
@@ -109,22 +116,36 @@ def load_fusion_model(store: Store) -> FusionModel:
     if STAGE not in store.manifest.get("models", {}):
         raise StoreError(f"{store.path}: no fusion calibration (rebuild the store with `graspdb store build`)")
     doc = json.loads((store.path / STAGE / CALIBRATION_FILE).read_text())
-    model = FusionModel(
+    if "score" not in doc:
+        raise StoreError(f"{store.path}: its fusion stage predates the calibrated score (rebuild the store with "
+                         "`graspdb store build`)")
+    model = fusion_model(store, doc, load_score_model(store.path / STAGE / SCORE_FILE, doc["score"]["kind"]))
+    for object_id in model.object_ids:
+        grasps = model.grasps(object_id)
+        for pose_index in (*np.unique(grasps.pose_index).tolist(), -1):  # -1: a pose the store did not render
+            grasps.regressor(int(pose_index))
+    return model
+
+
+def fusion_model(store: Store, doc: dict, score_model: ScoreModel | None) -> FusionModel:
+    """The planner from the stage's ``calibration.json`` document ``doc`` (the stage itself plans
+    with ``score_model`` None while it fits it; eq. 4's mode ``doc["robustness"]``, default the paper's)."""
+    params = LabelParams.from_dict(store.manifest["labeller"])
+    robustness = doc.get("robustness", "paper")
+    return FusionModel(
         store=store,
         gripper=Gripper.from_dict(store.manifest["gripper"]),
-        clearance=float(LabelParams.from_dict(store.manifest["labeller"]).table_clearance),
+        clearance=float(params.table_clearance),
         standoffs=np.asarray(store.manifest["standoffs"], dtype=np.float64),
         models=load_models(store, load_resting(store)),
         recognition_calibration=BinnedLogistic.from_dict(doc["recognition"]),
         cluster_calibration=BinnedLogistic.from_dict(doc["cluster"]),
         prototype_calibration=BinnedLogistic.from_dict(doc["prototypes"]),
         confidences=doc["confidences"],
+        score_model=score_model,
+        robustness=robustness,
+        delta=mode_delta(robustness, params.sigma_translation),
     )
-    for object_id in model.object_ids:
-        grasps = model.grasps(object_id)
-        for pose_index in (*np.unique(grasps.pose_index).tolist(), -1):  # -1: a pose the store did not render
-            grasps.regressor(int(pose_index))
-    return model
 
 
 def load_resting(store: Store) -> dict[str, np.ndarray]:

@@ -2,16 +2,21 @@
 
 :func:`plan_cloud` segments the cloud (:mod:`workers.fusion.observation`), builds the
 requested representations (:mod:`workers.fusion.representations`), fuses them by eq. 1
-(:mod:`workers.fusion.fusion`) and returns the ``top_k`` grasps, best first, each with the
-fused confidence, every representation's contribution and the store ids it came from, and the
-recognition hypotheses with their calibrated probabilities and poses.
+(:mod:`workers.fusion.fusion`), scores every pooled grasp with the store's calibrated score model
+(:mod:`workers.fusion.score`) and returns the ``top_k`` grasps by ``score``, best first, each with
+eq. 1's ``confidence``, every representation's contribution and the store ids it came from, and
+the recognition hypotheses with their calibrated probabilities and poses.
 
+``score`` is a success probability a robot thresholds (fitted on validation objects);
 ``naive=True`` is [Brook11] §V-A's naive planner: the top recognition result's store grasps
-with success probability over ``NAIVE_QUALITY`` (0.9). ``score`` = ``confidence`` = C(s|g, o), a
-success probability a robot thresholds ([Brook11] Fig. 8); poses in the cloud's frame, metres.
-Nothing plannable: an empty list with a ``reason``. Why: docs/methods/fusion.md § The plan.
+with success probability over ``NAIVE_QUALITY`` (0.9), ``score`` = their store label. Poses in
+the cloud's frame, metres. Nothing plannable: an empty list with a ``reason``. Why:
+docs/methods/fusion.md § The plan.
 """
 from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numpy as np
 
@@ -67,9 +72,9 @@ def grasp_docs(model: FusionModel, obs, fused: Fused, top_k: int) -> list[dict]:
     out = []
     for i in fused.ranked()[:top_k]:
         pose = obs.T_cloud_table @ fused.poses[i]
-        hyp = {k.split(":", 1)[1]: float(fused.weights[k] * v[i]) for k, v in fused.evaluations.items()
+        hyp = {k.split(":", 1)[1]: float(fused.shares[k][i] * np.nan_to_num(v[i])) for k, v in fused.evaluations.items()
                if k.startswith("recognition:")}
-        out.append(AnswerGrasp(pose, fused.depth[i], fused.confidence[i], {
+        out.append(AnswerGrasp(pose, fused.depth[i], fused.score[i], {
             "confidence": float(fused.confidence[i]),
             "contributions": {k: float(v[i]) for k, v in fused.contributions.items()},
             "source": fused.sources[i],
@@ -78,28 +83,52 @@ def grasp_docs(model: FusionModel, obs, fused: Fused, top_k: int) -> list[dict]:
     return out
 
 
-def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
-    """[Brook11]'s naive planner: the top hypothesis's store grasps with quality > 0.9."""
-    matches = inputs.matches(model)
-    if not matches:
-        return {"grasps": [], "hypotheses": [], "confidences": {}, "reason": "no store model matches the cluster"}
-    top, probability = inputs.hypotheses(model)
+#: Built in a second thread while the cluster and the recognition hypotheses are: they read only
+#: the observation's full-resolution scene, which nothing else touches.
+SCENE_BUILT = ("classify", "prototypes")
+
+
+def build_all(model: FusionModel, inputs: PlanInputs, names: list[str]) -> list:
+    """Every requested representation, in request order; :data:`SCENE_BUILT` ones in one second
+    thread beside the recognition (its registrations and the templates' march release the GIL)."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        later = {n: pool.submit(BUILDERS[n], model, inputs) for n in names if n in SCENE_BUILT}
+        now = {n: BUILDERS[n](model, inputs) for n in names if n not in SCENE_BUILT}
+        return [r for n in names for r in (later[n].result() if n in later else now[n])]
+
+
+def scored(model: FusionModel, fused: Fused) -> Fused:
+    """``fused`` with the store's calibrated ``score`` of every pooled grasp (it then ranks by it)."""
+    return replace(fused, score=model.score_model.score(fused))
+
+
+def naive_grasps(model: FusionModel, inputs: PlanInputs, top_k: int) -> tuple[Candidates, np.ndarray]:
+    """The naive planner's ``top_k`` grasps at their guarded stop (table frame) and their store
+    quality: the top hypothesis's store grasps with quality > ``NAIVE_QUALITY``, best first."""
+    top, _ = inputs.hypotheses(model)
     best = top[0]
     grasps = model.grasps(best.object_id)
     rows = grasps.rows(best.pose_index)
     rows = rows[grasps.quality[rows] > NAIVE_QUALITY]
     rows = rows[np.argsort(-grasps.quality[rows], kind="stable")][:top_k]
     stopped = executed(model, Candidates(best.T_table_object @ grasps.poses[rows], grasps.depth[rows],
-                                         [{"grasp": int(r)} for r in rows]))
+                                         [{"representation": "recognition", "object_id": best.object_id, "grasp": int(r)}
+                                          for r in rows]))
+    return stopped, np.array([float(grasps.quality[s["grasp"]]) for s in stopped.sources])
+
+
+def plan_naive(model: FusionModel, inputs: PlanInputs, top_k: int) -> dict:
+    """[Brook11]'s naive planner: the top hypothesis's store grasps with quality > 0.9."""
+    if not inputs.matches(model):
+        return {"grasps": [], "hypotheses": [], "confidences": {}, "reason": "no store model matches the cluster"}
+    top, probability = inputs.hypotheses(model)
+    best = top[0]
+    stopped, quality = naive_grasps(model, inputs, top_k)
     docs = []
-    for T, depth, source in zip(stopped.poses, stopped.depth, stopped.sources):
-        r = source["grasp"]
-        pose = inputs.obs.T_cloud_table @ T
-        q = float(grasps.quality[r])
-        docs.append(AnswerGrasp(pose, depth, q, {
-            "confidence": q, "contributions": {"recognition": q},
-            "source": {"representation": "recognition", "object_id": best.object_id, "grasp": int(r)},
-            "hypotheses": {best.object_id: q}}).doc(model.gripper))
+    for T, depth, source, q in zip(stopped.poses, stopped.depth, stopped.sources, quality):
+        docs.append(AnswerGrasp(inputs.obs.T_cloud_table @ T, depth, q, {
+            "confidence": float(q), "contributions": {"recognition": float(q)}, "source": source,
+            "hypotheses": {best.object_id: float(q)}}).doc(model.gripper))
     return {"grasps": docs, "hypotheses": [hypothesis_doc(inputs.obs, m, p) for m, p in zip(top, probability)],
             "confidences": {f"recognition:{best.object_id}": 1.0},
             "reason": None if docs else f"the top hypothesis {best.object_id} has no store grasp above {NAIVE_QUALITY}"}
@@ -147,7 +176,7 @@ def plan_cloud(model: FusionModel, points: np.ndarray, viewpoint: np.ndarray, *,
     inputs = PlanInputs(obs=obs, names=names, exclude=exclude, history=table_history(history, obs), seed=seed)
     if naive:
         return {**plan_naive(model, inputs, int(top_k)), "frame_id": frame_id}
-    fused = fuse([r for name in names for r in BUILDERS[name](model, inputs)])
+    fused = scored(model, fuse(build_all(model, inputs, names)))
     grasps = grasp_docs(model, obs, fused, int(top_k))
     hypotheses = []
     if "recognition" in names:

@@ -10,8 +10,10 @@ orientations as unit quaternions, one frame) through the similarity
     L(g, r) = Σ C(s|g_r, r) N(g, g_r) / Σ N(g, g_r)                      (eq. 2)
     C(s|g, r) = min(L(g, r), C(s|g*_r, r) N(g, g*_r)),  g*_r = argmax N  (eq. 3)
 
-Simplification, named: neighbours beyond ``cutoff`` σ_p (N < 1e-4) are dropped. The derivation
-of κ and the truncation: docs/methods/fusion.md § Regression.
+Simplification, named: neighbours beyond ``cutoff`` σ_p (N < 1e-4) are dropped. Beyond the
+paper: a regressor abstains (NaN) where its most similar known grasp has N < ``support_min``,
+instead of voting ≈ 0 for a grasp it knows nothing about. The derivation of κ, the truncation
+and the abstention: docs/methods/fusion.md § Regression.
 """
 from __future__ import annotations
 
@@ -27,6 +29,8 @@ SIGMA_ROTATION_DEG = 26.0
 CUTOFF_SIGMAS = 4.3
 #: Neighbours examined per query (the k nearest positions within the cutoff).
 MAX_NEIGHBOURS = 64
+#: N of a known grasp 2 σ_p away at the same orientation: below it a regressor has no information.
+SUPPORT_MIN = float(np.exp(-2.0))
 
 
 def watson_concentration(sigma_rotation_rad: float) -> float:
@@ -44,12 +48,14 @@ class GraspRegressor:
     quality : (n,) float in [0, 1] — their C(s|g_r, r)
     sigma_position : float, metres
     sigma_rotation_deg : float, degrees
+    support_min : float — abstain where max N is below it (0: never abstain; module text)
     """
 
     poses: np.ndarray
     quality: np.ndarray
     sigma_position: float = SIGMA_POSITION
     sigma_rotation_deg: float = SIGMA_ROTATION_DEG
+    support_min: float = SUPPORT_MIN
     _tree: cKDTree = field(init=False, repr=False)
     _quat: np.ndarray = field(init=False, repr=False)
 
@@ -91,11 +97,14 @@ class GraspRegressor:
         return index, np.where(found, weight, 0.0)
 
     def predict(self, query: np.ndarray) -> np.ndarray:
-        """C(s|g, r) by eq. 3 for ``query (m, 4, 4)``; ``(m,)`` in [0, 1]."""
+        """C(s|g, r) by eq. 3 for ``query (m, 4, 4)``; ``(m,)`` in [0, 1], NaN where it abstains."""
         index, weight = self.similarity(query)
         quality = np.append(self.quality, 0.0)[index]
         total = weight.sum(axis=1)
         L = np.where(total > 0, (quality * weight).sum(axis=1) / np.where(total > 0, total, 1.0), 0.0)
         best = np.argmax(weight, axis=1)
         rows = np.arange(len(index))
-        return np.minimum(L, quality[rows, best] * weight[rows, best])
+        value = np.minimum(L, quality[rows, best] * weight[rows, best])
+        if self.support_min > 0:
+            value = np.where(weight[rows, best] >= self.support_min, value, np.nan)
+        return value

@@ -4,14 +4,16 @@
 list[Representation]``: a new one is a builder here and its name in
 :data:`workers.fusion.names.REPRESENTATIONS`. All in the table frame, metres ([Brook11] eq. 2–6):
 
-* ``cluster`` — bounding-box grasps, calibrated heuristic made robust by eq. 4; confidence eq. 5;
+* ``cluster`` — bounding-box grasps, the calibrated heuristic; confidence eq. 5;
 * ``recognition`` — one per top ``n_hypotheses`` registration: the model's store grasps, the
-  regression over them (eq. 2–3) made robust by eq. 4; confidence eq. 6;
-* ``classify`` ([Bohg16]), ``prototypes`` ([Detry13]) — their best grasps, scored by the
-  regression over their own; confidence = a Brier skill on held-out store objects;
+  regression over them (eq. 2–3); confidence eq. 6;
+* ``classify`` ([Bohg16]) — its best grasps; any grasp scored by its forests, abstaining where
+  the grasp meets no observed surface; ``prototypes`` ([Detry13]) — its fitted parts' grasps; any
+  grasp by the regression over them, abstaining far from every one; confidence = a Brier skill;
 * ``history`` ([Veres20]) — proposes nothing; the affordance at each grasp's TCP; confidence =
   a Brier skill per history length. Simplification, named: a suction map judges a parallel-jaw
-  grasp. Each choice: docs/methods/fusion.md § Representations.
+  grasp. Every evaluation goes through eq. 4 with the store's chosen error model
+  (``model.delta``). Each choice: docs/methods/fusion.md § Representations.
 """
 from __future__ import annotations
 
@@ -19,11 +21,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from models_store.errors import InputError
 from workers.affordance.features import OBSERVATION_PITCH, resample_surface
 from workers.affordance.features import Observation as TopSurface
-from workers.classify.service import score_scene
+from workers.classify.service import score_poses, score_scene, template_reach
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
 from workers.fusion.fusion import Candidates, Representation
 from workers.fusion.hypotheses import confidences
@@ -41,9 +44,11 @@ from workers.shared.observation import SceneObservation
 #: Good store grasps a recognition hypothesis proposes (best first, quality above PROPOSE_QUALITY).
 PROPOSE_PER_HYPOTHESIS = 24
 PROPOSE_QUALITY = 0.5
-#: Grasps the template classifier proposes, and template origins it samples.
-PROPOSE_CLASSIFY = 16
-CLASSIFY_CANDIDATES = 24
+#: Grasps the template classifier proposes, and template origins it samples: 32 and 32 rather
+#: than 16 and 24, the least out-of-fold log-loss of the score model on the small store's
+#: validation plans (0.336 against 0.340; docs/methods/fusion.md § The score).
+PROPOSE_CLASSIFY = 32
+CLASSIFY_CANDIDATES = 32
 
 
 def executed(model, candidates: Candidates) -> Candidates:
@@ -148,20 +153,23 @@ class RecognitionRepresentation:
         return robust(lambda p: regressor.predict(to_object @ p), poses, self.model.delta)
 
 
-@dataclass
-class ScoredSetRepresentation:
-    """A method that scores its own candidate set: the template classifier, the prototype fit.
+def best_first(probability: np.ndarray, n: int) -> np.ndarray:
+    """Indices of the ``n`` highest ``probability`` values, best first (ties: the given order)."""
+    return np.lexsort((np.arange(len(probability)), -probability))[:n]
 
-    Proposes its ``n_propose`` best candidates; scores any grasp by the regression of eq. 2–3
-    over its own scored candidates (module text).
+
+@dataclass
+class ScoredSet:
+    """A method that samples and scores its own grasps: proposes the ``n_propose`` best.
 
     Attributes
     ----------
-    poses : (m, 4, 4) float, table frame — where each candidate's guarded approach stops
-    probability : (m,) float in [0, 1] — each candidate's calibrated success probability
+    poses : (m, 4, 4) float, table frame — its grasps at the guarded stop
+    probability : (m,) float — their calibrated success probability
     depth : (m,) float, metres
     sources : list of dict, (m,) — the store ids each came from
     n_propose : int
+    model : FusionModel
     """
 
     name: str
@@ -172,14 +180,53 @@ class ScoredSetRepresentation:
     depth: np.ndarray
     sources: list
     n_propose: int
+    model: object
 
     def propose(self) -> Candidates:
-        best = np.lexsort((np.arange(len(self.probability)), -self.probability))[: self.n_propose]
+        best = best_first(self.probability, self.n_propose)
         return Candidates(self.poses[best], self.depth[best], [self.sources[i] for i in best])
 
-    def evaluate(self, poses: np.ndarray) -> np.ndarray:
 
-        return GraspRegressor(self.poses, self.probability).predict(poses)
+@dataclass(kw_only=True)
+class ClassifyRepresentation(ScoredSet):
+    """The template classifier ([Bohg16]) on the plan's ``scene`` (its frame ``T_cloud_table``
+    from the table frame): scores any grasp by its forests (NaN where it has no template)."""
+
+    scene: SceneObservation
+    T_cloud_table: np.ndarray
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        """Explicitly at ``poses`` by the forests (its own proposals keep their sampled score); at
+        eq. 4's perturbations by the regression of eq. 2–3 over every grasp it scored explicitly
+        ([Brook11] §IV-D: "either explicitly or by using the regression method"; a template a
+        perturbation would cost 7× the plan's classification)."""
+        nominal = self.explicit(poses)
+        known = np.isfinite(nominal)
+        regressor = GraspRegressor(np.concatenate([self.poses, poses[known]]),
+                                   np.concatenate([self.probability, nominal[known]]))
+        return robust(regressor.predict, poses, self.model.delta, nominal=nominal)
+
+    def explicit(self, poses: np.ndarray) -> np.ndarray:
+        """The forests' calibrated probability at table-frame ``poses (m, 4, 4)`` (NaN: no template);
+        a pose it sampled itself keeps the score it was sampled with."""
+        out = np.full(len(poses), np.nan)
+        if not len(poses):
+            return out
+        own = cKDTree(self.poses.reshape(-1, 16)).query(poses.reshape(-1, 16), distance_upper_bound=1e-9)[1]
+        mine = own < len(self.poses)
+        out[mine] = self.probability[own[mine]]
+        if (~mine).any():
+            out[~mine] = score_poses(self.model.classifier(), self.scene, self.T_cloud_table @ poses[~mine])
+        return out
+
+
+@dataclass
+class PrototypeRepresentation(ScoredSet):
+    """The prototype fit ([Detry13]): its fitted parts' grasps; scores any grasp by the regression
+    of eq. 2–3 over them (abstaining far from every one)."""
+
+    def evaluate(self, poses: np.ndarray) -> np.ndarray:
+        return robust(GraspRegressor(self.poses, self.probability).predict, poses, self.model.delta)
 
 
 @dataclass
@@ -220,13 +267,19 @@ def build_recognition(model, inputs: PlanInputs) -> list[Representation]:
 
 def build_classify(model, inputs: PlanInputs) -> list[Representation]:
 
-    scored = score_scene(model.classifier(), inputs.scene(), max_candidates=CLASSIFY_CANDIDATES)
+    classifier, scene = model.classifier(), inputs.scene()
+    # one visibility window for its sampling and for the pooled grasps' templates, whose origins
+    # lie within a template height of the object
+    scene.visibility(scene.points[scene.segmentation().object_points],
+                     template_reach(classifier.spec) + classifier.spec.height)
+    scored = score_scene(classifier, scene, max_candidates=CLASSIFY_CANDIDATES)
     sources = [{"standoff": int(s), "roll": int(r)} for s, r in zip(scored.standoff, scored.roll)]
     # classify serves its poses at the guarded stop already
-    return [ScoredSetRepresentation("classify", "classify", model.confidences["classify"],
-                                    invert(inputs.obs.T_cloud_table) @ scored.poses,
-                                    np.asarray(scored.probability, dtype=np.float64), np.asarray(scored.depth),
-                                    sources, PROPOSE_CLASSIFY)]
+    return [ClassifyRepresentation("classify", "classify", model.confidences["classify"],
+                                   invert(inputs.obs.T_cloud_table) @ scored.poses,
+                                   np.asarray(scored.probability, dtype=np.float64), np.asarray(scored.depth),
+                                   sources, PROPOSE_CLASSIFY, model, scene=scene,
+                                   T_cloud_table=inputs.obs.T_cloud_table)]
 
 
 def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
@@ -234,9 +287,9 @@ def build_prototypes(model, inputs: PlanInputs) -> list[Representation]:
     if fitted is None:
         return []
     poses, score, depth, ids = fitted
-    return [ScoredSetRepresentation("prototypes", "prototypes", model.confidences["prototypes"],
+    return [PrototypeRepresentation("prototypes", "prototypes", model.confidences["prototypes"],
                                     poses, model.prototype_calibration.predict(score), depth,
-                                    [{"prototype_id": i} for i in ids], len(ids))]
+                                    [{"prototype_id": i} for i in ids], len(ids), model)]
 
 
 def prototype_fits(prototypes, obs: Observation, scene: SceneObservation):

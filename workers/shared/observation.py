@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from workers.shared.scene import Plane, SceneParams, Segmentation, check_cloud, fit_table_plane, segment_scene
 from workers.shared.visibility import WINDOW_MARGIN, Visibility
@@ -40,6 +41,7 @@ class SceneObservation:
     _table: Plane | None = None
     _visibility: Visibility | None = None
     _visibility_box: np.ndarray | None = None
+    _tree: cKDTree | None = None
 
     @classmethod
     def checked(cls, points: np.ndarray, viewpoint: np.ndarray, seed: int = 0, params: SceneParams | None = None,
@@ -63,6 +65,12 @@ class SceneObservation:
         if self._table is None:
             self._table = fit_table_plane(self.points, self.viewpoint, np.random.default_rng(self.seed), self.params)[0]
         return self._table
+
+    def tree(self) -> cKDTree:
+        """A k-d tree over ``points`` (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree
 
     def visibility(self, around: np.ndarray | None = None, reach: float = 0.0) -> Visibility:
         """What the sensor could and could not see from the viewpoint (:class:`Visibility`).

@@ -5,9 +5,11 @@ import json
 
 import numpy as np
 
+from models_store.build.score import KINDS
 from models_store.store import Store
 from workers.fusion.calibration import BinnedLogistic
-from workers.fusion.model import CALIBRATION_FILE, RESTING_FILE, STAGE, load_resting
+from workers.fusion.model import CALIBRATION_FILE, RESTING_FILE, SCORE_FILE, STAGE, load_fusion_model, load_resting
+from workers.fusion.robustness import MODES
 
 
 def test_the_stage_writes_its_files_into_the_manifest_checksums(tiny_store):
@@ -46,3 +48,18 @@ def test_resting_poses_put_every_model_on_the_table(tiny_store):
         v = np.asarray(store.load_mesh(object_id).vertices)
         z = np.einsum("kij,nj->kni", T[:, :3, :3], v)[..., 2] + T[:, None, 2, 3]
         np.testing.assert_allclose(z.min(axis=1), 0.0, atol=1e-9)
+
+
+def test_the_score_model_and_eq_4_mode_are_chosen_by_out_of_fold_log_loss_on_validation_plans(tiny_store):
+    store = Store.open(tiny_store)
+    doc = json.loads((tiny_store / STAGE / CALIBRATION_FILE).read_text())
+    assert f"{STAGE}/{SCORE_FILE}" in store.manifest["files"]
+    comparison = doc["score"]["comparison"]
+    assert set(comparison) == set(MODES) and all(set(c) == set(KINDS) for c in comparison.values())
+    best = min((c["log_loss"], mode, kind) for mode, per in comparison.items() for kind, c in per.items())
+    assert (doc["robustness"], doc["score"]["kind"]) == best[1:]
+    # the planner serves exactly that model with that eq. 4 perturbation
+    model = load_fusion_model(store)
+    assert model.score_model.kind == doc["score"]["kind"] and model.robustness == doc["robustness"]
+    validation = {o["id"] for o in store.manifest["objects"] if o["split"] == "validation"}
+    assert doc["score"]["scenes"] <= 2 * 2 * len(validation) and doc["score"]["samples"] > 100

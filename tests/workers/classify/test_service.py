@@ -9,7 +9,7 @@ import pytest
 from models_store.errors import InputError, StoreError
 from models_store.store import Store
 from tests.scenes import box_view
-from workers.classify.service import classify_cloud, load_classifier, normals_at, score_scene
+from workers.classify.service import classify_cloud, load_classifier, normals_at, score_poses, score_scene
 from workers.resources import Resources
 from workers.shared.execution import box_corners
 from workers.shared.geometry import pose_to_matrix
@@ -140,3 +140,16 @@ def test_a_store_without_forests_is_a_store_error(tiny_store):
     bare = Store(store.path, {**store.manifest, "models": {}})
     with pytest.raises(StoreError):
         load_classifier(bare)
+
+
+def test_any_pose_is_scored_as_a_client_pose_and_one_meeting_no_surface_abstains(model, view, answer):
+    top = answer["grasps"][:3]
+    poses = np.stack([pose_to_matrix(g["pose"]["position"], g["pose"]["orientation"]) for g in top])
+    away = poses[0].copy()
+    away[:3, 3] += [2.0, 0.0, 0.0]  # two metres beside the box: its axis meets no observed point
+    obs = SceneObservation.checked(*view, 0)
+    got = score_poses(model, obs, np.concatenate([poses, away[None]]))
+    client = classify_cloud(model, *view, grasps=[g["pose"] for g in top], top_k=3)["grasps"]
+    by_pose = {tuple(np.round(pose_vector(g), 9)): g["score"] for g in client}
+    np.testing.assert_allclose(got[:3], [by_pose[tuple(np.round(pose_vector(g), 9))] for g in top], atol=1e-12)
+    assert np.isnan(got[3])

@@ -69,3 +69,33 @@ def test_a_new_representation_joins_without_changes_e_g_prototypes():
 def test_nothing_proposed_gives_an_empty_pool():
     fused = fuse([Linear("cluster", "cluster", 1.0, (), 0.0)])
     assert len(fused.confidence) == 0
+
+
+@dataclass
+class Abstaining(Linear):
+    """Speaks only of grasps with x below ``reach`` (NaN beyond: it knows nothing there)."""
+
+    reach: float = 0.05
+
+    def evaluate(self, p: np.ndarray) -> np.ndarray:
+        return np.where(p[:, 0, 3] < self.reach, super().evaluate(p), np.nan)
+
+
+def test_a_representation_without_information_abstains_and_the_others_weights_are_renormalised():
+    a = Linear("cluster", "cluster", 0.25, (0.0, 0.1), slope=1.0)
+    b = Abstaining("classify", "classify", 0.75, (), slope=-1.0)
+    fused = fuse([a, b])
+    # x = 0: both speak, 0.25·0.5 + 0.75·0.5; x = 0.1: classify abstains, the cluster alone speaks
+    np.testing.assert_allclose(fused.confidence, [0.5, 0.6])
+    np.testing.assert_allclose(fused.shares["classify"], [0.75, 0.0])
+    np.testing.assert_allclose(fused.shares["cluster"], [0.25, 1.0])
+    assert np.isnan(fused.evaluations["classify"][1]) and fused.contributions["classify"][1] == 0.0
+    np.testing.assert_allclose(fused.contributions["cluster"] + fused.contributions["classify"], fused.confidence)
+
+
+def test_ranked_follows_the_score_once_there_is_one():
+    from dataclasses import replace
+
+    fused = fuse([Linear("cluster", "cluster", 1.0, (0.0, 0.1, 0.2), slope=1.0)])
+    assert fused.ranked().tolist() == [2, 1, 0]
+    assert replace(fused, score=np.array([0.9, 0.1, 0.5])).ranked().tolist() == [0, 2, 1]

@@ -33,12 +33,13 @@ def answer(model, view):
     return plan_cloud(model, *view, representations=["cluster", "recognition"], top_k=8, frame_id="table")
 
 
-def test_grasps_are_best_first_and_their_contributions_sum_to_the_confidence(answer):
+def test_grasps_are_best_first_by_score_and_their_contributions_sum_to_the_confidence(answer):
     scores = [g["score"] for g in answer["grasps"]]
     assert len(scores) == 8 and scores == sorted(scores, reverse=True) and answer["frame_id"] == "table"
+    assert len({round(s, 9) for s in scores}) > 1  # the score model tells the grasps apart
     for g in answer["grasps"]:
-        assert g["confidence"] == g["score"] and 0 <= g["score"] <= 1
-        assert sum(g["contributions"].values()) == pytest.approx(g["score"])
+        assert 0 <= g["score"] <= 1 and 0 <= g["confidence"] <= 1
+        assert sum(g["contributions"].values()) == pytest.approx(g["confidence"])
         assert set(g["contributions"]) == {"cluster", "recognition"}
         assert g["source"]["representation"] in ("cluster", "recognition")
         assert sum(g["hypotheses"].values()) == pytest.approx(g["contributions"]["recognition"])
@@ -88,7 +89,7 @@ def test_the_prototype_fit_joins_with_its_fits_grasps_and_their_prototype_ids(mo
     assert proposed and all(g["source"]["prototype_id"] in ids for g in proposed)
     for g in answer["grasps"]:
         assert set(g["contributions"]) == {"cluster", "prototypes"}
-        assert sum(g["contributions"].values()) == pytest.approx(g["score"])
+        assert sum(g["contributions"].values()) == pytest.approx(g["confidence"])
 
 
 @pytest.mark.parametrize("kwargs, field", [

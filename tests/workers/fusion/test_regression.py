@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from workers.fusion.regression import SIGMA_POSITION, GraspRegressor, watson_concentration
+from workers.fusion.regression import SIGMA_POSITION, SUPPORT_MIN, GraspRegressor, watson_concentration
 from workers.shared.geometry import compose
 
 
@@ -28,7 +28,7 @@ def test_position_term_is_a_gaussian_of_sigma_one_centimetre(d):
 
 @pytest.mark.parametrize("deg", [10.0, 26.0, 60.0])
 def test_rotation_term_is_dimroth_watson_on_the_shortest_rotation(deg):
-    reg = GraspRegressor(pose([0, 0, 0])[None], [1.0])
+    reg = GraspRegressor(pose([0, 0, 0])[None], [1.0], support_min=0.0)
     theta = np.deg2rad(deg)
     kappa = watson_concentration(np.deg2rad(26.0))
     assert kappa == pytest.approx(9.71, abs=0.01)
@@ -38,9 +38,16 @@ def test_rotation_term_is_dimroth_watson_on_the_shortest_rotation(deg):
 
 def test_nearest_grasp_term_caps_the_weighted_average_far_from_data():
     # two equal grasps 2 cm apart; the query 3 cm beyond one: L = 1 but the nearest term is small
-    reg = GraspRegressor(np.stack([pose([0, 0, 0]), pose([0.02, 0, 0])]), [1.0, 1.0])
+    reg = GraspRegressor(np.stack([pose([0, 0, 0]), pose([0.02, 0, 0])]), [1.0, 1.0], support_min=0.0)
     got = reg.predict(pose([0.05, 0, 0])[None])[0]
     assert got == pytest.approx(np.exp(-0.03**2 / (2 * SIGMA_POSITION**2)), rel=1e-9)
+
+
+def test_it_abstains_where_no_known_grasp_is_within_two_sigma_and_speaks_inside():
+    reg = GraspRegressor(pose([0, 0, 0])[None], [0.0])
+    assert SUPPORT_MIN == pytest.approx(np.exp(-2.0))
+    got = reg.predict(np.stack([pose([0.019, 0, 0]), pose([0.021, 0, 0]), pose([0, 0, 0], [0, np.pi / 2, 0])]))
+    assert got[0] == 0.0 and np.isnan(got[1]) and np.isnan(got[2])  # a known failure is information
 
 
 def test_weighted_average_between_two_grasps():
@@ -50,5 +57,6 @@ def test_weighted_average_between_two_grasps():
     assert reg.predict(pose([0.004, 0, 0])[None])[0] == pytest.approx(w[0] / w.sum(), rel=1e-9)
 
 
-def test_no_known_grasps_gives_zero():
-    assert GraspRegressor(np.zeros((0, 4, 4)), np.zeros(0)).predict(pose([0, 0, 0])[None]).tolist() == [0.0]
+def test_no_known_grasps_abstains_or_without_abstention_gives_zero():
+    assert np.isnan(GraspRegressor(np.zeros((0, 4, 4)), np.zeros(0)).predict(pose([0, 0, 0])[None])).all()
+    assert GraspRegressor(np.zeros((0, 4, 4)), np.zeros(0), support_min=0.0).predict(pose([0, 0, 0])[None]).tolist() == [0.0]

@@ -1,0 +1,191 @@
+"""The ``fusion`` stage's score model: eq. 1's terms → P(success), chosen on validation objects.
+
+Stored views of validation objects are planned as a served default plan would plan them, in
+both of [Brook11]'s conditions (*database*: the object's model in recognition and the served
+forests; *novel*: its model excluded and forests fitted on the train split), once per eq. 4
+error model (:data:`workers.fusion.robustness.MODES`); every pooled grasp is judged on the full
+mesh by the store's labeller. Each (error model, kind) pair is scored by log-loss out of fold
+(folds by object) and the best is fitted on every sample. Why: docs/methods/fusion.md § The score.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import skops.io as sio
+from scipy.stats import spearmanr
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.isotonic import IsotonicRegression
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import GroupKFold
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+from tqdm import tqdm
+
+from models_store.build.forests import fit_forest
+from models_store.errors import InputError
+from models_store.exemplars import exemplar_table
+from models_store.labels import LabelParams
+from models_store.store import Store
+from workers.classify.artifacts import load_calibration
+from workers.classify.forest import exemplar_features
+from workers.classify.service import assemble_classifier
+from workers.fusion.fusion import fuse
+from workers.fusion.model import FusionModel
+from workers.fusion.observation import observe
+from workers.fusion.representations import BUILDERS, PlanInputs, default_names
+from workers.fusion.robustness import MODES, mode_delta
+from workers.fusion.score import ScoreModel, score_features
+
+CONDITIONS = ("database", "novel")
+SAMPLES_FILE = "score_samples.npz"
+KINDS = ("isotonic", "logistic", "boosted")
+N_FOLDS = 4
+#: The gradient-boosted candidate: depth-3 trees, 100 samples a leaf (of 4 settings, the least
+#: out-of-fold log-loss on the small store's validation plans: docs/methods/fusion.md § The score).
+BOOSTER = dict(max_iter=100, learning_rate=0.05, max_depth=3, min_samples_leaf=100, l2_regularization=1.0)
+#: Probabilities are clipped this far from 0 and 1 in the log-loss.
+EPS = 1e-6
+
+
+@dataclass
+class ScoreSamples:
+    """Every labelled pooled grasp of the validation plans.
+
+    Attributes
+    ----------
+    features : dict mode -> (n, f) float — :func:`workers.fusion.score.score_features` under each eq. 4 mode
+    truth : (n,) float — labeller success probability on the full mesh
+    group : (n,) str — the object
+    scene : (n,) int — which plan (view × condition) it was pooled in
+    condition : (n,) str
+    """
+
+    features: dict
+    truth: np.ndarray
+    group: np.ndarray
+    scene: np.ndarray
+    condition: np.ndarray
+
+
+def novel_classifier(store: Store, seed: int):
+    """The served classifier's structure with forests fitted on the train split only (the served
+    calibration maps, themselves fitted out of fold): what a validation object is to a novel plan."""
+    table = exemplar_table(store)
+    train = np.flatnonzero(table.object_split[table.object] == "train")
+    X = exemplar_features(store, train)
+    n = len(table.standoffs)
+    forests = [fit_forest(X, np.asarray(table.label[train, s]), random_state=seed + s) for s in range(n)]
+    return assemble_classifier(store, forests, [], [load_calibration(store.path, s) for s in range(n)])
+
+
+def score_samples(model: FusionModel, views, label, seed: int, progress: bool) -> ScoreSamples:
+    """Plan every view in both conditions under every eq. 4 mode and label the pools (module text).
+
+    Parameters
+    ----------
+    model : FusionModel — the planner being built (no score model yet), its classifier the served one
+    views : iterable of ``(object_id, points, viewpoint, T_table_object)`` of validation objects
+    label : callable ``(object_id, T_table_object, poses (m, 4, 4) view frame) -> (m,) success probability``
+    """
+    names = default_names(model.confidences)
+    model.classifier(), model.prototypes()  # loaded once, shared by the copies below
+    novel = replace(model, _classifier=novel_classifier(model.store, seed))
+    sigma = LabelParams.from_dict(model.store.manifest["labeller"]).sigma_translation
+    features = {mode: [] for mode in MODES}
+    truth, group, scene, condition = [], [], [], []
+    for object_id, points, viewpoint, T_table_object in tqdm(list(views), desc="store: fusion score", unit="view",
+                                                            disable=not progress):
+        try:
+            obs = observe(points, viewpoint, seed)
+        except InputError:
+            continue
+        for name, base in zip(CONDITIONS, (model, novel)):
+            planner = replace(base)  # its delta is set per mode below; the representations read it
+            inputs = PlanInputs(obs=obs, names=names, exclude={object_id} if name == "novel" else set(), seed=seed)
+            representations = [r for n in names for r in BUILDERS[n](planner, inputs)]
+            pools = {}
+            for mode in MODES:
+                planner.delta = mode_delta(mode, sigma)
+                pools[mode] = fuse(representations)
+            poses = pools["none"].poses
+            if not len(poses):
+                continue
+            for mode, fused in pools.items():
+                features[mode].append(score_features(fused))
+            truth.append(label(object_id, T_table_object, obs.to_cloud(poses)))
+            group += [object_id] * len(poses)
+            scene += [len(truth) - 1] * len(poses)
+            condition += [name] * len(poses)
+    stack = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
+    return ScoreSamples({m: np.concatenate(f) if f else np.zeros((0, 0)) for m, f in features.items()},
+                        stack(truth), np.array(group), np.array(scene, dtype=np.int64), np.array(condition))
+
+
+def fit_kind(kind: str, X: np.ndarray, y: np.ndarray, seed: int):
+    """A score model of ``kind`` fitted to soft outcomes ``y (n,)`` in [0, 1] (each row counted as a
+    success with weight y and a failure with weight 1 − y)."""
+    if kind == "isotonic":
+        return IsotonicRegression(y_min=0.0, y_max=1.0, out_of_bounds="clip").fit(X[:, 0], y)
+    X2, y2, w2 = np.vstack([X, X]), np.r_[np.ones(len(y)), np.zeros(len(y))], np.r_[y, 1.0 - y]
+    if kind == "logistic":
+        pipeline = make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
+        return pipeline.fit(X2, y2, logisticregression__sample_weight=w2)
+    return HistGradientBoostingClassifier(**BOOSTER, random_state=seed).fit(X2, y2, sample_weight=w2)
+
+
+def log_loss(p: np.ndarray, y: np.ndarray) -> float:
+    """Mean log-loss of probabilities ``p`` against soft outcomes ``y``."""
+    p = np.clip(p, EPS, 1 - EPS)
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+
+
+def out_of_fold(kind: str, X: np.ndarray, y: np.ndarray, groups: np.ndarray, seed: int) -> np.ndarray:
+    """Each sample's score from the model of ``kind`` fitted on the other objects' folds."""
+    out = np.empty(len(y))
+    folds = GroupKFold(n_splits=min(N_FOLDS, len(np.unique(groups))))
+    for fit_on, held in folds.split(X, y, groups):
+        out[held] = ScoreModel(kind, fit_kind(kind, X[fit_on], y[fit_on], seed)).predict(X[held])
+    return out
+
+
+def scene_report(score: np.ndarray, samples: ScoreSamples) -> dict:
+    """Within-scene ranking quality of ``score``: top grasp succeeds (share), mean Spearman."""
+    top, rho = [], []
+    for s in np.unique(samples.scene):
+        mine = samples.scene == s
+        t, p = samples.truth[mine], score[mine]
+        top.append(float(t[np.lexsort((np.arange(len(p)), -p))[0]] >= 0.5))
+        if len(t) > 2 and np.ptp(t) > 0 and np.ptp(p) > 0:
+            rho.append(float(spearmanr(p, t).statistic))
+    return {"top_success": round(float(np.mean(top)), 4), "spearman": round(float(np.mean(rho)), 4) if rho else None}
+
+
+def choose_score_model(samples: ScoreSamples, seed: int) -> tuple[str, ScoreModel, dict]:
+    """The (eq. 4 mode, score model) of least out-of-fold log-loss, fitted on every sample, and the
+    comparison: ``{mode: {kind: {"log_loss", "top_success", "spearman"}}}``."""
+    comparison, best = {}, None
+    for mode, X in samples.features.items():
+        comparison[mode] = {}
+        for kind in KINDS:
+            p = out_of_fold(kind, X, samples.truth, samples.group, seed)
+            entry = {"log_loss": round(log_loss(p, samples.truth), 5), **scene_report(p, samples)}
+            comparison[mode][kind] = entry
+            if best is None or entry["log_loss"] < best[0]:
+                best = (entry["log_loss"], mode, kind)
+    _, mode, kind = best
+    fitted = ScoreModel(kind, fit_kind(kind, samples.features[mode], samples.truth, seed))
+    return mode, fitted, comparison
+
+
+def save_score_model(model: ScoreModel, path) -> None:
+    """Write ``model``'s estimator as a skops file (no pickle)."""
+    sio.dump(model.estimator, path)
+
+
+def save_samples(samples: ScoreSamples, path) -> None:
+    """Write the labelled validation pools (npz, no pickle) for re-analysis: ``features_<mode>``,
+    ``truth``, ``group``, ``scene``, ``condition``."""
+    np.savez_compressed(path, truth=samples.truth, group=samples.group.astype(str), scene=samples.scene,
+                        condition=samples.condition.astype(str),
+                        **{f"features_{mode}": X for mode, X in samples.features.items()})

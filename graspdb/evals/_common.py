@@ -43,6 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser, *, seeds: Sequence[int] | Non
                             help=f"forest seeds, results averaged ({' '.join(map(str, seeds))})")
 
 
+def add_judge_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--judge labeller|physics``: with physics, ``what`` (the served first grasp of each scene …)
+    also runs as a MuJoCo trial (``graspdb eval physics``) beside the labeller's judgement."""
+    parser.add_argument("--judge", choices=("labeller", "physics"), default="labeller",
+                        help=f"physics: also run {what} as a MuJoCo trial (graspdb eval physics) and report its "
+                             "success beside the labeller's (<name>_physics.*)")
+
+
 def add_scene_arguments(parser: argparse.ArgumentParser, poses: int, views: int) -> None:
     """``--poses`` and ``--views`` of the evaluations on :func:`rendered_scenes`."""
     parser.add_argument("--poses", type=int, default=poses, help=f"resting poses per object ({poses})")

@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     common.add_arguments(parser)
     common.add_scene_arguments(parser, DEFAULT_POSES, DEFAULT_VIEWS)
-    register_judge(parser)
+    common.add_judge_argument(parser, "the first grasp of the naive, default and collaborative planners")
     parser.set_defaults(func=run)
 
 
@@ -342,12 +342,6 @@ def choice_lines(doc: dict) -> list[str]:
             "(docs/methods/fusion.md § The score). Top grasp and Spearman here are over each scene's whole pool.", "",
             common.markdown_table(["eq. 4 error model", "score model", "log-loss", "top grasp succeeds",
                                    "Spearman (pool)", ""], rows), ""]
-
-
-def register_judge(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--judge", choices=("labeller", "physics"), default="labeller",
-                        help="physics: also run the first grasp of the naive, default and collaborative planners "
-                             "as a MuJoCo trial and report its success beside the labeller's (fusion_physics.*)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,6 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--poses", type=int, default=topgrasp.DEFAULT_POSES, help="resting poses per object")
     parser.add_argument("--views", type=int, default=topgrasp.DEFAULT_VIEWS, help="viewpoints per pose")
     common.add_candidates_argument(parser, DEFAULT_CANDIDATES, "template origins of the classifier per scene")
+    common.add_judge_argument(parser, "the best-fitting prototype's grasp of every scene")
     parser.set_defaults(func=run)
 
 
@@ -58,6 +59,12 @@ class Trial:
     cause: str = "success"
     best_score: float = 0.0
     best_score_old_budget: float = 0.0
+    physics_top1: str | None = None
+
+    @property
+    def label(self) -> np.ndarray:
+        """The prototype grasp's label as a one-grasp ranking (what the physics report reads)."""
+        return np.array([self.outcome["prototype"] >= 0.5])
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,8 @@ class Judged:
     prototype_id: str | None
     cause: str
     score: float
+    pose: np.ndarray | None = None
+    depth: float = 0.0
 
 
 def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.random.Generator, *, seed: int,
@@ -78,15 +87,17 @@ def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.rand
         return Judged(0.0, None, "no fit", 0.0)
     best = answer["fits"][0]
     pose = best["grasp"]["pose"]
-    _, label, nominal = scene.labeller.label(pose_to_matrix(pose["position"], pose["orientation"])[None], rng)
+    T = pose_to_matrix(pose["position"], pose["orientation"])
+    _, label, nominal = scene.labeller.label(T[None], rng)
     failure = int(nominal.failure[0])
     cause = "success" if label[0] else FAILURES[failure].replace("_", " ") if failure else "not robust"
-    return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]))
+    return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]), T, float(best["depth"]))
 
 
 def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int, views: int, candidates: int,
-             progress: bool = True) -> dict:
-    """Every test object's scenes judged for every method: ``{"trials": [Trial], "skipped": int}``."""
+             progress: bool = True, physics=None) -> dict:
+    """Every test object's scenes judged for every method: ``{"trials": [Trial], "skipped": int}``;
+    ``physics`` (a :class:`graspdb.evals.physics.Judge`) also runs the best fit's grasp in MuJoCo."""
     classifier = topgrasp.train_classifier(data, seed)
     test = np.flatnonzero(data.table.object_split == "test")
     trials, skipped = [], 0
@@ -103,8 +114,10 @@ def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int,
             old = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed,
                             params=FitParams(**OLD_BUDGET))["fits"]
             outcome = {"template": float(classified.label[0]), "random": classified.random, "prototype": fit.label}
+            trial = None if physics is None or fit.pose is None else physics.scene(
+                scene.object_id, scene.T_table_object, fit.pose, fit.depth).outcome
             trials.append(Trial(scene.object_id, scene.object_set, outcome, {"prototype": fit.prototype_id}, fit.cause,
-                                fit.score, old[0]["score"] if old else 0.0))
+                                fit.score, old[0]["score"] if old else 0.0, trial))
     return {"trials": trials, "skipped": skipped, "objects": len(test)}
 
 
@@ -325,10 +338,20 @@ def run(args: argparse.Namespace) -> int:
     store = common.open_store(args.store)
     data = common.load_data(store)
     model = load_prototype_model(store)
-    result = evaluate(data, model, seed=args.seed, poses=poses, views=views, candidates=candidates)
+    physics, name = None, "prototypes"
+    if args.judge == "physics":
+        from graspdb.evals.physics import scene_judge
+
+        physics, name = scene_judge(store, args.quick), "prototypes_physics"
+    result = evaluate(data, model, seed=args.seed, poses=poses, views=views, candidates=candidates, physics=physics)
     figures = {"prototypes_criterion": plot_criterion(model), "prototypes_embedding": plot_embedding(model, load_candidates(store)),
                "prototypes_gallery": plot_gallery(model)}
-    paths = common.write_outputs(args.out, "prototypes", render(result, data, model, args.seed, poses, views), figures)
+    report = render(result, data, model, args.seed, poses, views)
+    if physics is not None:
+        from graspdb.evals.physics import first_grasp_lines
+
+        report += "\n" + "\n".join(first_grasp_lines(result["trials"], SETS)) + "\n"
+    paths = common.write_outputs(args.out, name, report, figures)
     doc = {"seed": args.seed, "poses": poses, "views": views, "candidates": candidates, "skipped": result["skipped"],
            "anchor": {"successes": ANCHOR[0], "trials": ANCHOR[1]},
            "dictionary": {"ids": model.dictionary.ids, "cluster_size": model.dictionary.cluster_size.tolist(),
@@ -337,5 +360,6 @@ def run(args: argparse.Namespace) -> int:
            "recurrence": recurrence(model), "wins": wins(result["trials"], model),
            "trials": [{"object_id": t.object_id, "set": t.object_set, **t.outcome, "prototype_ids": t.prototype_ids,
                        "prototype_outcome": t.cause, "best_score": t.best_score,
-                       "best_score_old_budget": t.best_score_old_budget} for t in result["trials"]]}
-    return common.printed([*paths, common.write_json(args.out, "prototypes", doc)])
+                       "best_score_old_budget": t.best_score_old_budget,
+                       **({} if t.physics_top1 is None else {"physics_top1": t.physics_top1})} for t in result["trials"]]}
+    return common.printed([*paths, common.write_json(args.out, name, doc)])

@@ -48,9 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     common.add_candidates_argument(parser, DEFAULT_CANDIDATES)
     common.add_pad_compliance_argument(parser, "topgrasp")
     common.add_ranker_argument(parser, "topgrasp")
-    parser.add_argument("--judge", choices=("labeller", "physics"), default="labeller",
-                        help="physics: also run the served first grasp of every scene as a MuJoCo trial "
-                             "(graspdb eval physics) and report its success beside the labeller's (topgrasp_physics.*)")
+    common.add_judge_argument(parser, "the served first grasp of every scene")
     parser.set_defaults(func=run)
 
 

@@ -91,7 +91,7 @@ def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.rand
     _, label, nominal = scene.labeller.label(T[None], rng)
     failure = int(nominal.failure[0])
     cause = "success" if label[0] else FAILURES[failure].replace("_", " ") if failure else "not robust"
-    return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]), T, float(best["depth"]))
+    return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]), T, float(best["grasp"]["depth"]))
 
 
 def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int, views: int, candidates: int,

@@ -107,3 +107,21 @@ def test_first_grasp_lines_put_the_physics_success_beside_the_labellers():
     table = "\n".join(lines)
     assert "| small | 2 | 1.000 | 0.500 | 1 | 1 | 0 |" in table
     assert "| every test object | 3 | 0.667 | 0.667 | 1 | 1 | 1 |" in table
+
+
+def test_the_first_grasp_table_reads_the_planner_and_the_prototype_results_alike():
+    from graspdb.evals.fusion import Returned
+    from graspdb.evals.prototypes import Trial
+
+    held, slipped = OUTCOMES[0], OUTCOMES[3]
+    planned = [Returned("a", "novel", "collaborative", np.array([0.9, 0.2]), np.array([0.5, 0.1]),
+                        np.array([0.8, 0.0]), "small", held),
+               Returned("b", "novel", "collaborative", np.array([0.7]), np.array([0.4]), np.array([0.3]), "small",
+                        slipped)]
+    fitted = [Trial("a", "small", {"prototype": 1.0}, {"prototype": "p"}, physics_top1=slipped),
+              Trial("b", "small", {"prototype": 0.0}, {"prototype": "q"}, physics_top1=held)]
+    for results, both, labeller_only, physics_only in ((planned, 1, 0, 0), (fitted, 0, 1, 1)):
+        row = next(line for block in ev.first_grasp_lines(results, ["small"]) for line in block.splitlines()
+                   if line.startswith("| small"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[1] == "2" and cells[4:7] == [str(both), str(labeller_only), str(physics_only)]

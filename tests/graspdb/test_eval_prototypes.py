@@ -54,6 +54,9 @@ def test_the_best_fit_on_a_rendered_test_view_is_judged_by_the_labeller(store):
     assert judged.label in (0.0, 1.0) and judged.prototype_id in model.dictionary.ids
     assert (judged.cause == "success") == (judged.label == 1.0) and judged.cause in ev.CAUSES
     assert 0.0 < judged.score <= 1.0
+    # what a physics trial of it needs: the grasp (a rigid transform) and its stand-off
+    assert judged.pose.shape == (4, 4) and np.allclose(judged.pose[:3, :3] @ judged.pose[:3, :3].T, np.eye(3))
+    assert 0.0 < judged.depth < 0.1
     # the same scenes as eval topgrasp: the generator is the one it judges on
     again = next(topgrasp.rendered_scenes(store, data.table, classifier.spec, i,
                                           topgrasp.scene_object_rng(0, i), poses=1, views=1))

@@ -16,8 +16,10 @@ soft-finger test weighs), examples, and the solver sensitivity: how many outcome
 from __future__ import annotations
 
 import argparse
+import json
 from collections import Counter
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -344,14 +346,42 @@ def plot(rows: list[dict]):
     return fig
 
 
+def served_lines(out: Path) -> list[str]:
+    """Markdown: the served first grasps judged by physics, from the reports ``eval topgrasp`` and
+    ``eval fusion`` wrote with ``--judge physics`` into ``out`` (each named by its command; none
+    written: a line saying how to make them)."""
+    rows = []
+    topgrasp = out / "topgrasp_physics.json"
+    if topgrasp.is_file():
+        scenes = json.loads(topgrasp.read_text())["scenes"]
+        rows.append(["template classifier", "`graspdb eval topgrasp --judge physics`", len(scenes),
+                     common.fmt(np.mean([s["top1"] for s in scenes])),
+                     common.fmt(np.mean([s["physics_top1"] == HELD for s in scenes]))])
+    fusion = out / "fusion_physics.json"
+    if fusion.is_file():
+        doc = json.loads(fusion.read_text())
+        for condition in ("database", "novel"):
+            mine = [r for r in doc["returned"] if r["condition"] == condition and r["planner"] == doc["default"]]
+            rows.append([f"collaborative planner ({doc['default']}), {condition}", "`graspdb eval fusion --judge physics`",
+                         len(mine), common.fmt(np.mean([bool(r["truth"]) and r["truth"][0] >= 0.5 for r in mine])),
+                         common.fmt(np.mean([r.get("physics_top1") == HELD for r in mine]))])
+    if not rows:
+        return ["## The served first grasp", "", "Run `graspdb eval topgrasp --judge physics` and `graspdb eval fusion "
+                "--judge physics` (same `--out`) to add the served first grasps here.", ""]
+    return ["## The served first grasp", "",
+            "Each test scene's first served grasp, judged by the store's labeller and run as a MuJoCo trial "
+            "(the scenes of `eval topgrasp`; from the reports the commands below wrote next to this one).", "",
+            common.markdown_table(["served by", "command", "scenes", "held (labeller)", "held (physics)"], rows), ""]
+
+
 def run(args: argparse.Namespace) -> int:
     store = common.open_store(args.store)
     per_set = min(args.per_set, QUICK_PER_SET) if args.quick else args.per_set
     sensitivity = min(args.sensitivity, QUICK_SENSITIVITY) if args.quick else args.sensitivity
     settings = FAST_DECOMPOSITION if args.quick else DECOMPOSITION
     result = evaluate(store, per_set, sensitivity, args.seed, settings)
-    paths = common.write_outputs(args.out, "physics", render(result, store, per_set, args.seed, args.quick),
-                                 {"physics": plot(result["rows"])})
+    report = render(result, store, per_set, args.seed, args.quick) + "\n" + "\n".join(served_lines(Path(args.out)))
+    paths = common.write_outputs(args.out, "physics", report, {"physics": plot(result["rows"])})
     rows = result["rows"]
     doc = {"seed": args.seed, "per_set": per_set, "params": result["params"], "settings": settings,
            "summary": {**{n: agreement([r for r in rows if r["set"] == n]) for n in SETS},

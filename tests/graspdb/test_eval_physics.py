@@ -125,3 +125,13 @@ def test_the_first_grasp_table_reads_the_planner_and_the_prototype_results_alike
                    if line.startswith("| small"))
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert cells[1] == "2" and cells[4:7] == [str(both), str(labeller_only), str(physics_only)]
+
+
+def test_the_report_gathers_the_served_first_grasps_the_judged_evaluations_wrote(tmp_path):
+    assert "--judge physics" in ev.served_lines(tmp_path)[2]  # nothing written yet: how to make it
+    (tmp_path / "topgrasp_physics.json").write_text(json.dumps(
+        {"scenes": [{"top1": 1, "physics_top1": "held"}, {"top1": 0, "physics_top1": "held"},
+                    {"top1": 1, "physics_top1": "slipped"}, {"top1": 0, "physics_top1": "collision"}]}))
+    row = next(line for block in ev.served_lines(tmp_path) for line in block.splitlines()
+               if line.startswith("| template classifier"))
+    assert row.endswith("| 4 | 0.500 | 0.500 |")

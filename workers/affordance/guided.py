@@ -24,7 +24,7 @@ from torch.nn import functional as F
 
 from workers.affordance.com import ComEstimate, PhysicsPrior
 from workers.affordance.features import Observation
-from workers.affordance.history import History, HistoryBatch
+from workers.affordance.history import HistoryBatch, OneHistoryPredictor
 
 GRID = 32
 PITCH = 0.008
@@ -175,7 +175,7 @@ def flip_views(views: Views, horizontal: bool, vertical: bool) -> Views:
 
 
 @dataclass
-class GuidedModel:
+class GuidedModel(OneHistoryPredictor):
     """A trained guided network with the physics prior the service's estimates use."""
 
     net: GuidedNet
@@ -246,12 +246,6 @@ class GuidedModel:
                 rows = np.flatnonzero(hist_index == h)
                 out[rows] = torch.sigmoid(sample_map(logits[h:h + 1], q_uv[rows][None])[0])
         return out.numpy().astype(np.float64)
-
-    def predict(self, obs: Observation, history: History, queries: np.ndarray) -> np.ndarray:
-        """Success probability of top-down suction grasps at ``queries (m, 2)``, ``(m,)``."""
-        m = len(queries)
-        return self.predict_rows(obs, HistoryBatch.from_histories([history]),
-                                 np.zeros(m, dtype=int), queries, np.arange(m))
 
     def save(self, directory: Path) -> list[Path]:
         """Write ``guided.npz`` (weights) and ``guided.json`` (the rest); returns both paths."""

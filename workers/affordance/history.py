@@ -98,3 +98,14 @@ class HistoryBatch:
         """The histories ``rows (r,)`` (repeats allowed), as a batch of r."""
         return HistoryBatch(self.position[rows], self.force[rows], self.torque[rows],
                             self.success[rows], self.valid[rows])
+
+
+class OneHistoryPredictor:
+    """``predict`` of one history, for a model whose ``predict_rows`` scores a batch of them
+    (the boosted :class:`workers.affordance.model.AffordanceModel`, the guided network)."""
+
+    def predict(self, obs, history: History, queries: np.ndarray) -> np.ndarray:
+        """Success probability of top-down suction grasps at ``queries (m, 2)`` given ``history``, ``(m,)``."""
+        m = len(queries)
+        return self.predict_rows(obs, HistoryBatch.from_histories([history]), np.zeros(m, dtype=int), queries,
+                                 np.arange(m))

@@ -27,7 +27,7 @@ from models_store.errors import StoreError
 from models_store.skops_file import load_trusted
 from workers.affordance.com import ComEstimate, PhysicsPrior
 from workers.affordance.features import GROUPS, Observation, feature_matrix
-from workers.affordance.history import History, HistoryBatch
+from workers.affordance.history import HistoryBatch, OneHistoryPredictor
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     "baseline": ("query",),
@@ -75,7 +75,7 @@ def fit_booster(X: np.ndarray, y: np.ndarray, seed: int,
 
 
 @dataclass
-class AffordanceModel:
+class AffordanceModel(OneHistoryPredictor):
     """A fitted affordance model: booster, variant and the physics prior of its features."""
 
     variant: str
@@ -106,12 +106,6 @@ class AffordanceModel:
         """
         with one_openmp_thread():
             return self.booster.predict_proba(X[:, : n_columns(self.variant)])[:, 1]
-
-    def predict(self, obs: Observation, history: History, queries: np.ndarray) -> np.ndarray:
-        """Success probability of top-down suction grasps at ``queries (m, 2)``, ``(m,)``."""
-        m = len(queries)
-        return self.predict_rows(obs, HistoryBatch.from_histories([history]),
-                                 np.zeros(m, dtype=int), queries, np.arange(m))
 
     def save(self, directory: Path) -> list[Path]:
         """Write ``model.skops`` and ``model.json`` into ``directory``; returns both paths."""

@@ -19,12 +19,12 @@ import json
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
 from graspdb.evals import topgrasp
 from graspdb.evals.calibration import reliability_plot
+from models_store.build.score import rank_correlation
 from models_store.errors import InputError
 from models_store.sets import SETS
 from workers.classify.calibration import expected_calibration_error, reliability
@@ -97,10 +97,7 @@ class Returned:
 
     def spearman(self, field: str) -> float:
         """Within-scene Spearman of ``field`` (``"score"`` / ``"confidence"``) against the truth; NaN when either is constant."""
-        x = getattr(self, field)
-        if len(x) < 3 or not np.ptp(x) > 0 or not np.ptp(self.truth) > 0:
-            return float("nan")
-        return float(spearmanr(x, self.truth).statistic)
+        return rank_correlation(getattr(self, field), self.truth)
 
 
 @dataclass(frozen=True)

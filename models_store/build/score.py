@@ -25,7 +25,6 @@ from tqdm import tqdm
 from models_store.build.forests import fit_forest
 from models_store.errors import InputError
 from models_store.exemplars import exemplar_table
-from models_store.labels import LabelParams
 from models_store.store import Store
 from workers.classify.artifacts import load_calibration
 from workers.classify.forest import exemplar_features
@@ -34,7 +33,7 @@ from workers.fusion.fusion import fuse
 from workers.fusion.model import FusionModel
 from workers.fusion.observation import observe
 from workers.fusion.representations import BUILDERS, PlanInputs, default_names
-from workers.fusion.robustness import MODES, mode_delta
+from workers.fusion.robustness import MODES
 from workers.fusion.score import ScoreModel, score_features
 
 CONDITIONS = ("database", "novel")
@@ -91,7 +90,6 @@ def score_samples(model: FusionModel, views, label, seed: int, progress: bool) -
     names = default_names(model.confidences)
     model.classifier(), model.prototypes()  # loaded once, shared by the copies below
     novel = replace(model, _classifier=novel_classifier(model.store, seed))
-    sigma = LabelParams.from_dict(model.store.manifest["labeller"]).sigma_translation
     features = {mode: [] for mode in MODES}
     truth, group, scene, condition = [], [], [], []
     for object_id, points, viewpoint, T_table_object in tqdm(list(views), desc="store: fusion score", unit="view",
@@ -101,12 +99,12 @@ def score_samples(model: FusionModel, views, label, seed: int, progress: bool) -
         except InputError:
             continue
         for name, base in zip(CONDITIONS, (model, novel)):
-            planner = replace(base)  # its delta is set per mode below; the representations read it
+            planner = replace(base)  # its error model is set per mode below; the representations read it
             inputs = PlanInputs(obs=obs, names=names, exclude={object_id} if name == "novel" else set(), seed=seed)
             representations = [r for n in names for r in BUILDERS[n](planner, inputs)]
             pools = {}
             for mode in MODES:
-                planner.delta = mode_delta(mode, sigma)
+                planner.robustness = mode
                 pools[mode] = fuse(representations)
             poses = pools["none"].poses
             if not len(poses):
@@ -149,6 +147,14 @@ def out_of_fold(kind: str, X: np.ndarray, y: np.ndarray, groups: np.ndarray, see
     return out
 
 
+def rank_correlation(score: np.ndarray, truth: np.ndarray) -> float:
+    """Spearman's ρ of ``score`` against ``truth`` (one scene's grasps); NaN with fewer than
+    three grasps or either constant (no ranking to compare)."""
+    if len(score) < 3 or not np.ptp(score) > 0 or not np.ptp(truth) > 0:
+        return float("nan")
+    return float(spearmanr(score, truth).statistic)
+
+
 def scene_report(score: np.ndarray, samples: ScoreSamples) -> dict:
     """Within-scene ranking quality of ``score``: top grasp succeeds (share), mean Spearman."""
     top, rho = [], []
@@ -156,8 +162,8 @@ def scene_report(score: np.ndarray, samples: ScoreSamples) -> dict:
         mine = samples.scene == s
         t, p = samples.truth[mine], score[mine]
         top.append(float(t[np.lexsort((np.arange(len(p)), -p))[0]] >= 0.5))
-        if len(t) > 2 and np.ptp(t) > 0 and np.ptp(p) > 0:
-            rho.append(float(spearmanr(p, t).statistic))
+        rho.append(rank_correlation(p, t))
+    rho = [r for r in rho if np.isfinite(r)]
     return {"top_success": round(float(np.mean(top)), 4), "spearman": round(float(np.mean(rho)), 4) if rho else None}
 
 

@@ -21,7 +21,7 @@ from workers.classify.service import load_classifier
 from workers.fusion.calibration import BinnedLogistic
 from workers.fusion.database import ModelGrasps, load_grasps
 from workers.fusion.recognition import ModelEntry, load_models
-from workers.fusion.robustness import DELTA, mode_delta
+from workers.fusion.robustness import mode_delta
 from workers.fusion.score import ScoreModel, load_score_model
 from workers.prototypes.artifacts import load_prototype_model
 from workers.shared.gripper import Gripper
@@ -50,8 +50,8 @@ class FusionModel:
     confidences : dict — ``{"classify": c, "prototypes": c, "history": {k: c}}`` from the stage
     score_model : ScoreModel or None — eq. 1's terms → the served ``score`` (None while the stage fits it)
     robustness : str — eq. 4's error model (:data:`workers.fusion.robustness.MODES`) the stage chose
+    sigma_translation : float, metres — the labeller's σ, the ``labeller`` error model's scale
     n_hypotheses : int
-    delta : float, metres — the eq. 4 perturbation size of ``robustness`` (0: eq. 4 not applied)
     """
 
     store: Store
@@ -65,12 +65,17 @@ class FusionModel:
     confidences: dict
     score_model: ScoreModel | None
     robustness: str = "paper"
+    sigma_translation: float = LabelParams.sigma_translation
     n_hypotheses: int = N_HYPOTHESES
-    delta: float = DELTA
     _grasps: dict = field(default_factory=dict, repr=False)
     _classifier: object = field(default=None, repr=False)
     _affordance: object = field(default=None, repr=False)
     _prototypes: object = field(default=None, repr=False)
+
+    @property
+    def delta(self) -> float:
+        """The eq. 4 perturbation size of ``robustness``, metres (0: eq. 4 not applied)."""
+        return mode_delta(self.robustness, self.sigma_translation)
 
     @property
     def object_ids(self) -> list[str]:
@@ -131,7 +136,6 @@ def fusion_model(store: Store, doc: dict, score_model: ScoreModel | None) -> Fus
     """The planner from the stage's ``calibration.json`` document ``doc`` (the stage itself plans
     with ``score_model`` None while it fits it; eq. 4's mode ``doc["robustness"]``, default the paper's)."""
     params = LabelParams.from_dict(store.manifest["labeller"])
-    robustness = doc.get("robustness", "paper")
     return FusionModel(
         store=store,
         gripper=Gripper.from_dict(store.manifest["gripper"]),
@@ -143,8 +147,8 @@ def fusion_model(store: Store, doc: dict, score_model: ScoreModel | None) -> Fus
         prototype_calibration=BinnedLogistic.from_dict(doc["prototypes"]),
         confidences=doc["confidences"],
         score_model=score_model,
-        robustness=robustness,
-        delta=mode_delta(robustness, params.sigma_translation),
+        robustness=doc.get("robustness", "paper"),
+        sigma_translation=float(params.sigma_translation),
     )
 
 

@@ -194,6 +194,8 @@ class ClassifyRepresentation(ScoredSet):
 
     scene: SceneObservation
     T_cloud_table: np.ndarray
+    #: The last pool it scored and its scores: the fusion stage fuses one pool once per eq. 4 mode.
+    _last: tuple | None = field(default=None, repr=False, compare=False)
 
     def evaluate(self, poses: np.ndarray) -> np.ndarray:
         """Explicitly at ``poses`` by the forests (its own proposals keep their sampled score); at
@@ -208,7 +210,9 @@ class ClassifyRepresentation(ScoredSet):
 
     def explicit(self, poses: np.ndarray) -> np.ndarray:
         """The forests' calibrated probability at table-frame ``poses (m, 4, 4)`` (NaN: no template);
-        a pose it sampled itself keeps the score it was sampled with."""
+        a pose it sampled itself keeps the score it was sampled with (the last pool's, once)."""
+        if self._last is not None and self._last[0].shape == poses.shape and np.array_equal(self._last[0], poses):
+            return self._last[1].copy()
         out = np.full(len(poses), np.nan)
         if not len(poses):
             return out
@@ -217,6 +221,7 @@ class ClassifyRepresentation(ScoredSet):
         out[mine] = self.probability[own[mine]]
         if (~mine).any():
             out[~mine] = score_poses(self.model.classifier(), self.scene, self.T_cloud_table @ poses[~mine])
+        self._last = (poses.copy(), out.copy())
         return out
 
 

@@ -10,7 +10,7 @@ from tests.store_views import object_of, stored_view
 from workers.fusion.model import load_fusion_model
 from workers.fusion.names import REPRESENTATIONS
 from workers.fusion.planner import NAIVE_QUALITY, plan_cloud
-from workers.fusion.representations import BUILDERS
+from workers.fusion.representations import BUILDERS, PlanInputs
 
 
 @pytest.fixture(scope="module")
@@ -135,3 +135,22 @@ def test_a_history_joins_as_a_representation(model, view):
     history = [{"position": top, "force": [0, 0, -2.0], "torque": [0, 0, 0], "success": True}]
     answer = plan_cloud(model, *view, representations=["cluster", "history"], history=history, top_k=3)
     assert "history" in answer["confidences"] and all("history" in g["contributions"] for g in answer["grasps"])
+
+
+def test_the_classifier_scores_a_pool_explicitly_once_however_often_it_is_fused(model, view, monkeypatch):
+    import workers.fusion.representations as representations
+    from workers.fusion.fusion import pool
+    from workers.fusion.observation import observe
+
+    inputs = PlanInputs(obs=observe(*view), names=["cluster", "classify"], exclude=set(), seed=0)
+    reps = [r for n in inputs.names for r in BUILDERS[n](model, inputs)]
+    classify = reps[-1]
+    poses = pool(reps)[0].poses
+    calls = []
+    real = representations.score_poses
+    monkeypatch.setattr(representations, "score_poses", lambda *a: calls.append(1) or real(*a))
+    first = classify.explicit(poses)
+    np.testing.assert_array_equal(classify.explicit(poses), first)
+    assert len(calls) == 1 and np.isfinite(first).any()
+    classify.explicit(poses[1:])  # another pool is scored again
+    assert len(calls) == 2

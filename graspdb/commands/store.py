@@ -8,6 +8,7 @@ from pathlib import Path
 
 from graspdb.cli import CLIError
 from graspdb.settings import REPO_ROOT, get_settings
+from models_store.build.profiles import PROFILES
 
 
 def _store_dir(arg: str | None, profile: str | None = None) -> Path:
@@ -111,7 +112,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = parser.add_subparsers(dest="store_command", required=True)
 
     p = sub.add_parser("build", help="build (or resume) a store")
-    p.add_argument("--profile", default="small", choices=("tiny", "small", "full"))
+    p.add_argument("--profile", default="small", choices=tuple(PROFILES))
     p.add_argument("--out", help="store directory (default: $GRASPDB_STORE or models_store/data/<profile>)")
     p.add_argument("--gripper", type=Path, help="gripper description (YAML or JSON)")
     p.add_argument("--meshes", type=Path, help="directory of extra mesh files (OBJ/STL/PLY/GLB) to add")

@@ -93,8 +93,8 @@ class Data:
 
     def held_out_calibration(self, standoff: int, seed: int, scorer: Scorer | None = None) -> Calibration:
         """The isotonic map of stand-off ``standoff`` as the evaluations serve it: cross-fitted as
-        the store's is (:func:`workers.classify.artifacts.cross_fitted_calibration`, object folds of
-        ``seed``), the model (``scorer``, default the forest) fitted on train-split rows, the map
+        the store's is (:func:`models_store.build.forests.cross_fitted_calibration`, object folds of
+        ``seed``), the model (``scorer``, default the store's fold forests) fitted on train-split rows, the map
         on the train and validation objects' executable grasps: the test objects stay unseen.
         """
         split = self.table.object_split[self.table.object]

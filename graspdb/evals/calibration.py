@@ -18,7 +18,7 @@ import numpy as np
 
 from graspdb.evals import _common as common
 from graspdb.evals.classify import booster_params_of, booster_scorer
-from models_store.build.forests import Scorer, forest_scorer
+from models_store.build.forests import FOREST_PARAMS, Scorer, forest_scorer
 from workers.classify.calibration import expected_calibration_error, reliability
 
 N_BINS = 10
@@ -53,13 +53,13 @@ def evaluate(data: common.Data, seed: int, scorer: Scorer | None = None) -> dict
         the model's raw probability (the forest's vote share), its calibrated score, the labels,
         and the labels of the grasps the map was fitted on (:meth:`Data.calibration_rows`).
     """
-    fit = scorer or forest_scorer(seed)
+    fit = scorer or forest_scorer(seed, n_estimators=FOREST_PARAMS["n_estimators"])  # the served forest
     table = data.table
     split = table.object_split[table.object]
     train = np.flatnonzero(split == "train")
     out = {}
     for s in range(len(table.standoffs)):
-        calibration = data.held_out_calibration(s, seed, fit)
+        calibration = data.held_out_calibration(s, seed, scorer)  # None: the store's fold forests
         rows = data.executable(np.flatnonzero(split == "test"), s)
         vote = fit(data.X[train], data.labels(train, s))(data.X[rows])
         out[s] = {"vote": vote, "score": calibration(vote), "label": data.labels(rows, s).astype(np.float64),

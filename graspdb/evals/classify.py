@@ -68,7 +68,7 @@ def booster_params_of(args: argparse.Namespace) -> dict:
 
 def booster_scorer(params: dict) -> Scorer:
     """``(X, y) -> (X -> p)``: fits the booster and returns its :func:`booster_probability`
-    (the ``scorer`` of :func:`workers.classify.artifacts.cross_fitted_calibration`)."""
+    (the ``scorer`` of :func:`models_store.build.forests.cross_fitted_calibration`)."""
     return lambda X, y: partial(booster_probability, fit_booster(X, y, params))
 
 

@@ -356,7 +356,7 @@ def render(result: dict, data: common.Data, seed: int, poses: int, views: int, c
         "*ECE top-20*: expected calibration error (10 equal bins) of the 20 best-ranked candidates of every "
         "scene pooled, for the raw vote share and for "
         + ("the served `score` (isotonic map cross-fitted on the train and validation objects, "
-           "`workers.classify.artifacts.cross_fitted_calibration`)." if served else "the booster's own probability."),
+           "`models_store.build.forests.cross_fitted_calibration`)." if served else "the booster's own probability."),
         "",
         f"Figures: `{name}.png` (precision of the k best-ranked candidates vs the random-candidate rate), "
         f"`{name}_reliability.png` (reliability of the top-20 candidates' scores).",

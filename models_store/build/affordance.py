@@ -188,6 +188,8 @@ PROFILES: dict[str, dict] = {
               "boosting_rounds": BOOSTER_PARAMS["max_iter"]},
     "full": {"attempts_per_config": 50, "configs_per_shape": None, "histories_per_query": 4,
              "boosting_rounds": BOOSTER_PARAMS["max_iter"]},
+    "large": {"attempts_per_config": 50, "configs_per_shape": None, "histories_per_query": 4,
+              "boosting_rounds": BOOSTER_PARAMS["max_iter"]},
 }
 
 
@@ -198,7 +200,7 @@ def write_affordance_artifacts(store_dir: Path, *, profile: str, seed: int,
     Parameters
     ----------
     store_dir : Path — the store directory (created if missing)
-    profile : ``"tiny"``, ``"small"`` or ``"full"`` (:data:`PROFILES`, docs/methods/affordance.md)
+    profile : ``"tiny"``, ``"small"``, ``"full"`` or ``"large"`` (:data:`PROFILES`, docs/methods/affordance.md)
     seed : int — same seed -> identical dataset arrays and predictions
     progress : bool — show a progress bar
 

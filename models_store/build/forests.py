@@ -30,18 +30,40 @@ from workers.classify.leaf_index import build_leaf_index, save_leaf_index
 FOREST_PARAMS: dict = dict(n_estimators=15, criterion="gini", min_samples_leaf=5, max_features=60)
 """[Bohg16] §V-B: 15 trees, at least 5 training samples a leaf, 60 feature candidates a split."""
 
+FEATURE_GRID = 0.0005
+"""Metres. Forests are fitted on probe features rounded to this grid (binned); they predict on
+raw features. Why 0.5 mm and what it costs: docs/methods/classify.md § Fitting on binned features."""
 
-def fit_forest(X: np.ndarray, y: np.ndarray, *, random_state: int, **params) -> RandomForestClassifier:
+CALIBRATION_TREES = 4
+"""Trees of each fold forest whose out-of-fold votes the isotonic map is fitted on
+(docs/methods/classify.md § Calibration: the served forest keeps its 15)."""
+
+
+def binned(X: np.ndarray, grid: float) -> np.ndarray:
+    """``X`` rounded to multiples of ``grid`` (same units), float32; ``X`` itself when ``grid`` is 0.
+
+    A tree fitted on binned features splits midway between two grid values its node holds:
+    between neighbours that is a bin edge, where a raw feature goes the way its binned value does.
+    """
+    if not grid:
+        return X
+    return (np.round(np.asarray(X, dtype=np.float32) / np.float32(grid)) * np.float32(grid)).astype(np.float32)
+
+
+def fit_forest(X: np.ndarray, y: np.ndarray, *, random_state: int, grid: float = FEATURE_GRID,
+               **params) -> RandomForestClassifier:
     """Train one template classifier ([Bohg16] §IV-C-2) on one stand-off's labels.
 
     Parameters
     ----------
     X : (n, f) float
-        Probe features (:func:`exemplar_features`).
+        Probe features (:func:`exemplar_features`), metres.
     y : (n,) int
         Binary grasp labels of one stand-off.
     random_state : int
         Seed of the bootstrap samples and the feature candidates.
+    grid : float
+        The trees are fitted on :func:`binned` features of this grid, metres (0: raw features).
     **params
         Override :data:`FOREST_PARAMS` (e.g. from the grid search) or pass other
         ``RandomForestClassifier`` arguments (``n_jobs``). An integer ``max_features`` larger
@@ -59,7 +81,7 @@ def fit_forest(X: np.ndarray, y: np.ndarray, *, random_state: int, **params) -> 
     settings = {"n_jobs": 1} | FOREST_PARAMS | params
     if isinstance(settings["max_features"], (int, np.integer)):
         settings["max_features"] = int(min(settings["max_features"], X.shape[1]))
-    return RandomForestClassifier(random_state=random_state, **settings).fit(X, y)
+    return RandomForestClassifier(random_state=random_state, **settings).fit(binned(X, grid), y)
 
 
 def save_forest(forest: RandomForestClassifier, path: Path) -> None:
@@ -107,14 +129,18 @@ CALIBRATION_FOLDS = 4
 Scorer = Callable[[np.ndarray, np.ndarray], Callable[[np.ndarray], np.ndarray]]
 
 
-def forest_scorer(random_state: int, n_jobs: int = 1) -> Scorer:
-    """A :data:`Scorer` of forests with :data:`workers.classify.forest.FOREST_PARAMS` and their vote share."""
-    return lambda X, y: partial(positive_probability, fit_forest(X, y, random_state=random_state, n_jobs=n_jobs))
+def forest_scorer(random_state: int, n_jobs: int = 1, n_estimators: int = CALIBRATION_TREES,
+                  grid: float = FEATURE_GRID) -> Scorer:
+    """A :data:`Scorer` of forests of ``n_estimators`` trees fitted on ``grid``-binned features,
+    otherwise :data:`FOREST_PARAMS`, and their vote share."""
+    return lambda X, y: partial(positive_probability, fit_forest(X, y, random_state=random_state, n_jobs=n_jobs,
+                                                                 n_estimators=n_estimators, grid=grid))
 
 
 def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fit_rows: np.ndarray,
                              calibration_rows: np.ndarray, random_state: int, n_folds: int = 4,
-                             n_jobs: int = 1, scorer: Scorer | None = None) -> Calibration:
+                             n_jobs: int = 1, scorer: Scorer | None = None,
+                             fit_X: np.ndarray | None = None) -> Calibration:
     """Isotonic map of out-of-fold forest votes to labels, folds by object.
 
     The objects of ``calibration_rows`` are dealt into ``n_folds`` folds (random order from
@@ -142,6 +168,9 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
     scorer : callable ``(X_fit, y_fit) -> (X -> (n,) probability)``, optional
         The model whose out-of-fold probabilities are mapped, fitted per fold; default:
         :func:`forest_scorer` (``random_state``, ``n_jobs``).
+    fit_X : (e, d) float32, optional
+        The features the fold models are fitted on, if not ``X`` (the store stage passes ``X``
+        binned once for all its fits; the folds still score raw features, as a served forest does).
     """
     scorer = scorer or forest_scorer(random_state, n_jobs)
     objects = np.unique(group[calibration_rows])
@@ -150,7 +179,7 @@ def cross_fitted_calibration(X: np.ndarray, y: np.ndarray, group: np.ndarray, fi
     for f in range(min(n_folds, len(objects))):
         train = fit_rows[fold[fit_rows] != f]
         held = calibration_rows[fold[calibration_rows] == f]
-        votes.append(scorer(X[train], y[train])(X[held]))
+        votes.append(scorer((X if fit_X is None else fit_X)[train], y[train])(X[held]))
         labels.append(y[held])
     if not votes:
         return fit_calibration(np.array([]), np.array([]))
@@ -162,7 +191,8 @@ def forest_seed(seed: int, standoff: int) -> int:
     return int(np.random.SeedSequence([seed, 3, standoff]).generate_state(1)[0])
 
 
-def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
+def forests_stage(root: Path, config, manifest: dict, progress: bool, grid: float = FEATURE_GRID,
+                  calibration_trees: int = CALIBRATION_TREES) -> dict:
     """Fit, save and index one forest per stand-off (a :data:`models_store.build.pipeline.Stage`).
 
     Parameters
@@ -174,6 +204,9 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
         The manifest in progress (objects, probe pairs, stand-offs).
     progress : bool
         Show a progress bar.
+    grid, calibration_trees : float, int
+        :data:`FEATURE_GRID` and :data:`CALIBRATION_TREES`; other values only for the build bench's
+        baseline (raw features, 15-tree fold forests: bench/build_scaling.py --stages).
 
     Returns
     -------
@@ -186,16 +219,20 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     table = exemplar_table(store)
     X = exemplar_features(store)
     positives, calibration_rows = [], []
+    X_fit = binned(X, grid)  # once for the stage's ten fits (same trees as binning in each)
     every = np.arange(len(X))
     for s in tqdm(range(len(table.standoffs)), desc="store: forests", unit="forest", disable=not progress):
         y = np.asarray(table.label[:, s])
         # the build has the machine to itself: trees in parallel (same trees), then served single-threaded
-        forest = fit_forest(X, y, random_state=forest_seed(config.seed, s), n_jobs=BUILD_JOBS).set_params(n_jobs=1)
+        forest = fit_forest(X_fit, y, random_state=forest_seed(config.seed, s), grid=0,
+                            n_jobs=BUILD_JOBS).set_params(n_jobs=1)
         save_forest(forest, forest_file(root, s))
         save_leaf_index(build_leaf_index(forest, X), leaf_dir(root, s))
         executable = np.flatnonzero(np.isfinite(np.asarray(table.depth[:, s])))
+        fold_forests = forest_scorer(forest_seed(config.seed, s), BUILD_JOBS, calibration_trees, grid=0)
         calibration = cross_fitted_calibration(X, y, np.asarray(table.object), every, executable,
-                                               forest_seed(config.seed, s), CALIBRATION_FOLDS, BUILD_JOBS)
+                                               forest_seed(config.seed, s), CALIBRATION_FOLDS, scorer=fold_forests,
+                                               fit_X=X_fit)
         save_arrays(calibration_dir(root, s), calibration.arrays())
         positives.append(int(y.sum()))
         calibration_rows.append(int(len(executable)))
@@ -205,7 +242,9 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
         "training_rows": int(len(X)),
         "training_positives": positives,
         "training": "every exemplar (all sets, all splits)",
-        "calibration": f"isotonic, on out-of-fold votes ({CALIBRATION_FOLDS} folds by object) of every executable grasp",
+        "feature_grid": grid,
+        "calibration": f"isotonic, on out-of-fold votes ({CALIBRATION_FOLDS} folds by object, fold forests of "
+                       f"{calibration_trees} trees) of every executable grasp",
         "calibration_rows": calibration_rows,
         "seconds": round(time.time() - t0, 1),
     }

@@ -28,7 +28,7 @@ from models_store.build.affordance import (
     load_affordance_dataset,
     nested_supports,
 )
-from models_store.build.forests import fit_forest
+from models_store.build.forests import BUILD_JOBS, fit_forest
 from models_store.build.labeller import GraspLabeller
 from models_store.build.profiles import FUSION_SIZES
 from models_store.build.score import SAMPLES_FILE, choose_score_model, save_samples, save_score_model, score_samples
@@ -150,7 +150,7 @@ def classify_confidence(store: Store, seed: int, max_rows: int) -> float:
         y = np.asarray(table.label[train, s])
         if y.min() == y.max():
             continue
-        forest = fit_forest(X_train, y, random_state=seed + s)
+        forest = fit_forest(X_train, y, random_state=seed + s, n_jobs=BUILD_JOBS)
         skills.append(brier_skill(positive_probability(forest, X_held), np.asarray(table.probability[held, s])))
     return float(np.mean(skills)) if skills else 0.0
 

@@ -34,7 +34,7 @@ from models_store.build.labeller import UNREACHABLE, GraspLabeller
 from models_store.build.mesh_import import import_directory
 from models_store.build.profiles import Profile, get_profile
 from models_store.build.sensor import NoiseModel, render_view, sample_viewpoints
-from models_store.build.stages import REVISIONS, STAGES
+from models_store.build.stages import DEPENDS, REVISIONS, STAGES
 from models_store.build_status import read_status, write_status
 from models_store.errors import StoreError
 from models_store.labels import LabelParams
@@ -351,13 +351,16 @@ Stage = Callable[[Path, BuildConfig, dict, bool], dict]
 def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest: dict, progress: bool) -> dict:
     """Run one model stage, or reuse its output when its inputs are unchanged (resume).
 
-    The inputs are the build configuration and revision and every object's files (through
-    its ``done.json``, which holds their checksums: templates, views and labels alike); the
-    stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
+    The inputs are the build configuration and revision, every object's files (through
+    its ``done.json``, which holds their checksums: templates, views and labels alike) and the
+    input hashes of the stages it reads (:data:`models_store.build.stages.DEPENDS`, run before
+    it); the stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
     """
     objects = [(o["id"], sha256_file(_object_dir(root, o["id"]) / "done.json")) for o in manifest["objects"]]
     revision = [REVISIONS[name]] if REVISIONS[name] else []  # revision 0 hashes as before stages had one
-    key = json.dumps([name, BUILD_REVISION, *revision, config.to_dict(), objects], sort_keys=True, default=str)
+    upstream = [json.loads((root / d / "stage.json").read_text())["input_hash"] for d in DEPENDS.get(name, ())]
+    key = json.dumps([name, BUILD_REVISION, *revision, config.to_dict(), objects, *upstream], sort_keys=True,
+                     default=str)
     input_hash = hashlib.sha256(key.encode()).hexdigest()
     record_path = root / name / "stage.json"
     if record_path.is_file():
@@ -367,9 +370,11 @@ def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest
             return record["info"]
     if (root / name).exists():
         shutil.rmtree(root / name)
+    t0 = time.time()
     info = stage(root, config, manifest, progress)
     files = checksum_tree(root, [name])
-    write_json_atomic(record_path, {"input_hash": input_hash, "info": info, "files": files})
+    write_json_atomic(record_path, {"input_hash": input_hash, "info": info, "files": files,
+                                    "seconds": round(time.time() - t0, 1)})
     return info
 
 
@@ -462,9 +467,11 @@ def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, worker
         done += 1
         write_status(root, "building", "objects", done, len(objects))
     bar.close()
+    phases = {"objects": round(time.time() - t0, 1)}
     _remove_stale_objects(root, {o.object_id for o in objects})
     records = [object_record(root, o, config) for o in objects]
     counts = consolidate(root, records)
+    phases["consolidate"] = round(time.time() - t0 - phases["objects"], 1)
     rng = np.random.default_rng(np.random.SeedSequence([prof.seed, 2]))
     pairs = sample_probe_pairs(N_PROBE_PAIRS, config.template.cells, rng)
     manifest = {
@@ -494,6 +501,7 @@ def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, worker
     manifest["files"] = checksum_tree(root, ["objects", "exemplars", *manifest["models"]])
     manifest["complete"] = True
     manifest["build_seconds"] = round(time.time() - t0, 1)
+    manifest["phase_seconds"] = phases  # this run's: objects already built (resume) cost nothing
     write_json_atomic(manifest_path, manifest)
     write_status(root, "done", "manifest", len(STAGES), len(STAGES))
 

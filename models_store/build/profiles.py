@@ -1,7 +1,7 @@
 """Store build profiles: how many objects, poses, views and grasps a build makes.
 
 ``tiny`` is for tests and CI, ``small`` is the default for running the service, ``full`` is for
-the evaluations (≥ 200 objects; keep it out of CI). Build-time targets and why each profile is
+the evaluations (≥ 200 objects; keep it out of CI), ``large`` (1,024 objects) for a cluster build. Build-time targets and why each profile is
 its size: docs/methods/store.md "Profiles".
 """
 from __future__ import annotations
@@ -57,6 +57,10 @@ PROFILES: dict[str, Profile] = {
     # 240 objects, the small profile's views: the object count is what [Bohg16]'s tables need at
     # scale; why not more views: docs/methods/store.md "Profiles".
     "full": Profile("full", n_objects=240, n_poses=2, views_per_pose=2, points_per_view=64, prototype_examples=128),
+    # for a cluster (--cluster): full's per-object work on 1,024 objects; its time for N workers is
+    # estimated in docs/methods/store.md "Profiles" (not built on the two-core machine).
+    "large": Profile("large", n_objects=1024, n_poses=2, views_per_pose=2, points_per_view=64,
+                     prototype_examples=128),
 }
 
 
@@ -78,4 +82,5 @@ FUSION_SIZES: dict[str, dict[str, int]] = {
     "tiny": {"views": 16, "prototype_views": 8, "classify_rows": 4000, "score_views": 8},
     "small": {"views": 200, "prototype_views": 48, "classify_rows": 20000, "score_views": 48},
     "full": {"views": 900, "prototype_views": 160, "classify_rows": 60000, "score_views": 160},
+    "large": {"views": 900, "prototype_views": 160, "classify_rows": 60000, "score_views": 160},
 }

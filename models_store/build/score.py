@@ -22,7 +22,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from tqdm import tqdm
 
-from models_store.build.forests import fit_forest
+from models_store.build.forests import BUILD_JOBS, fit_forest
 from models_store.errors import InputError
 from models_store.exemplars import exemplar_table
 from models_store.store import Store
@@ -74,7 +74,8 @@ def novel_classifier(store: Store, seed: int):
     train = np.flatnonzero(table.object_split[table.object] == "train")
     X = exemplar_features(store, train)
     n = len(table.standoffs)
-    forests = [fit_forest(X, np.asarray(table.label[train, s]), random_state=seed + s) for s in range(n)]
+    forests = [fit_forest(X, np.asarray(table.label[train, s]), random_state=seed + s,
+                          n_jobs=BUILD_JOBS).set_params(n_jobs=1) for s in range(n)]
     return assemble_classifier(store, forests, [], [load_calibration(store.path, s) for s in range(n)])
 
 

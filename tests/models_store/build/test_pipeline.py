@@ -94,3 +94,35 @@ def test_a_profiles_perturbation_count_and_the_stores_pads_reach_the_labeller():
     assert config.labeller.n_perturbations == 3 and config.to_dict()["labeller"]["n_perturbations"] == 3
     assert BuildConfig.of(get_profile("small")).labeller == BuildConfig(profile=get_profile("small")).labeller
     assert config.labeller.pad_compliance == PAD_COMPLIANCE  # the stores' compliant pads
+
+
+def test_a_stage_reruns_when_a_stage_it_reads_reran_and_not_otherwise(tmp_path, monkeypatch):
+    from models_store.build import pipeline
+    (tmp_path / "objects" / "a").mkdir(parents=True)
+    (tmp_path / "objects" / "a" / "done.json").write_text("{}")
+    manifest = {"objects": [{"id": "a"}]}
+    config = BuildConfig(profile=get_profile("tiny"))
+    runs = []
+
+    def stage(name, content):
+        def run(root, config, manifest, progress):
+            runs.append(name)
+            (root / name).mkdir(exist_ok=True)
+            (root / name / "out.txt").write_text(content)
+            return {"content": content}
+        return run
+
+    monkeypatch.setattr(pipeline, "DEPENDS", {"reader": ("source",)})
+    monkeypatch.setattr(pipeline, "REVISIONS", {"source": 0, "reader": 0, "other": 0})
+    for name in ("source", "reader", "other"):
+        pipeline.run_stage(tmp_path, name, stage(name, "1"), config, manifest, False)
+    for name in ("source", "reader", "other"):
+        pipeline.run_stage(tmp_path, name, stage(name, "1"), config, manifest, False)
+    assert runs == ["source", "reader", "other"]  # nothing changed: every stage reused
+
+    monkeypatch.setattr(pipeline, "REVISIONS", {"source": 1, "reader": 0, "other": 0})
+    for name in ("source", "reader", "other"):
+        pipeline.run_stage(tmp_path, name, stage(name, "2"), config, manifest, False)
+    assert runs[3:] == ["source", "reader"]
+    assert (tmp_path / "reader" / "out.txt").read_text() == "2"
+    assert (tmp_path / "other" / "out.txt").read_text() == "1"

@@ -93,3 +93,24 @@ def test_object_folds_keep_an_objects_rows_together_and_leave_undealt_objects_ou
     assert all(len(set(fold[group == o])) == 1 for o in range(10))  # an object's rows share a fold
     assert (fold[group >= 8] == -1).all()  # objects 8 and 9 were not dealt
     assert sorted(np.bincount(fold[group < 8]) // 3) == [2, 2, 2, 2]  # eight objects, two a fold
+
+
+def test_cross_fitting_fits_on_fit_x_and_scores_the_raw_features():
+    from models_store.build.forests import cross_fitted_calibration
+
+    group = np.repeat(np.arange(8), 5)
+    X = group[:, None].astype(np.float32)
+    y = (group % 2).astype(np.uint8)
+    rows, seen = np.arange(len(y)), []
+
+    def scorer(X_fit, y_fit):
+        seen.append(("fit", float(X_fit.min())))
+
+        def probability(X_held):
+            seen.append(("score", float(X_held.max())))
+            return (X_held[:, 0] % 2).astype(np.float64)
+        return probability
+
+    cross_fitted_calibration(X, y, group, rows, rows, random_state=0, n_folds=4, scorer=scorer, fit_X=X + 100)
+    assert all(v >= 100 for kind, v in seen if kind == "fit") and all(v < 100 for kind, v in seen if kind == "score")
+    assert [kind for kind, _ in seen].count("fit") == 4

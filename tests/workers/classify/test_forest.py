@@ -8,7 +8,15 @@ from sklearn.metrics import matthews_corrcoef
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import FunctionTransformer
 
-from models_store.build.forests import FOREST_PARAMS, fit_forest, save_forest
+from models_store.build.forests import (
+    CALIBRATION_TREES,
+    FEATURE_GRID,
+    FOREST_PARAMS,
+    binned,
+    fit_forest,
+    forest_scorer,
+    save_forest,
+)
 from models_store.errors import InputError, StoreError
 from models_store.exemplars import exemplar_table
 from models_store.store import Store
@@ -46,6 +54,32 @@ def test_forest_uses_the_paper_parameters_and_clips_max_features():
     assert FOREST_PARAMS["max_features"] == 60
     for tree in forest.estimators_:
         assert tree.tree_.n_node_samples[tree.tree_.children_left == -1].min() >= 5
+
+
+def test_forest_is_fitted_on_binned_features_and_splits_between_grid_values():
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-0.05, 0.05, size=(400, 6)).astype(np.float32)  # metres, like probe features
+    y = (X[:, 0] + 0.5 * X[:, 2] > 0.004).astype(np.uint8)
+    forest = fit_forest(X, y, random_state=3)
+    assert FEATURE_GRID == 0.0005
+    same = fit_forest(binned(X, FEATURE_GRID), y, random_state=3, grid=0)
+    np.testing.assert_array_equal(positive_probability(forest, X), positive_probability(same, X))
+    # every split falls midway between two grid values the node holds: a multiple of half a step
+    def halves(f):
+        return np.concatenate([t.tree_.threshold[t.tree_.children_left != -1] for t in f.estimators_]) / (FEATURE_GRID / 2)
+
+    on_edges = halves(forest)
+    np.testing.assert_allclose(on_edges, np.round(on_edges), atol=1e-3)
+    assert np.mean(np.round(on_edges).astype(int) % 2 == 1) > 0.5  # mostly on bin edges
+    raw = halves(fit_forest(X, y, random_state=3, grid=0))
+    assert np.mean(np.abs(raw - np.round(raw)) > 1e-3) > 0.5  # raw features split anywhere
+
+
+def test_calibration_fold_forests_have_fewer_trees_than_the_served_one():
+    X, y = separable(200, 0)
+    assert CALIBRATION_TREES == 4 < FOREST_PARAMS["n_estimators"]
+    assert forest_scorer(0)(X, y).args[0].n_estimators == CALIBRATION_TREES
+    assert forest_scorer(0, n_estimators=15)(X, y).args[0].n_estimators == 15
 
 
 def test_forest_overrides_apply_and_the_seed_makes_it_reproducible():

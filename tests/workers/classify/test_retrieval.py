@@ -14,6 +14,7 @@ from workers.classify.retrieval import (
     retrieve_grasp,
     retrieved_set,
     sample_shape,
+    template_frames,
 )
 from workers.classify.service import load_classifier, score_scene
 from workers.shared.geometry import compose, invert, random_rotations_small
@@ -73,7 +74,7 @@ def test_shape_samples_lie_on_the_placed_meshes_in_proportion_to_weight():
     assert abs(on[0].sum() / 4000 - 0.75) < 0.03
 
 
-def test_retrieved_exemplars_are_placed_on_the_query_grasp(model, scored):
+def test_retrieved_exemplars_are_placed_on_the_query_template(model, scored):
     best = int(scored.ranked()[0])
     s = scored.standoff[best]
     result = retrieve_grasp(model, scored, best, max_exemplars=50)
@@ -83,11 +84,14 @@ def test_retrieved_exemplars_are_placed_on_the_query_grasp(model, scored):
     assert len(result["exemplars"]) == min(50, len(exemplar))
     assert [e["weight"] for e in result["exemplars"]] == np.sort(weight)[::-1][:50].tolist()
     ids = list(table.object_ids)
+    # aligned at the template frames (the surface point each template saw), not at the TCPs: an
+    # exemplar stopped at another depth is placed with its template origin on the query's
+    query = template_frames(scored.poses[best][None], scored.depth[best:best + 1])[0]
     for e in result["exemplars"][:10]:
         rows = exemplar[np.asarray(table.object)[exemplar] == ids.index(e["object_id"])]
-        grasps = np.asarray(table.grasp_matrix[rows, s], dtype=np.float64)
-        placed = np.asarray(e["transform"]) @ grasps
-        assert np.isclose(placed, scored.poses[best], atol=1e-5).all(axis=(1, 2)).any()
+        depth = np.nan_to_num(np.asarray(table.depth[rows, s], dtype=np.float64), nan=float(model.standoffs[s]))
+        placed = np.asarray(e["transform"]) @ template_frames(np.asarray(table.grasp_matrix[rows, s]), depth)
+        assert np.isclose(placed, query, atol=1e-5).all(axis=(1, 2)).any()
     assert np.isclose(sum(result["categories"].values()), 1.0)
 
 

@@ -177,17 +177,21 @@ def stages_lines(by_profile: dict) -> list[str]:
     header = ["phase"] + [f"{p}, s" for p in by_profile] + [f"{p} baseline, s" for p in by_profile] + \
              [f"{p} vs baseline" for p in by_profile]
     lines += ["", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    timed = {k for r in by_profile.values() for k in r["baseline"]}  # stages that have a baseline
     for name in names + ["total"]:
         now = [r["total_seconds"] if name == "total" else r["seconds"].get(name) for r in by_profile.values()]
         base = [r["baseline"].get(name) for r in by_profile.values()]
         if name == "total":
             base = [r["total_seconds"] + sum(r["baseline"][k] - r["seconds"][k] for k in r["baseline"])
-                    for r in by_profile.values()]
+                    if r["baseline"] else None for r in by_profile.values()]
+        unmeasured = "not run" if name in timed or name == "total" else "same"
         cells = [f"{v:.1f}" if v is not None else "–" for v in now] + \
-                [f"{b:.1f}" if b is not None else "same" for b in base] + \
+                [f"{b:.1f}" if b is not None else unmeasured for b in base] + \
                 [f"{b / v:.1f}× faster" if b is not None and v else "–" for v, b in zip(now, base)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "*total* baseline: the build's total with the baseline stage times in place of the new ones."]
+    lines += ["", "*total* baseline: the build's total with the baseline stage times in place of the new ones. "
+              "*not run*: `--no-baseline` (full's old forests stage alone took ~28 min: docs/methods/store.md "
+              "\"Profiles\")."]
     return lines
 
 

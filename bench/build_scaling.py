@@ -116,14 +116,14 @@ def run_stages(profile_name: str, workers: int, out: Path | None, baseline: bool
     total = time.perf_counter() - t0
     manifest = json.loads((root / "manifest.json").read_text())
     seconds = {phase: manifest["phase_seconds"][phase] for phase in ("objects", "consolidate")}
-    seconds |= {name: json.loads((root / name / "stage.json").read_text())["seconds"] for name, _ in STAGES}
+    seconds |= {name: manifest["models"][name]["seconds"] for name, _ in STAGES}
     baselines = {}
     if baseline:
         config = build.BuildConfig.of(get_profile(profile_name))
         old = functools.partial(forests_stage, grid=0.0, calibration_trees=FOREST_PARAMS["n_estimators"])
         scratch = tmp / "baseline"  # the old forests are written here, the store keeps its own
+        scratch.mkdir()
         for name in ("objects", "exemplars"):
-            (scratch / name).parent.mkdir(parents=True, exist_ok=True)
             (scratch / name).symlink_to((root / name).resolve())
         t1 = time.perf_counter()
         old(scratch, config, manifest, True)

@@ -8,7 +8,6 @@ docs/methods/classify.md.
 """
 from __future__ import annotations
 
-import time
 from functools import partial
 from pathlib import Path
 from typing import Callable
@@ -212,9 +211,8 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool, grid: floa
     -------
     dict
         The manifest's ``models.forests`` entry: parameters, training rows and positives per
-        stand-off, fit seconds.
+        stand-off (:func:`models_store.build.pipeline.run_stage` adds its seconds).
     """
-    t0 = time.time()
     store = Store(root, manifest)  # the build verifies everything once the manifest is written
     table = exemplar_table(store)
     X = exemplar_features(store)
@@ -246,6 +244,5 @@ def forests_stage(root: Path, config, manifest: dict, progress: bool, grid: floa
         "calibration": f"isotonic, on out-of-fold votes ({CALIBRATION_FOLDS} folds by object, fold forests of "
                        f"{calibration_trees} trees) of every executable grasp",
         "calibration_rows": calibration_rows,
-        "seconds": round(time.time() - t0, 1),
     }
 

@@ -15,7 +15,6 @@ Which views and objects each fit uses, and why: docs/methods/fusion.md.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -180,9 +179,9 @@ def history_confidences(root: Path, seed: int) -> dict[str, float]:
 def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     """Fit and write the fusion calibrations (a :data:`models_store.build.pipeline.Stage`).
 
-    Returns the manifest's ``models.fusion`` entry: sample counts, fitted parameters, seconds.
+    Returns the manifest's ``models.fusion`` entry: sample counts, fitted parameters
+    (:func:`models_store.build.pipeline.run_stage` adds its seconds).
     """
-    t0 = time.time()
     sizes = FUSION_SIZES.get(config.profile.name, FUSION_SIZES["small"])
     store = Store(root, manifest)
     out = root / STAGE
@@ -239,5 +238,4 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
         "score": {k: doc["score"][k] for k in ("kind", "samples", "scenes", "mean_truth")},
         "files": [f"{STAGE}/{CALIBRATION_FILE}", f"{STAGE}/{RESTING_FILE}", f"{STAGE}/{SCORE_FILE}",
                   f"{STAGE}/{SAMPLES_FILE}"],
-        "seconds": round(time.time() - t0, 1),
     }

@@ -355,6 +355,7 @@ def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest
     its ``done.json``, which holds their checksums: templates, views and labels alike) and the
     input hashes of the stages it reads (:data:`models_store.build.stages.DEPENDS`, run before
     it); the stage's ``stage.json`` records their hash and the checksums of what the stage wrote.
+    The returned entry carries the stage's ``seconds`` (of the run that wrote it).
     """
     objects = [(o["id"], sha256_file(_object_dir(root, o["id"]) / "done.json")) for o in manifest["objects"]]
     revision = [REVISIONS[name]] if REVISIONS[name] else []  # revision 0 hashes as before stages had one
@@ -373,8 +374,8 @@ def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest
     t0 = time.time()
     info = stage(root, config, manifest, progress)
     files = checksum_tree(root, [name])
-    write_json_atomic(record_path, {"input_hash": input_hash, "info": info, "files": files,
-                                    "seconds": round(time.time() - t0, 1)})
+    info = info | {"seconds": round(time.time() - t0, 1)}
+    write_json_atomic(record_path, {"input_hash": input_hash, "info": info, "files": files})
     return info
 
 

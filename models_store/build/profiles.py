@@ -1,8 +1,8 @@
 """Store build profiles: how many objects, poses, views and grasps a build makes.
 
 ``tiny`` is for tests and CI, ``small`` is the default for running the service, ``full`` is for
-the evaluations (≥ 200 objects; keep it out of CI), ``large`` (1,024 objects) for a cluster build. Build-time targets and why each profile is
-its size: docs/methods/store.md "Profiles".
+the evaluations (≥ 200 objects; keep it out of CI), ``large`` (1,024 objects) for a cluster
+build. Build-time targets and why each profile is its size: docs/methods/store.md "Profiles".
 """
 from __future__ import annotations
 

@@ -142,9 +142,9 @@ def prototypes_stage(root: Path, config, manifest: dict, progress: bool) -> dict
     -------
     dict
         The manifest's ``models.prototypes`` entry: examples, candidates and prototypes per
-        preshape, ROIs per preshape, part / similarity parameters, criterion, seconds, files.
+        preshape, ROIs per preshape, part / similarity parameters, criterion, similarity seconds,
+        files (:func:`models_store.build.pipeline.run_stage` adds the stage's seconds).
     """
-    t0 = time.time()
     store = Store(root, manifest)
     dictionary, candidates = learn_dictionary(store, config.profile.prototype_examples, config.seed,
                                               progress=progress)
@@ -165,7 +165,6 @@ def prototypes_stage(root: Path, config, manifest: dict, progress: bool) -> dict
         "objects_per_preshape": {n: len({o for o, q in zip(info["examples"]["object_id"], info["examples"]["preshape"])
                                          if q == s}) for s, n in enumerate(names)},
         "similarity_seconds": info["similarity_seconds"],
-        "seconds": round(time.time() - t0, 1),
         "files": sorted(p.relative_to(root).as_posix() for p in [*written, out / CANDIDATES_FILE]),
     }
 

@@ -121,8 +121,10 @@ def test_a_stage_reruns_when_a_stage_it_reads_reran_and_not_otherwise(tmp_path, 
     assert runs == ["source", "reader", "other"]  # nothing changed: every stage reused
 
     monkeypatch.setattr(pipeline, "REVISIONS", {"source": 1, "reader": 0, "other": 0})
-    for name in ("source", "reader", "other"):
-        pipeline.run_stage(tmp_path, name, stage(name, "2"), config, manifest, False)
+    infos = [pipeline.run_stage(tmp_path, name, stage(name, "2"), config, manifest, False)
+             for name in ("source", "reader", "other")]
     assert runs[3:] == ["source", "reader"]
+    assert [i["content"] for i in infos] == ["2", "2", "1"]  # "other" reused with its earlier entry
+    assert all(isinstance(i["seconds"], float) and i["seconds"] >= 0 for i in infos)  # the run's own time
     assert (tmp_path / "reader" / "out.txt").read_text() == "2"
     assert (tmp_path / "other" / "out.txt").read_text() == "1"

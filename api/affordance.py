@@ -71,6 +71,7 @@ KIND = Kind(
     response_model=AffordanceResponse,
     to_payload=to_payload,
     summary="Suction-grasp success probabilities, centre of mass and mass from an exploration history",
+    stage="affordance",
 )
 
 router = algorithm_router(KIND)

@@ -62,6 +62,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ctx = ctx
     errors.install(app)
     kinds, kind_routers = load_kinds()
+    ctx.stages = {name: kind.stage for name, kind in kinds.items()}
     for router in (health.router, store.router, clouds.router, *kind_routers,
                    jobs.build_router(kinds, settings.max_batch_items), docs.build_router(app), viewer.router):
         app.include_router(router)

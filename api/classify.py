@@ -79,6 +79,7 @@ KIND = Kind(
     response_model=ClassifyResponse,
     to_payload=to_payload,
     summary="Ranked parallel-jaw grasps of a scene by template classification ([Bohg16])",
+    stage="forests",
 )
 
 router = algorithm_router(KIND)

@@ -29,34 +29,58 @@ STORE_RETRY_SECONDS = 10.0
 
 @dataclass
 class StoreHolder:
-    """The verified store, opened lazily; a failure is remembered and retried after 10 s."""
+    """The verified store, opened lazily; a failure is remembered and retried after 10 s.
+
+    A store whose build is still running opens partially (its objects, exemplars and the stages
+    done so far) and is reopened when the build moves on, so each kind is served as soon as the
+    stage it reads is in (:meth:`require`).
+    """
 
     settings: Settings
     _store: Store | None = None
+    _opened_at: float = 0.0
     _error: str | None = None
     _failed_at: float = 0.0
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def get(self) -> Store:
-        """The store, or :class:`StoreError` saying why there is none (and how far its build is)."""
+        """The store, complete or partial, or :class:`StoreError` saying why there is none (and how
+        far its build is)."""
         with self._lock:
-            if self._store is not None:
+            if self._store is not None and self._store.complete:
                 return self._store
             status = read_status(self.settings.store_path())
-            built_since = status is not None and status["state"] == "done" and status["updated"] > self._failed_at
-            if self._error is None or time.time() - self._failed_at >= STORE_RETRY_SECONDS or built_since:
+            moved_on = status is not None and status["updated"] > max(self._failed_at, self._opened_at)
+            if self._store is not None and not moved_on:
+                return self._store
+            if (self._store is not None or self._error is None or moved_on
+                    or time.time() - self._failed_at >= STORE_RETRY_SECONDS):
                 try:
-                    self._store = Store.open(self.settings.store_path(), verify=True)
-                    self._error = None
+                    opened_at = time.time()
+                    self._store = Store.open(self.settings.store_path(), verify=True, partial=True)
+                    self._opened_at, self._error = opened_at, None
                     return self._store
                 except StoreError as exc:
-                    self._error, self._failed_at = str(exc), time.time()
-            building = unfinished(status)
-            raise StoreError(self._error + (f"; the store is being built ({describe(building)})" if building else ""))
+                    self._store, self._error, self._failed_at = None, str(exc), time.time()
+            raise StoreError(self._error + self._building())
+
+    def require(self, stage: str | None) -> Store:
+        """The store if it holds ``stage`` (None: any store), else :class:`StoreError` (503) naming
+        the stage and the build's progress."""
+        store = self.get()
+        if stage is not None and stage not in store.stages:
+            raise StoreError(f"{store.path}: stage {stage!r} not built yet{self._building()}")
+        return store
 
     def build_status(self) -> dict | None:
-        """The progress of a build of the configured store, while no usable store is open."""
-        return None if self._store is not None else unfinished(read_status(self.settings.store_path()))
+        """The progress of a build of the configured store, while no complete store is open."""
+        if self._store is not None and self._store.complete:
+            return None
+        return unfinished(read_status(self.settings.store_path()))
+
+    def _building(self) -> str:
+        building = unfinished(read_status(self.settings.store_path()))
+        return f"; the store is being built ({describe(building)})" if building else ""
 
 
 def unfinished(status: dict | None) -> dict | None:
@@ -73,6 +97,11 @@ class Context:
     store: StoreHolder
     waiter: CompletionWaiter
     stock: MessageStock
+    stages: dict[str, str | None] = field(default_factory=dict)  # kind name -> the store stage it reads
+
+    def kinds_served(self, store: Store) -> list[str]:
+        """The kinds ``store`` can serve (all, once complete; a partial store, those whose stage is in)."""
+        return [name for name, stage in self.stages.items() if store.complete or stage is None or stage in store.stages]
 
 
 async def context(request: Request) -> Context:

@@ -39,7 +39,9 @@ class Readiness(Schema):
     workers: int | None = None
     queued_items: int | None = Field(default=None, description="items accepted and not yet finished")
     max_queued_items: int = Field(description="GRASPDB_MAX_QUEUED_ITEMS: submissions past it get 503")
-    build: BuildProgress | None = Field(default=None, description="while no usable store is open: its build's progress")
+    build: BuildProgress | None = Field(default=None, description="while no complete store is open: its build's progress")
+    serving: list[str] | None = Field(default=None, description="while the store is partial (its build still running): "
+                                      "the kinds served already, each once the stage it reads is built")
 
 
 def build_progress(status: dict | None) -> BuildProgress | None:
@@ -60,9 +62,14 @@ def healthz() -> Health:
 )
 def readyz(ctx: Context = Depends(context)):
     ready = True
+    serving = None
     try:
         store = ctx.store.get()
         store_state = f"ok ({len(store.object_ids)} objects, profile {store.manifest.get('profile')})"
+        if not store.complete:
+            ready, serving = False, ctx.kinds_served(store)
+            store_state = (f"partial ({len(store.object_ids)} objects, profile {store.manifest.get('profile')}; "
+                           f"stages {', '.join(store.stages) or 'none'} built)")
     except StoreError as exc:
         ready, store_state = False, str(exc)
     workers = depth = None
@@ -76,5 +83,5 @@ def readyz(ctx: Context = Depends(context)):
         ready, broker = False, f"unreachable: {exc}"
     body = Readiness(status="ready" if ready else "not ready", store=store_state, broker=broker, workers=workers,
                      queued_items=depth, max_queued_items=ctx.settings.max_queued_items,
-                     build=build_progress(ctx.store.build_status()))
+                     build=build_progress(ctx.store.build_status()), serving=serving)
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)

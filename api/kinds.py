@@ -54,6 +54,9 @@ class Kind:
         naming the field relative to the request body.
     summary : str
         One line for the OpenAPI document.
+    stage : str or None
+        The store's model stage its worker reads (None: only the objects): while a build runs,
+        the kind is served once that stage is built.
     """
 
     name: str
@@ -62,6 +65,7 @@ class Kind:
     response_model: type[Schema]
     to_payload: Callable[[Schema, Context], dict]
     summary: str
+    stage: str | None
 
 
 class JobAccepted(Schema):
@@ -119,9 +123,10 @@ def submit(
     were lost, or published separately and the first request died before), this one enqueues
     its missing items. Tasks are idempotent, so an item enqueued twice runs once.
     """
-    # Every worker reads the store: while there is none (still being built, say) the submission
-    # is refused with 503, Retry-After and the build's progress, and no job is written.
-    ctx.store.get()
+    # Every worker reads the store: while it lacks a stage a kind reads (still being built, say)
+    # the submission is refused with 503, Retry-After and the build's progress, and no job is written.
+    for stage in dict.fromkeys(k.stage for k, _ in kinds_requests):
+        ctx.store.require(stage)
     limit = ctx.settings.max_queued_items
     if len(kinds_requests) > limit:
         raise InputError("items", f"{len(kinds_requests)} items are more than the queue holds "

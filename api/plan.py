@@ -115,6 +115,7 @@ KIND = Kind(
     response_model=PlanResponse,
     to_payload=to_payload,
     summary="Collaborative grasp planning: every representation fused into one calibrated ranking ([Brook11])",
+    stage="fusion",
 )
 
 router = algorithm_router(KIND)

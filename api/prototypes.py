@@ -126,6 +126,7 @@ KIND = Kind(
     response_model=PrototypeFitResponse,
     to_payload=to_payload,
     summary="Fit the prototype dictionary to a snapshot: best-fitting parts and their grasps ([Detry13])",
+    stage="prototypes",
 )
 
 router = algorithm_router(KIND)
@@ -133,7 +134,7 @@ router = algorithm_router(KIND)
 
 def list_prototypes(ctx: Context = Depends(context)) -> PrototypeList:
 
-    d = load_prototype_model(ctx.store.get()).dictionary
+    d = load_prototype_model(ctx.store.require("prototypes")).dictionary
     return PrototypeList(prototypes=[PrototypeOut(**d.describe(i)) for i in range(len(d))],
                          preshapes=d.preshape_names, criterion=d.info["criterion"])
 

@@ -80,6 +80,7 @@ KIND = Kind(
     response_model=RetrieveResponse,
     to_payload=to_payload,
     summary="Locally similar store objects of a grasp, placed in the scene ([Bohg16] shape retrieval)",
+    stage="forests",
 )
 
 router = algorithm_router(KIND)

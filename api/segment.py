@@ -50,6 +50,7 @@ KIND = Kind(
     response_model=SegmentResponse,
     to_payload=to_payload,
     summary="Table plane and object clusters of a scene, per point (the planners' segmentation)",
+    stage=None,
 )
 
 router = algorithm_router(KIND)

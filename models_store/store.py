@@ -84,11 +84,12 @@ def checksum_tree(root: Path, relative_dirs: list[str]) -> dict[str, str]:
     return sums
 
 
-def verify_store(path: Path) -> list[str]:
+def verify_store(path: Path, partial: bool = False) -> list[str]:
     """Every problem that makes ``path`` unusable as a store (empty list: it is sound).
 
-    Checks the manifest exists, parses, is complete and of this format version, and that every
-    file it lists exists with the recorded SHA-256.
+    Checks the manifest exists, parses, is complete (with ``partial``: of a build still running,
+    whose manifest lists the stages done so far) and of this format version, and that every file
+    it lists exists with the recorded SHA-256.
     """
     path = Path(path)
     manifest_path = path / MANIFEST
@@ -105,7 +106,7 @@ def verify_store(path: Path) -> list[str]:
         problems.append(
             f"{manifest_path}: format_version {manifest.get('format_version')!r}, this graspdb reads {FORMAT_VERSION}"
         )
-    if manifest.get("complete") is not True:
+    if manifest.get("complete") is not True and not partial:
         problems.append(f"{manifest_path}: build not complete (resume it with `graspdb store build`)")
     files = manifest.get("files")
     if not isinstance(files, dict) or not files:
@@ -133,8 +134,12 @@ class Store:
         self._arrays: dict[str, np.ndarray] = {}
 
     @classmethod
-    def open(cls, path: str | Path, *, verify: bool = True) -> "Store":
+    def open(cls, path: str | Path, *, verify: bool = True, partial: bool = False) -> "Store":
         """Load the store at ``path``; with ``verify`` every checksum is checked first.
+
+        With ``partial`` a store whose build is still running opens too: its objects and
+        exemplars, and the model stages done so far (:attr:`stages`); a loader of a stage not
+        yet built raises :class:`StoreError`.
 
         Raises
         ------
@@ -142,7 +147,7 @@ class Store:
             Naming the first problems found (missing, incomplete, tampered, wrong version).
         """
         path = Path(path)
-        problems = verify_store(path) if verify else []
+        problems = verify_store(path, partial) if verify else []
         if problems:
             more = f" (+{len(problems) - 3} more)" if len(problems) > 3 else ""
             raise StoreError("; ".join(problems[:3]) + more)
@@ -151,6 +156,16 @@ class Store:
         except FileNotFoundError as exc:
             raise StoreError(f"{path / MANIFEST}: missing") from exc
         return cls(path, manifest)
+
+    @property
+    def complete(self) -> bool:
+        """Whether its build finished (False: a partial store, :meth:`open` with ``partial``)."""
+        return self.manifest.get("complete") is True
+
+    @property
+    def stages(self) -> list[str]:
+        """The model stages it holds (sorted by name, as the manifest keeps them)."""
+        return sorted(self.manifest.get("models", {}))
 
     # -- catalog -------------------------------------------------------------------------
     @property

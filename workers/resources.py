@@ -2,22 +2,26 @@
 
 ``load_resources`` runs at worker start (``worker_init``, before the pool forks, so pool
 processes share the loaded arrays copy-on-write). Models are loaded on first use and kept, so a
-worker that never serves a kind never pays for its model.
+worker that never serves a kind never pays for its model. A store whose build is still running
+opens partially and is reopened when its manifest changes (a stage done), keeping the models
+already loaded: a stage's files do not change once written.
 """
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from typing import Any, Callable
 
 from graspdb.settings import Settings
-from models_store.store import Store
+from models_store.store import MANIFEST, Store
 
 
 class Resources:
     """The store and a cache of models loaded from it."""
 
-    def __init__(self, store: Store):
+    def __init__(self, store: Store, manifest_mtime: float = 0.0):
         self.store = store
+        self.manifest_mtime = manifest_mtime
         self._models: dict[str, Any] = {}
         self._lock = threading.Lock()
 
@@ -33,12 +37,28 @@ _resources: Resources | None = None
 
 
 def load_resources(settings: Settings) -> Resources:
-    """Open and verify the store (raises StoreError, which stops the worker with its message)."""
+    """Open and verify the store, complete or partial (raises StoreError: none there yet)."""
     global _resources
-    _resources = Resources(Store.open(settings.store_path(), verify=True))
+    path = settings.store_path()
+    mtime = manifest_mtime(path)
+    _resources = Resources(Store.open(path, verify=True, partial=True), mtime)
     return _resources
 
 
 def get_resources(settings: Settings) -> Resources:
-    """The process's resources (loaded now if the worker start-up hook did not run)."""
-    return _resources if _resources is not None else load_resources(settings)
+    """The process's resources: loaded now if the worker start-up hook could not, and a partial
+    store's reopened when its build has written more (the models loaded so far kept)."""
+    if _resources is None:
+        return load_resources(settings)
+    if not _resources.store.complete and manifest_mtime(settings.store_path()) != _resources.manifest_mtime:
+        models = _resources._models
+        load_resources(settings)._models.update(models)
+    return _resources
+
+
+def manifest_mtime(path: Path) -> float:
+    """Modification time of the store's manifest (0: none)."""
+    try:
+        return (Path(path) / MANIFEST).stat().st_mtime
+    except OSError:
+        return 0.0

@@ -443,7 +443,7 @@ def build_store(
     root.mkdir(parents=True, exist_ok=True)
     manifest_path = root / MANIFEST
     if manifest_path.exists():
-        manifest_path.unlink()  # the directory is a store again only when this build finishes
+        manifest_path.unlink()  # a partial store again once the exemplars are in, complete when this build finishes
     try:
         _build(root, prof, config, objects, workers, progress, run_objects, t0)
     except BaseException as exc:
@@ -496,10 +496,16 @@ def _build(root: Path, prof: Profile, config: BuildConfig, objects: list, worker
         "counts": counts | {"views": sum(r["views"] for r in records), "feature_dim": 3 * N_PROBE_PAIRS},
         "models": {},
     }
+    # A partial manifest after the exemplars and after each stage: a server opens it and serves
+    # each kind once the stages it reads are in (classify after `forests`, while `fusion` runs).
+    manifest["files"] = checksum_tree(root, ["objects", "exemplars"])
+    write_json_atomic(manifest_path, manifest)
     for i, (name, stage) in enumerate(STAGES):
         write_status(root, "building", name, i, len(STAGES))
         manifest["models"][name] = run_stage(root, name, stage, config, manifest, progress)
-    manifest["files"] = checksum_tree(root, ["objects", "exemplars", *manifest["models"]])
+        manifest["files"] |= checksum_tree(root, [name])
+        if i + 1 < len(STAGES):
+            write_json_atomic(manifest_path, manifest)
     manifest["complete"] = True
     manifest["build_seconds"] = round(time.time() - t0, 1)
     manifest["phase_seconds"] = phases  # this run's: objects already built (resume) cost nothing

@@ -75,6 +75,18 @@ def test_incomplete_manifest_is_refused(tmp_path):
         Store.open(tmp_path)
 
 
+def test_a_partial_store_opens_only_when_asked_for_with_the_stages_it_holds(tmp_path):
+    manifest = make_store(tmp_path)
+    write_json_atomic(tmp_path / MANIFEST, manifest | {"complete": False, "models": {"affordance": {}, "forests": {}}})
+    with pytest.raises(StoreError, match="build not complete"):
+        Store.open(tmp_path)
+    store = Store.open(tmp_path, partial=True)
+    assert not store.complete and store.stages == ["affordance", "forests"]
+    (tmp_path / "exemplars" / "label.npy").write_bytes(b"tampered")
+    with pytest.raises(StoreError, match="checksum mismatch"):  # partial is not unverified
+        Store.open(tmp_path, partial=True)
+
+
 def test_other_format_version_is_refused(tmp_path):
     manifest = make_store(tmp_path)
     write_json_atomic(tmp_path / MANIFEST, manifest | {"format_version": 99})

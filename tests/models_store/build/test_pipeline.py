@@ -66,6 +66,34 @@ def test_resume_rebuilds_only_the_missing_object_and_gives_the_same_store(tiny_s
     assert (copy / "objects" / Store.open(tiny_store).object_ids[0] / "done.json").stat().st_mtime_ns == untouched
 
 
+def test_a_build_leaves_a_partial_store_after_each_stage_and_a_complete_one_at_the_end(tiny_store, tmp_path,
+                                                                                      monkeypatch):
+    # What a server opens while the build runs: the stages done so far, verified; the fusion
+    # stage here restores its earlier files instead of refitting them (seconds, not half a minute).
+    from models_store.build import pipeline
+    copy, saved = tmp_path / "store", tmp_path / "fusion"
+    shutil.copytree(tiny_store, copy)
+    shutil.copytree(copy / "fusion", saved, ignore=shutil.ignore_patterns("stage.json"))
+    before = json.loads((copy / MANIFEST).read_text())
+    (copy / "fusion" / "stage.json").unlink()
+    seen = []
+
+    def fusion(root, config, manifest, progress):
+        store = Store.open(root, partial=True)
+        seen.append((store.complete, store.stages, sorted(store.manifest["files"]) == sorted(
+            f for f in before["files"] if not f.startswith("fusion/"))))
+        shutil.copytree(saved, root / "fusion", dirs_exist_ok=True)
+        return {k: v for k, v in before["models"]["fusion"].items() if k != "seconds"}
+
+    monkeypatch.setattr(pipeline, "STAGES", [*pipeline.STAGES[:-1], ("fusion", fusion)])
+    build_store(copy, "tiny", progress=False)
+    assert seen == [(False, ["affordance", "forests", "prototypes"], True)]
+    store = Store.open(copy)
+    assert store.complete and store.stages == ["affordance", "forests", "fusion", "prototypes"]
+    assert {f: h for f, h in store.manifest["files"].items() if f != "fusion/stage.json"} == {
+        f: h for f, h in before["files"].items() if f != "fusion/stage.json"}
+
+
 def test_a_bad_gripper_file_stops_the_build_before_anything_is_written(tmp_path):
     hand = tmp_path / "hand.json"
     hand.write_text(json.dumps({"max_aperture": 0.085}))

@@ -381,6 +381,7 @@ def test_ece_floor_is_the_gap_of_the_means_and_bounds_every_binning():
     assert expected_calibration_error(score, success, 10) == pytest.approx(0.45)
 
 
+@pytest.mark.slow(seconds=16)
 def test_calibration_of_the_booster_in_the_forest_s_place_on_the_tiny_store(data):
     result = calibration.evaluate(data, seed=0, scorer=classify.booster_scorer(classify.QUICK_BOOSTER_PARAMS))
     forest = calibration.evaluate(data, seed=0)

@@ -25,15 +25,23 @@ def data_files(store) -> dict[str, str]:
     return {k: v for k, v in files.items() if k.startswith(("objects/", "exemplars/"))}
 
 
+@pytest.mark.slow(seconds=20)
 def test_cluster_build_equals_the_local_build_byte_for_byte_and_resumes(env, worker, tiny_store, tmp_path):
+    # The model stages run in the building process whichever way the objects were built, so the
+    # local build's are laid in beforehand: the build reuses them only if every object the cluster
+    # built hashes as the local one did (a stage's key holds each object's done.json), so the
+    # whole store, stages included, must come out byte for byte the local one.
     out = tmp_path / "cluster-tiny"
+    local_manifest = json.loads((tiny_store / "manifest.json").read_text())
+    for stage in local_manifest["models"]:
+        shutil.copytree(tiny_store / stage, out / stage)
     done = build(out, env)
     assert done.returncode == 0, done.stderr[-3000:]
     local, cluster = data_files(tiny_store), data_files(out)
     assert len(local) > 16 * 10
     assert cluster == local
     manifest = json.loads((out / "manifest.json").read_text())
-    assert set(manifest["models"]) == set(json.loads((tiny_store / "manifest.json").read_text())["models"])
+    assert manifest["files"] == local_manifest["files"] and manifest["models"] == local_manifest["models"]
 
     # resume: an object lost from the store directory is rebuilt on the cluster, the rest are kept
     victim = manifest["objects"][3]["id"]

@@ -62,6 +62,7 @@ def test_algorithm_error_from_the_worker_is_422_naming_the_field(http):
     assert response.json()["detail"][0]["loc"][:3] == ["body", "history", 0]
 
 
+@pytest.mark.slow(seconds=15)
 def test_worker_killed_mid_batch_every_item_completes_once(http, worker, env):
     n = 24
     items = [{"kind": "affordance", "request": request(1 + i % 8)} for i in range(n)]
@@ -94,6 +95,7 @@ def test_result_survives_an_api_restart(http, env, tmp_path):
     assert again["results"] == first["results"]
 
 
+@pytest.mark.slow(seconds=18)
 def test_redis_restart_gives_503_then_recovers_without_losing_accepted_jobs(http, redis_server, worker):
     items = [{"kind": "affordance", "request": request(2)} for _ in range(8)]
     job_id = http.post("/v1/jobs", json={"items": items}).json()["id"]
@@ -115,6 +117,7 @@ def test_redis_restart_gives_503_then_recovers_without_losing_accepted_jobs(http
         time.sleep(0.2)
 
 
+@pytest.mark.slow(seconds=10)
 def test_a_job_whose_messages_were_lost_is_re_enqueued_by_the_sweep(http, redis_server, worker, env):
     """The API died after writing the job, before publishing it: the workers' sweep finds it."""
     import uuid

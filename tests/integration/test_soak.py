@@ -13,6 +13,7 @@ from tests.integration.servers import REPO
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.slow(seconds=90)
 def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
     run = subprocess.run(
         [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "30",

@@ -187,6 +187,7 @@ def stem_point(grasp: dict, gripper: dict) -> list[float]:
     return (np.array(grasp["pose"]["position"]) + behind * approach).tolist()
 
 
+@pytest.mark.slow(seconds=23)
 def test_viewer_draws_every_kind_and_the_docs_work_offline(server, driver, tmp_path):
     from selenium.webdriver.common.actions.action_builder import ActionBuilder
     from selenium.webdriver.support import expected_conditions

@@ -26,7 +26,7 @@ class Health(Schema):
 
 class BuildProgress(Schema):
     state: str = Field(description="building, failed, or stopped (its process is gone)")
-    stage: str = Field(description="objects, then each model stage (forests, prototypes, affordance, fusion)")
+    stage: str = Field(description="objects, then each model stage (forests, affordance, prototypes, fusion)")
     done: int = Field(description="units of the stage done: objects, or stages before this one")
     total: int
     error: str | None = None

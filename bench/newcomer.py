@@ -15,6 +15,7 @@ import os
 import platform
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -77,7 +78,7 @@ def follow(run: Run, cloud: dict, limit: float) -> None:
         if time.monotonic() - run.t0 > limit:
             raise SystemExit(f"no plan answer within {limit:.0f} s:\n{run.log.read_text()[-3000:]}")
         if installed.exists():
-            run.mark("installed (make install)")
+            run.mark("installed (what the service runs)")
         ready = run.readiness()
         if ready is None:
             time.sleep(0.5)
@@ -96,6 +97,12 @@ def follow(run: Run, cloud: dict, limit: float) -> None:
         time.sleep(0.5)
 
 
+def pip_sources() -> list[str]:
+    """Where pip takes packages from on this machine (its configured indexes and wheel directories)."""
+    configured = subprocess.run([sys.executable, "-m", "pip", "config", "list"], capture_output=True, text=True).stdout
+    return [line.strip() for line in configured.splitlines() if "index" in line or "find-links" in line]
+
+
 def load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -110,9 +117,8 @@ def main() -> None:
                           check=True).stdout.strip()
     _, view, _ = mug_view(0)
     cloud = {"points_b64": encode_b64_points(view.points), "viewpoint": view.viewpoint.tolist(), "frame_id": "table"}
-    pip_cache = Path.home() / ".cache" / "pip"
     result = {"commit": head, "profile": args.profile, "machine": platform.machine(), "cores": os.cpu_count(),
-              "python": platform.python_version(), "pip_cache": pip_cache.is_dir(), "load_before": load()}
+              "python": platform.python_version(), "pip_sources": pip_sources(), "load_before": load()}
     with tempfile.TemporaryDirectory(prefix="graspdb-newcomer-") as tmp:
         clone = Path(tmp) / "graspdb"
         subprocess.run(["git", "clone", "--quiet", str(REPO), str(clone)], check=True)
@@ -145,8 +151,9 @@ def report(r: dict) -> str:
     lines = ["# A newcomer's first minutes", "",
              f"`python bench/newcomer.py` on commit {r['commit']}: a `git clone` into an empty temporary "
              f"directory, then the README's commands there; {r['machine']}, {r['cores']} cores, Python {r['python']}, "
-             f"load average {r['load_before']} before and {r['load_after']} after. pip's wheel cache "
-             f"{'was warm (~/.cache/pip): packages were not downloaded' if r['pip_cache'] else 'was empty'}; "
+             f"load average {r['load_before']} before and {r['load_after']} after. pip's sources here: "
+             f"{'; '.join(f'`{x}`' for x in r['pip_sources']) or 'PyPI'} (local wheel directories: nothing is "
+             "downloaded; a machine that downloads from PyPI adds its download time to the install). "
              f"`make run` built the `{r['profile']}` store.", "",
              "| `make run`: seconds from the command to | s |", "|---|---|"]
     lines += [f"| {name} | {seconds} |" for name, seconds in run.items()]

@@ -17,6 +17,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from models_store.errors import GraspdbError
 
 COMMAND_MODULES = ("store", "classify", "retrieve", "prototypes", "affordance", "plan", "serve", "evaluate")
+#: The module of each command (most are named alike): ``main`` imports only the chosen one's.
+COMMAND_MODULE = {**{name: name for name in COMMAND_MODULES}, "worker": "serve", "eval": "evaluate"}
 
 
 #: A value that starts with a minus but is a number or a comma-separated vector, e.g. ``-0.6,0.2,0.5``.
@@ -44,17 +46,23 @@ class CLIError(Exception):
     """A user-facing error: printed as ``graspdb: error: …`` with exit code 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or with ``only`` of that command module's alone.
+
+    ``main`` registers only the module of the command typed: the evaluations import the
+    models at registration (7 s), which ``graspdb serve`` or ``graspdb store build`` never use.
+    """
     parser = argparse.ArgumentParser(prog="graspdb", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         importlib.import_module(f"graspdb.commands.{name}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(glue_negative_values(sys.argv[1:] if argv is None else list(argv)))
+    argv = glue_negative_values(sys.argv[1:] if argv is None else list(argv))
+    command = next((a for a in argv if not a.startswith("-")), None)
+    args = build_parser(COMMAND_MODULE.get(command)).parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (CLIError, GraspdbError) as exc:

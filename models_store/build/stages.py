@@ -18,9 +18,11 @@ REVISIONS: dict[str, int] = {"affordance": 0, "forests": 2, "prototypes": 0, "fu
 #: their input hashes). The fusion stage plans with the served forests, prototypes and history model.
 DEPENDS: dict[str, tuple[str, ...]] = {"fusion": ("affordance", "forests", "prototypes")}
 
+#: In build order. A partial store serves each kind once its stage is in (docs/service.md): the
+#: forests first, so `make run` answers classify and retrieve before the other stages are fitted.
 STAGES: list = [
-    ("affordance", affordance_stage),
     ("forests", forests_stage),
+    ("affordance", affordance_stage),
     ("prototypes", prototypes_stage),
     ("fusion", fusion_stage),
 ]

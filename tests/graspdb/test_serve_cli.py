@@ -40,3 +40,19 @@ def test_two_servers_cannot_share_one_embedded_redis(tmp_path):
         claim(tmp_path)
     first.close()
     claim(tmp_path).close()  # free again once the first has stopped
+
+
+def test_serve_and_worker_parse_without_importing_the_evaluations_or_the_models():
+    # Every process `make run` starts is a `graspdb` command: registering the evaluations imports
+    # sklearn, open3d and skops (7 s here), which the supervisor never uses.
+    import subprocess
+    import sys
+
+    probe = ("import sys; from graspdb.cli import COMMAND_MODULE, build_parser; "
+             "build_parser(COMMAND_MODULE['serve']).parse_args(['worker']); "
+             "print(sorted(m for m in ('graspdb.evals._common', 'sklearn', 'open3d') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+    every = subprocess.run([sys.executable, "-c", probe.replace("COMMAND_MODULE['serve']", "")],
+                           capture_output=True, text=True, check=True).stdout
+    assert "graspdb.evals._common" in every  # the whole parser (graspdb --help) still lists every eval

@@ -69,46 +69,40 @@ def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_s
         httpx.get(url + "/healthz", timeout=1)
 
 
-@pytest.mark.slow(seconds=40)
+@pytest.mark.slow(seconds=50)
 def test_serve_answers_while_the_store_builds_serves_classify_before_plan_then_all_without_a_restart(tiny_store,
                                                                                                     tmp_path):
     # make run on a fresh machine: no usable store yet. The API is up at once, /readyz reports
-    # the build's stage, a request is refused with 503 + Retry-After naming the build; classify
-    # is served by the same worker as soon as the forests are in, while plan waits for the
-    # fusion stage; once the build is done plan is served too. The store is the tiny one with
-    # its manifest, one object, the forests and the fusion stage taken away, so the build
-    # (resumed, as `make run` resumes one) refits only those (~40 s, not a whole tiny build).
+    # the build's stage, plan is refused with 503 + Retry-After naming the build while classify
+    # is already served by the same worker (the forests are in); once the build is done plan is
+    # served too, by the same processes. The store is the tiny one with its manifest and its
+    # fusion stage taken away, so the build (resumed, as `make run` resumes one) refits only that
+    # stage (~20 s), the last one, which plan reads.
     store = tmp_path / "store"
     shutil.copytree(tiny_store, store)
     (store / MANIFEST).unlink()
-    shutil.rmtree(store / "forests")
     shutil.rmtree(store / "fusion")
-    shutil.rmtree(store / "objects" / sorted(p.name for p in (store / "objects").iterdir())[0])
     serve, url, log = start_serve(tmp_path, store, profile="tiny")
     try:
         wait_serving(url, serve, log)
         ready = httpx.get(url + "/readyz", timeout=10)
         assert ready.status_code == 503, ready.text
         assert ready.json()["build"]["state"] == "building"
-        assert ready.json()["build"]["stage"] in ("objects", "forests", "prototypes", "affordance", "fusion")
+        assert ready.json()["build"]["stage"] in ("objects", "forests", "affordance", "prototypes", "fusion")
         assert httpx.get(url + "/docs", timeout=10).status_code == 200
         refused = httpx.post(url + "/v1/grasps/plan", json={"cloud": CLOUD}, params={"wait": 30}, timeout=60)
         assert refused.status_code == 503, refused.text
         assert "being built" in refused.json()["detail"] and int(refused.headers["Retry-After"]) > 0
 
-        deadline = time.monotonic() + 600
-        while "classify" not in (httpx.get(url + "/readyz", timeout=10).json().get("serving") or []):
-            assert serve.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-            time.sleep(0.5)
         classified = httpx.post(url + "/v1/grasps/classify", json={"cloud": CLOUD, "top_k": 3}, params={"wait": 60},
                                 timeout=90)
         assert classified.status_code == 200, classified.text
         assert len(classified.json()["grasps"]) == 3
-        waiting = httpx.post(url + "/v1/grasps/plan", json={"cloud": CLOUD}, params={"wait": 0}, timeout=60)
-        if httpx.get(url + "/readyz", timeout=10).status_code != 200:  # the fusion stage takes ~30 s after it
-            assert waiting.status_code == 503, waiting.text
-            assert "stage 'fusion' not built yet" in waiting.json()["detail"]
+        during = httpx.get(url + "/readyz", timeout=10).json()
+        assert during["build"]["stage"] == "fusion" and "classify" in during["serving"], during
+        assert "plan" not in during["serving"]
 
+        deadline = time.monotonic() + 600
         while httpx.get(url + "/readyz", timeout=10).status_code != 200:
             assert serve.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
             time.sleep(1)

@@ -346,15 +346,14 @@ def plot(rows: list[dict]):
     return fig
 
 
-def served_lines(out: Path) -> list[str]:
-    """Markdown: the served first grasps judged by physics, from the reports ``eval topgrasp`` and
-    ``eval fusion`` wrote with ``--judge physics`` into ``out`` (each named by its command; none
-    written: a line saying how to make them)."""
+def served_rows(out: Path, store_name: str) -> list[list]:
+    """Table rows of the served first grasps judged by physics in the reports ``eval topgrasp`` and
+    ``eval fusion`` wrote with ``--judge physics`` into ``out`` (their store named ``store_name``)."""
     rows = []
     topgrasp = out / "topgrasp_physics.json"
     if topgrasp.is_file():
         scenes = json.loads(topgrasp.read_text())["scenes"]
-        rows.append(["template classifier", "`graspdb eval topgrasp --judge physics`", len(scenes),
+        rows.append([store_name, "template classifier", "`graspdb eval topgrasp --judge physics`", len(scenes),
                      common.fmt(np.mean([s["top1"] for s in scenes])),
                      common.fmt(np.mean([s["physics_top1"] == HELD for s in scenes]))])
     fusion = out / "fusion_physics.json"
@@ -362,16 +361,27 @@ def served_lines(out: Path) -> list[str]:
         doc = json.loads(fusion.read_text())
         for condition in ("database", "novel"):
             mine = [r for r in doc["returned"] if r["condition"] == condition and r["planner"] == doc["default"]]
-            rows.append([f"collaborative planner ({doc['default']}), {condition}", "`graspdb eval fusion --judge physics`",
-                         len(mine), common.fmt(np.mean([bool(r["truth"]) and r["truth"][0] >= 0.5 for r in mine])),
+            rows.append([store_name, f"collaborative planner ({doc['default']}), {condition}",
+                         "`graspdb eval fusion --judge physics`", len(mine),
+                         common.fmt(np.mean([bool(r["truth"]) and r["truth"][0] >= 0.5 for r in mine])),
                          common.fmt(np.mean([r.get("physics_top1") == HELD for r in mine]))])
+    return rows
+
+
+def served_lines(out: Path, store_name: str) -> list[str]:
+    """Markdown: the served first grasps judged by physics, this store's from ``out`` and the ``full``
+    store's from ``out/full`` (where ``--store …/full --out <out>/full`` writes them); none
+    written: a line saying how to make them."""
+    rows = served_rows(out, store_name) + (served_rows(out / "full", "full") if store_name != "full" else [])
     if not rows:
         return ["## The served first grasp", "", "Run `graspdb eval topgrasp --judge physics` and `graspdb eval fusion "
                 "--judge physics` (same `--out`) to add the served first grasps here.", ""]
     return ["## The served first grasp", "",
             "Each test scene's first served grasp, judged by the store's labeller and run as a MuJoCo trial "
-            "(the scenes of `eval topgrasp`; from the reports the commands below wrote next to this one).", "",
-            common.markdown_table(["served by", "command", "scenes", "held (labeller)", "held (physics)"], rows), ""]
+            "(the scenes of `eval topgrasp`; from the reports the commands below wrote next to this one, and "
+            "for `full` with `--store models_store/data/full --out <this directory>/full`).", "",
+            common.markdown_table(["store", "served by", "command", "scenes", "held (labeller)", "held (physics)"],
+                                  rows), ""]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -380,7 +390,8 @@ def run(args: argparse.Namespace) -> int:
     sensitivity = min(args.sensitivity, QUICK_SENSITIVITY) if args.quick else args.sensitivity
     settings = FAST_DECOMPOSITION if args.quick else DECOMPOSITION
     result = evaluate(store, per_set, sensitivity, args.seed, settings)
-    report = render(result, store, per_set, args.seed, args.quick) + "\n" + "\n".join(served_lines(Path(args.out)))
+    report = (render(result, store, per_set, args.seed, args.quick) + "\n"
+              + "\n".join(served_lines(Path(args.out), store.manifest["profile"])))
     paths = common.write_outputs(args.out, "physics", report, {"physics": plot(result["rows"])})
     rows = result["rows"]
     doc = {"seed": args.seed, "per_set": per_set, "params": result["params"], "settings": settings,

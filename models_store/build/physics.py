@@ -35,7 +35,10 @@ OUTCOMES = ("held", "collision", "no_contact", "slipped")
 HELD, COLLISION, NO_CONTACT, SLIPPED = OUTCOMES
 _UP = np.array([0.0, 0.0, 1.0])
 #: coacd settings of a store's parts, and the fast ones of the selftests (a few seconds an object).
-DECOMPOSITION = {"threshold": 0.05, "max_convex_hull": 16, "resolution": 2000, "mcts_iterations": 150, "seed": 0}
+#: Concavity threshold 0.02 (≈ 2 mm on a 10 cm object, the pads' compliance; 0.05 filled cup and
+#: mug walls) and up to 32 parts: the physics then holds 0.913 of the small store's positives
+#: against 0.890, its negatives' agreement unchanged (docs/methods/physics.md § Convex parts).
+DECOMPOSITION = {"threshold": 0.02, "max_convex_hull": 32, "resolution": 2000, "mcts_iterations": 150, "seed": 0}
 FAST_DECOMPOSITION = {"threshold": 0.2, "max_convex_hull": 8, "resolution": 500, "mcts_iterations": 40,
                       "mcts_nodes": 10, "seed": 0}
 

@@ -127,11 +127,15 @@ def test_the_first_grasp_table_reads_the_planner_and_the_prototype_results_alike
         assert cells[1] == "2" and cells[4:7] == [str(both), str(labeller_only), str(physics_only)]
 
 
-def test_the_report_gathers_the_served_first_grasps_the_judged_evaluations_wrote(tmp_path):
-    assert "--judge physics" in ev.served_lines(tmp_path)[2]  # nothing written yet: how to make it
+def test_the_report_gathers_the_served_first_grasps_the_judged_evaluations_wrote_for_both_stores(tmp_path):
+    assert "--judge physics" in ev.served_lines(tmp_path, "small")[2]  # nothing written yet: how to make it
     (tmp_path / "topgrasp_physics.json").write_text(json.dumps(
         {"scenes": [{"top1": 1, "physics_top1": "held"}, {"top1": 0, "physics_top1": "held"},
                     {"top1": 1, "physics_top1": "slipped"}, {"top1": 0, "physics_top1": "collision"}]}))
-    row = next(line for block in ev.served_lines(tmp_path) for line in block.splitlines()
-               if line.startswith("| template classifier"))
-    assert row.endswith("| 4 | 0.500 | 0.500 |")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "topgrasp_physics.json").write_text(json.dumps(
+        {"scenes": [{"top1": 1, "physics_top1": "held"}, {"top1": 1, "physics_top1": "slipped"}]}))
+    rows = [line for block in ev.served_lines(tmp_path, "small") for line in block.splitlines()
+            if "| template classifier" in line]
+    assert rows[0].startswith("| small |") and rows[0].endswith("| 4 | 0.500 | 0.500 |")
+    assert rows[1].startswith("| full |") and rows[1].endswith("| 2 | 1.000 | 0.500 |")

@@ -34,6 +34,7 @@ def load_kinds() -> tuple[dict[str, Kind], list]:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The app for ``settings`` (default: the process's ``GRASPDB_*`` environment)."""
     settings = settings or get_settings()
+    kinds, kind_routers = load_kinds()
     redis = redis_client(settings)
     celery = make_celery(settings)
     ctx = Context(
@@ -44,6 +45,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         store=StoreHolder(settings),
         waiter=CompletionWaiter(lambda: async_redis_client(settings)),
         stock=MessageStock(celery, settings),
+        stages={name: kind.stage for name, kind in kinds.items()},
     )
 
     @asynccontextmanager
@@ -61,8 +63,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.ctx = ctx
     errors.install(app)
-    kinds, kind_routers = load_kinds()
-    ctx.stages = {name: kind.stage for name, kind in kinds.items()}
     for router in (health.router, store.router, clouds.router, *kind_routers,
                    jobs.build_router(kinds, settings.max_batch_items), docs.build_router(app), viewer.router):
         app.include_router(router)

@@ -20,7 +20,7 @@ from api.waiter import CompletionWaiter
 from graspdb.settings import Settings
 from models_store.build_status import describe, read_status
 from models_store.errors import StoreError
-from models_store.store import Store
+from models_store.store import Store, manifest_version
 from workers.broker import MessageStock
 from workers.jobstore import JobStore
 
@@ -38,7 +38,7 @@ class StoreHolder:
 
     settings: Settings
     _store: Store | None = None
-    _opened_at: float = 0.0
+    _manifest: tuple | None = None  # models_store.store.manifest_version at the last open or failure
     _error: str | None = None
     _failed_at: float = 0.0
     _lock: threading.Lock = field(default_factory=threading.Lock)
@@ -49,19 +49,17 @@ class StoreHolder:
         with self._lock:
             if self._store is not None and self._store.complete:
                 return self._store
-            status = read_status(self.settings.store_path())
-            moved_on = status is not None and status["updated"] > max(self._failed_at, self._opened_at)
-            if self._store is not None and not moved_on:
+            version = manifest_version(self.settings.store_path())  # read before opening
+            rewritten = version != self._manifest
+            if self._store is not None and not rewritten:
                 return self._store
-            if (self._store is not None or self._error is None or moved_on
-                    or time.time() - self._failed_at >= STORE_RETRY_SECONDS):
+            if self._error is None or rewritten or time.time() - self._failed_at >= STORE_RETRY_SECONDS:
                 try:
-                    opened_at = time.time()
                     self._store = Store.open(self.settings.store_path(), verify=True, partial=True)
-                    self._opened_at, self._error = opened_at, None
+                    self._manifest, self._error = version, None
                     return self._store
                 except StoreError as exc:
-                    self._store, self._error, self._failed_at = None, str(exc), time.time()
+                    self._store, self._manifest, self._error, self._failed_at = None, version, str(exc), time.time()
             raise StoreError(self._error + self._building())
 
     def require(self, stage: str | None) -> Store:
@@ -97,7 +95,7 @@ class Context:
     store: StoreHolder
     waiter: CompletionWaiter
     stock: MessageStock
-    stages: dict[str, str | None] = field(default_factory=dict)  # kind name -> the store stage it reads
+    stages: dict[str, str | None]  # kind name -> the store stage it reads (api.kinds.Kind.stage)
 
     def kinds_served(self, store: Store) -> list[str]:
         """The kinds ``store`` can serve (all, once complete; a partial store, those whose stage is in)."""

@@ -121,6 +121,16 @@ def verify_store(path: Path, partial: bool = False) -> list[str]:
     return problems
 
 
+def manifest_version(path: Path) -> tuple[int, int, int] | None:
+    """What changes each time a build rewrites the manifest of the store at ``path``: its inode,
+    size and modification time in ns (None: no manifest). A partial store's reader reopens on a change."""
+    try:
+        st = (Path(path) / MANIFEST).stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
 class Store:
     """A loaded, verified store (read-only).
 

@@ -9,19 +9,18 @@ already loaded: a stage's files do not change once written.
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 from typing import Any, Callable
 
 from graspdb.settings import Settings
-from models_store.store import MANIFEST, Store
+from models_store.store import Store, manifest_version
 
 
 class Resources:
     """The store and a cache of models loaded from it."""
 
-    def __init__(self, store: Store, manifest_mtime: float = 0.0):
+    def __init__(self, store: Store, manifest: tuple | None = None):
         self.store = store
-        self.manifest_mtime = manifest_mtime
+        self.manifest = manifest  # models_store.store.manifest_version of the manifest it was opened from
         self._models: dict[str, Any] = {}
         self._lock = threading.Lock()
 
@@ -40,8 +39,8 @@ def load_resources(settings: Settings) -> Resources:
     """Open and verify the store, complete or partial (raises StoreError: none there yet)."""
     global _resources
     path = settings.store_path()
-    mtime = manifest_mtime(path)
-    _resources = Resources(Store.open(path, verify=True, partial=True), mtime)
+    version = manifest_version(path)  # before opening: a manifest rewritten meanwhile reopens next time
+    _resources = Resources(Store.open(path, verify=True, partial=True), version)
     return _resources
 
 
@@ -50,15 +49,7 @@ def get_resources(settings: Settings) -> Resources:
     store's reopened when its build has written more (the models loaded so far kept)."""
     if _resources is None:
         return load_resources(settings)
-    if not _resources.store.complete and manifest_mtime(settings.store_path()) != _resources.manifest_mtime:
+    if not _resources.store.complete and manifest_version(settings.store_path()) != _resources.manifest:
         models = _resources._models
         load_resources(settings)._models.update(models)
     return _resources
-
-
-def manifest_mtime(path: Path) -> float:
-    """Modification time of the store's manifest (0: none)."""
-    try:
-        return (Path(path) / MANIFEST).stat().st_mtime
-    except OSError:
-        return 0.0

@@ -10,6 +10,7 @@ from models_store.store import (
     MANIFEST,
     Store,
     checksum_tree,
+    manifest_version,
     save_arrays,
     verify_store,
     write_json_atomic,
@@ -85,6 +86,16 @@ def test_a_partial_store_opens_only_when_asked_for_with_the_stages_it_holds(tmp_
     (tmp_path / "exemplars" / "label.npy").write_bytes(b"tampered")
     with pytest.raises(StoreError, match="checksum mismatch"):  # partial is not unverified
         Store.open(tmp_path, partial=True)
+
+
+def test_the_manifest_version_changes_with_every_rewrite_even_within_one_clock_tick(tmp_path):
+    # What a partial store's reader compares to know the build wrote a stage: two atomic writes
+    # a few microseconds apart (a reused stage) must not look alike.
+    assert manifest_version(tmp_path) is None
+    manifest = make_store(tmp_path)
+    first = manifest_version(tmp_path)
+    write_json_atomic(tmp_path / MANIFEST, manifest | {"models": {"forests": {}}})
+    assert manifest_version(tmp_path) not in (None, first)
 
 
 def test_other_format_version_is_refused(tmp_path):

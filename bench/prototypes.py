@@ -53,7 +53,8 @@ def naive_d(P: Density, Q: Density, T: np.ndarray, p: SimilarityParams) -> float
 
 
 def naive_score(obj: Objective, T: np.ndarray, k: int) -> float:
-    """s*·R of one pose of prototype ``k``, one point at a time (no collision shortcut, no k-d tree)."""
+    """s*·R of one pose of prototype ``k``, one point at a time (no collision shortcut, no k-d tree; the scene
+    side reads the same kernel grid)."""
     stop = obj.stops(T[None], np.array([k]))
     if not stop.reachable[0]:
         return 0.0
@@ -77,7 +78,14 @@ def naive_score(obj: Objective, T: np.ndarray, k: int) -> float:
         d = float(np.sqrt(((snap.object_points - x) ** 2).sum(axis=1)).min())
         count += 1
         total += float(np.exp(-0.5 * (d / sigma) ** 2)) if d <= obj.sim.cutoff * sigma else 0.0
-    return total / count if count >= obj.params.min_visible else 0.0
+    prototype_side = total / count if count >= obj.params.min_visible else 0.0
+    nominal = T @ obj.T_part_hand[k]  # the scene side: collision points inside the ROI read the grid's kernel
+    kernels = []
+    for q in snap.collision_points:
+        local = nominal[:3, :3].T @ (q - nominal[:3, 3])
+        if ((local >= obj.roi_box[k][0]) & (local <= obj.roi_box[k][1])).all():
+            kernels.append(obj.grid.lookup(np.array([obj.index[k]]), *local[:, None])[0])
+    return prototype_side * (float(np.mean(kernels)) if kernels else 0.0)
 
 
 def bench_similarity(store: Store, args) -> dict:

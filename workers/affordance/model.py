@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import numpy as np
 import sklearn
 import skops.io as sio
 from sklearn.ensemble import HistGradientBoostingClassifier
-from threadpoolctl import ThreadpoolController
 
 from models_store.errors import StoreError
 from models_store.skops_file import load_trusted
 from workers.affordance.com import ComEstimate, PhysicsPrior
 from workers.affordance.features import GROUPS, Observation, feature_matrix
 from workers.affordance.history import HistoryBatch, OneHistoryPredictor
+from workers.shared.threads import one_thread
 
 VARIANTS: dict[str, tuple[str, ...]] = {
     "baseline": ("query",),
@@ -48,18 +47,6 @@ TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredict
 MODEL_FILE, META_FILE = "model.skops", "model.json"
 
 
-@cache
-def _threadpools() -> ThreadpoolController:
-    """The process's thread pools, inspected once (each inspection scans the loaded libraries,
-    which would dominate a prediction of a few hundred rows)."""
-    return ThreadpoolController()
-
-
-def one_openmp_thread():
-    """Context in which the booster runs on one OpenMP thread (docs/methods/affordance.md § The model)."""
-    return _threadpools().limit(limits=1, user_api="openmp")
-
-
 def n_columns(variant: str) -> int:
     """Width of a variant's feature matrix (its groups lead the full matrix, in order)."""
     return sum(len(GROUPS[g]) for g in VARIANTS[variant])
@@ -70,7 +57,7 @@ def fit_booster(X: np.ndarray, y: np.ndarray, seed: int,
     """Fit the gradient-boosted classifier on feature rows ``X (r, f)`` and outcomes ``y (r,)``."""
     booster = HistGradientBoostingClassifier(
         loss="log_loss", random_state=seed, **(params or BOOSTER_PARAMS))
-    with one_openmp_thread():
+    with one_thread("openmp"):  # docs/methods/affordance.md § The model
         return booster.fit(X, y)
 
 
@@ -104,7 +91,7 @@ class AffordanceModel(OneHistoryPredictor):
 
         Rows of the full feature matrix work for every variant: its groups lead, in order.
         """
-        with one_openmp_thread():
+        with one_thread("openmp"):  # docs/methods/affordance.md § The model
             return self.booster.predict_proba(X[:, : n_columns(self.variant)])[:, 1]
 
     def save(self, directory: Path) -> list[Path]:

@@ -19,14 +19,6 @@ STAGE = "prototypes"
 CANDIDATES_FILE = "candidates.npz"
 
 
-
-
-
-
-
-
-
-
 def load_prototype_model(store: Store) -> PrototypeModel:
     """The served prototype model of ``store`` (StoreError when it was built without the stage)."""
     entry = store.manifest.get("models", {}).get(STAGE)

@@ -1,18 +1,22 @@
 """Fitting prototypes to a snapshot: collision-free, reachable best-fitting pose ([Detry13] §III-E, eq. 6–7).
 
 For prototypes P (points in their part frames) and a snapshot S (the observed cloud, any frame),
-each part pose (t, r) is scored ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)`` (eq. 7) from the prototype's
-side: **s*** = the mean, over the prototype points the visibility model predicts the sensor sees
-(facing the viewpoint, not behind the observed surface, :class:`workers.shared.visibility.Visibility`),
-of the kernel ``exp(−d²/2σ²)`` to the nearest observed object point; **R** (eq. 6) = 0 where the
-guarded stop (:func:`workers.shared.execution.guarded_stop`) misses the pads, the swept open hand
-hits an observed point or the table, or the grasp leaves the client's ``workspace`` /
-``approach_cone``. Search: simulated annealing of (s*·R)^β, every prototype's chains stacked in
-one array, global proposals (a prototype point put on an observed point, so it is seen) and
-local moves, Metropolis–Hastings acceptance; seeded.
+each part pose (t, r) is scored ``s*(T_{t,r}(P), S) · R_{t,r}(B, S)`` (eq. 7), s* from both sides
+of the match: **the prototype's side**, the mean, over the prototype points the visibility model
+predicts the sensor sees (facing the viewpoint, not behind the observed surface,
+:class:`workers.shared.visibility.Visibility`), of the kernel ``exp(−d²/2σ²)`` to the nearest
+observed object point; times **the scene's side**, the mean kernel from each observed point inside
+the prototype's own ROI at that pose (the scene's part, cut as the prototype was) to the
+prototype. **R** (eq. 6) = 0 where the guarded stop (:func:`workers.shared.execution.guarded_stop`)
+misses the pads, the swept open hand hits an observed point or the table, or the grasp leaves
+the client's ``workspace`` / ``approach_cone``. Search: simulated annealing of (s*·R)^β, every
+prototype's chains stacked in one array, global proposals (a prototype point put on an observed
+point, so it is seen) and local moves, Metropolis–Hastings acceptance; seeded.
 
-Simplification, named: the global proposal is treated as symmetric (an annealed search for the
-maximum, not an exact sampler). Why each choice: docs/methods/prototypes.md § Fitting prototypes.
+Simplifications, named: the global proposal is treated as symmetric (an annealed search for the
+maximum, not an exact sampler); the scene side reads the kernel off a σ/2 grid
+(:class:`workers.prototypes.model.KernelGrid`). Why each choice: docs/methods/prototypes.md §
+Fitting prototypes.
 """
 from __future__ import annotations
 
@@ -23,7 +27,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from models_store.errors import InputError
-from workers.prototypes.model import PrototypeModel
+from workers.prototypes.model import KernelGrid, PrototypeModel
 from workers.prototypes.similarity import SimilarityParams
 from workers.shared.execution import Stop, box_corners, guarded_stop
 from workers.shared.geometry import compose, normalize, random_rotations_small
@@ -163,7 +167,8 @@ class Snapshot:
     tree : cKDTree of ``object_points``
     collision_points : (q, 3) float
         ``object_points`` thinned to one per ``COLLISION_VOXEL`` cube (what the finger boxes
-        are tested against).
+        are tested against, and the scene side of s* averages over: one point per cube, so
+        the surface near the sensor does not outweigh the rest).
     visibility : Visibility
         What the sensor could see from ``viewpoint`` (the whole cloud's range surface).
     """
@@ -222,6 +227,9 @@ def swept_boxes(boxes: np.ndarray, approach: float) -> np.ndarray:
 class Objective:
     """s*·R (eq. 7) of ``P`` prototypes on one snapshot, for many (pose, prototype) pairs at once.
 
+    s* is :meth:`support` (the prototype's side) × :meth:`explained` (the scene's side); each
+    factor is in [0, 1], so each bounds the product.
+
     Attributes
     ----------
     points, normals : (P, n, 3) float, metres, part frames
@@ -232,6 +240,12 @@ class Objective:
         B of eq. 6: fingers and palm swept back along the approach.
     corners_hand : (P, 24, 3) float
         Their corners.
+    roi_box : (P, 2, 3) float, metres, hand frame
+        The ROI that cut each prototype.
+    index : (P,) int
+        Each prototype's index in the dictionary (its slice of ``grid``).
+    grid : KernelGrid
+        The dictionary's kernels, hand frames.
     """
 
     points: np.ndarray
@@ -246,6 +260,9 @@ class Objective:
     reach: Reachability
     sim: SimilarityParams
     params: FitParams
+    roi_box: np.ndarray
+    index: np.ndarray
+    grid: KernelGrid
 
     def __post_init__(self):
         self.points_normals = np.concatenate([self.points, self.normals], axis=1)  # one product places both
@@ -261,7 +278,7 @@ class Objective:
 
     def __call__(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Scores s*·R ``(c,)`` in [0, 1] of part poses ``T (c, 4, 4)`` (cloud frame) of prototypes ``k (c,)``."""
-        return self.support(T, k) * self.feasible(T, k)
+        return self.support(T, k) * self.explained(T, k) * self.feasible(T, k)
 
     def feasible(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
         """R (eq. 6) ``(c,)`` bool: the guarded stop is on the pads, reachable, and the swept hand collides with nothing."""
@@ -269,6 +286,12 @@ class Objective:
         ok = stop.reachable & self.reach.allows(stop.poses)
         ok[ok] = ~self.collides(stop.poses[ok], k[ok])
         return ok
+
+    def local(self, hands: np.ndarray) -> list[np.ndarray]:
+        """Each collision point's x, y, z in each hand frame ``hands (c, 4, 4)``: three ``(q, c)`` arrays."""
+        R, t = hands[:, :3, :3], hands[:, :3, 3]
+        points = self.snapshot.collision_points
+        return [points @ R[:, :, i].T - np.einsum("ci,ci->c", t, R[:, :, i]) for i in range(3)]
 
     def collides(self, hands: np.ndarray, k: np.ndarray) -> np.ndarray:
         """``(c,)`` bool: a swept hand box of prototype ``k`` reaching below the table plane or holding an observed point.
@@ -279,9 +302,7 @@ class Objective:
         R, t = hands[:, :3, :3], hands[:, :3, 3]
         corners = np.matmul(self.corners_hand[k], R.transpose(0, 2, 1)) + t[:, None]
         below = (corners @ table.normal + table.offset).min(axis=1) < 0.0
-        points = self.snapshot.collision_points
-        # each point's x, y, z in each hand frame, (q, c) each: three matrix products
-        local = [points @ R[:, :, i].T - np.einsum("ci,ci->c", t, R[:, :, i]) for i in range(3)]
+        local = self.local(hands)
         boxes = self.boxes_hand[k]  # (c, 3, 2, 3)
         hit = np.zeros(len(hands), dtype=bool)
         for b in range(boxes.shape[1]):
@@ -290,6 +311,24 @@ class Objective:
                 inside &= (local[i] >= boxes[:, b, 0, i]) & (local[i] <= boxes[:, b, 1, i])
             hit |= inside.any(axis=0)
         return below | hit
+
+    def explained(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The scene's side of s* ``(c,)`` in [0, 1]: how well the prototype explains the scene's part.
+
+        The collision points inside prototype ``k``'s ROI box at part pose ``T`` — the part of
+        the scene the ROI cuts, as it cut the prototype from its object — each read the
+        prototype's kernel at it (:class:`workers.prototypes.model.KernelGrid`); their mean,
+        0 when the ROI holds no observed point.
+        """
+        local = self.local(T @ self.T_part_hand[k])
+        box = self.roi_box[k]  # (c, 2, 3)
+        inside = np.ones(local[0].shape, dtype=bool)
+        for i in (1, 0, 2):  # y first: the ROIs are narrowest across it
+            inside &= (local[i] >= box[:, 0, i]) & (local[i] <= box[:, 1, i])
+        q, c = np.nonzero(inside)
+        values = self.grid.lookup(self.index[k[c]], *(axis[q, c] for axis in local))
+        count = np.bincount(c, minlength=len(T))
+        return np.bincount(c, weights=values, minlength=len(T)) / np.maximum(count, 1)
 
     def visible(self, T: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The placed score points ``(c, n, 3)`` and which of them the sensor should see ``(c, n)`` bool.
@@ -307,7 +346,7 @@ class Objective:
         return p, seen
 
     def support(self, T: np.ndarray, k: np.ndarray) -> np.ndarray:
-        """s* ``(c,)`` in [0, 1]: mean kernel from each should-be-seen prototype point to its nearest observed point.
+        """The prototype's side of s* ``(c,)`` in [0, 1]: mean kernel from each should-be-seen prototype point to its nearest observed point.
 
         0 where fewer than ``min_visible`` points should be seen.
         """
@@ -335,7 +374,7 @@ def objective(model: PrototypeModel, indices, snapshot: Snapshot, reach: Reachab
     idx = np.asarray(list(indices), dtype=np.int64)
     return Objective(np.stack(points), np.stack(normals), d.T_part_hand[idx], np.asarray(d.standoff[idx], dtype=float),
                      boxes, np.stack([box_corners(b) for b in boxes]), model.gripper, model.table_clearance, snapshot,
-                     reach, model.similarity, params)
+                     reach, model.similarity, params, d.roi_box[idx], idx, model.kernel_grid)
 
 
 def align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -429,12 +468,14 @@ def anneal(obj: Objective, params: FitParams, rng: np.random.Generator) -> list[
         proposal = local_moves(T, params.local_translation * shrink[step], rotation * shrink[step], rng)
         if jump.any():
             proposal[jump] = global_proposals(obj, k[jump], rng)
-        # s* bounds s*·R, so R (the costly collision test) is needed only where s* alone would be accepted
+        # each factor of s*·R bounds the product, so the next is needed only where the product so far
+        # would be accepted: the same chain as scoring every proposal whole (R first: it rejects the most)
         g = obj.support(proposal, k)
         u = rng.random(len(k))
         accept = u < acceptance(g, f, beta)
-        g[accept] *= obj.feasible(proposal[accept], k[accept])
-        accept &= u < acceptance(g, f, beta)
+        for factor in (obj.feasible, obj.explained):
+            g[accept] *= factor(proposal[accept], k[accept])
+            accept &= u < acceptance(g, f, beta)
         T[accept], f[accept] = proposal[accept], g[accept]
         better = f > best_f
         best_T[better], best_f[better] = T[better], f[better]

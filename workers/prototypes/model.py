@@ -7,15 +7,17 @@ fitted part pose ``T_cloud_part`` gives the grasp ``T_cloud_part · T_part_hand`
 
 On disk (:meth:`PrototypeDictionary.save`), no pickle: ``dictionary.npz`` (arrays) and
 ``dictionary.json`` (ids, preshape names, members, parameters). :class:`PrototypeModel` is
-what the fit serves from: the dictionary with the store's hand and parameters.
+what the fit serves from: the dictionary with the store's hand and parameters, and each
+prototype's kernel tabulated over the ROIs (:class:`KernelGrid`, what the fit's scene side reads).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from models_store.errors import StoreError
 from workers.prototypes.similarity import SimilarityParams
@@ -122,6 +124,58 @@ class PrototypeDictionary:
         }
 
 
+#: Edge of the cells :class:`KernelGrid` tabulates the kernel on (metres): half the kernel's σ.
+KERNEL_CELL = 0.0025
+
+
+@dataclass(frozen=True)
+class KernelGrid:
+    """Each prototype's kernel ``exp(−d²/2σ²)`` to its nearest part point, tabulated in the hand frame.
+
+    The grid spans the union of the dictionary's ROI boxes; a query reads the cell it falls in
+    (cells are σ/2, so the distance is off by at most ``√3·cell/2`` ≈ 2.2 mm).
+
+    Attributes
+    ----------
+    lo : (3,) float, metres, hand frame
+        The grid's lowest corner.
+    cell : float, metres
+    values : (k, nx, ny, nz) float32
+        Kernel values at the cell centres, 0 beyond the kernel's cutoff.
+    """
+
+    lo: np.ndarray
+    cell: float
+    values: np.ndarray
+
+    def lookup(self, k: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Kernel values ``(m,)`` of prototypes ``k (m,)`` at the points ``(x, y, z)`` (``(m,)`` each) of their hand frames.
+
+        Points outside the grid read its nearest boundary cell.
+        """
+        flat = k.astype(np.int64)
+        for axis, coordinate in enumerate((x, y, z)):  # ((k·nx + i)·ny + j)·nz + l
+            n = self.values.shape[axis + 1]
+            flat = flat * n + np.clip(((coordinate - self.lo[axis]) / self.cell).astype(np.int64), 0, n - 1)
+        return self.values.ravel().take(flat)
+
+
+def tabulate_kernels(dictionary: PrototypeDictionary, sigma: float, cutoff: float, cell: float = KERNEL_CELL) -> KernelGrid:
+    """:class:`KernelGrid` of every prototype's points (σ, cutoff in σ, as the fit's kernel)."""
+    lo, hi = dictionary.roi_box[:, 0].min(axis=0), dictionary.roi_box[:, 1].max(axis=0)
+    shape = np.ceil((hi - lo) / cell).astype(np.int64)
+    axes = [lo[i] + (np.arange(shape[i]) + 0.5) * cell for i in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    values = np.empty((len(dictionary), *shape), dtype=np.float32)
+    for i in range(len(dictionary)):
+        points, _ = dictionary.part(i)
+        T_hand_part = np.linalg.inv(dictionary.T_part_hand[i])
+        d, _ = cKDTree(points @ T_hand_part[:3, :3].T + T_hand_part[:3, 3]).query(
+            centres, distance_upper_bound=cutoff * sigma)
+        values[i] = np.exp(-0.5 * (d / sigma) ** 2).reshape(shape)  # exp(-inf) = 0 beyond the cutoff
+    return KernelGrid(lo, cell, values)
+
+
 @dataclass(frozen=True)
 class PrototypeModel:
     """What the fit serves from: the dictionary and the parameters it was built with.
@@ -135,6 +189,8 @@ class PrototypeModel:
         Fewest observed object points a fit accepts (the parts' ``min_points``).
     table_clearance : float, metres
         Where the guarded approach stops above the table (the store's labeller parameter).
+    kernel_grid : KernelGrid
+        Every prototype's kernel tabulated (:func:`tabulate_kernels`), what the fit's scene side reads.
     """
 
     dictionary: PrototypeDictionary
@@ -142,3 +198,9 @@ class PrototypeModel:
     similarity: SimilarityParams
     min_points: int
     table_clearance: float
+    kernel_grid: KernelGrid = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        # tabulated when the model loads (~0.4 s for 18 prototypes), not in a request
+        object.__setattr__(self, "kernel_grid", tabulate_kernels(self.dictionary, self.similarity.kernel_sigma,
+                                                                 self.similarity.cutoff))

@@ -13,8 +13,6 @@ success probability as classify's is.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from graspdb.defaults import DEFAULT_PROTOTYPES_TOP_K
@@ -23,29 +21,20 @@ from workers.prototypes.fit import FitParams, FitResult, Snapshot, anneal, objec
 from workers.prototypes.model import PrototypeModel
 from workers.shared.grasp import AnswerGrasp, pose_doc
 from workers.shared.observation import SceneObservation
-
-#: Threads the prototypes are fitted on (the machine's 2 cores).
-FIT_THREADS = 2
+from workers.shared.threads import one_thread
 
 
-def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int,
-            indices=None) -> list[FitResult]:
-    """One annealed fit per prototype, all or those of ``indices``, in that order.
+def fit_all(model: PrototypeModel, snapshot: Snapshot, reach, params: FitParams, seed: int) -> list[FitResult]:
+    """One annealed fit per prototype, in dictionary order.
 
-    The prototypes are split into ``FIT_THREADS`` contiguous groups, each annealed as one
-    stacked array (:func:`workers.prototypes.fit.anneal`) on its own thread (the k-d tree
-    queries and the larger array operations release the GIL) with its own generator
-    ``[seed, 13, g]``: one seed and one set of indices give one answer.
+    All prototypes' chains are one stacked array (:func:`workers.prototypes.fit.anneal`) with
+    the generator ``[seed, 13]``, so one seed gives one answer; BLAS runs on one thread, as it is
+    fastest for the search's small products (18 prototypes on the small store: 1.35 s, against
+    2.4 s split over two threads).
     """
-    order = np.arange(len(model.dictionary)) if indices is None else np.asarray(list(indices), dtype=np.int64)
-    groups = [g for g in np.array_split(order, FIT_THREADS) if len(g)]
-
-    def fit(g: int) -> list[FitResult]:
-        rng = np.random.default_rng([seed, 13, g])
-        return anneal(objective(model, groups[g], snapshot, reach, params, rng), params, rng)
-
-    with ThreadPoolExecutor(max_workers=FIT_THREADS) as pool:
-        return [r for results in pool.map(fit, range(len(groups))) for r in results]
+    rng = np.random.default_rng([seed, 13])
+    with one_thread("blas"):
+        return anneal(objective(model, range(len(model.dictionary)), snapshot, reach, params, rng), params, rng)
 
 
 def fit_doc(model: PrototypeModel, i: int, fit: FitResult) -> dict:

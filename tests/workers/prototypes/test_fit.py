@@ -1,4 +1,4 @@
-"""The prototype fit ([Detry13] eq. 6–7) on a synthetic box with a known pose, its score from the prototype's side, and its refusals."""
+"""The prototype fit ([Detry13] eq. 6–7) on a synthetic box with a known pose, its score from both sides, and its refusals."""
 from __future__ import annotations
 
 import numpy as np
@@ -163,7 +163,48 @@ def test_the_score_is_how_well_the_scene_supports_the_prototype_where_it_should_
     assert at_truth > 0.85 and off < at_truth - 0.2
     _, seen = obj.visible(true[None], k[:1])
     assert 0.2 < seen.mean() < 0.9  # the back of the part (facing away, or behind the box) is not asked for
-    assert obj(true[None], k[:1])[0] == pytest.approx(at_truth)  # collision-free and reachable: R = 1
+    explained = obj.explained(true[None], k[:1])[0]
+    assert obj(true[None], k[:1])[0] == pytest.approx(at_truth * explained)  # collision-free and reachable: R = 1
+
+
+def test_the_scene_side_is_how_well_the_prototype_explains_the_scene_its_roi_cuts(model_and_truth, scene):
+    """At the true pose the prototype explains the box's observed surface inside its ROI; a second box standing
+    inside the ROI is surface the prototype does not have, while the prototype's own points stay supported."""
+    model, T_box_part = model_and_truth
+    true = (T_TABLE_BOX @ T_box_part)[None]
+    k = np.zeros(1, dtype=np.int64)
+    alone = snapshot_objective(model, scene)
+    beside = compose(T_TABLE_BOX[:3, :3], T_TABLE_BOX[:3, :3] @ [0.0, 0.055, 0.0] + [0.02, -0.01, 0.04])
+    boxes = [trimesh.creation.box(extents=EXTENTS), trimesh.creation.box(extents=(0.04, 0.03, 0.08))]
+    boxes[0].apply_transform(T_TABLE_BOX)
+    boxes[1].apply_transform(beside)
+    table = trimesh.Trimesh(vertices=[[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]],
+                            faces=[[0, 1, 2], [0, 2, 3]])
+    crowded = snapshot_objective(model, observe([*boxes, table], EYE, T_TABLE_BOX[:3, 3], pixels=200))
+    assert alone.explained(true, k)[0] > 0.75
+    assert crowded.explained(true, k)[0] < alone.explained(true, k)[0] - 0.1
+    assert crowded.support(true, k)[0] == pytest.approx(alone.support(true, k)[0], abs=0.05)
+
+
+def test_the_kernel_grid_reads_the_kernel_of_the_cell_a_point_falls_in(model_and_truth):
+    """At cell centres the grid holds the exact kernel to the nearest part point; beyond the grid, its edge cell."""
+    from scipy.spatial import cKDTree
+
+    model, _ = model_and_truth
+    grid, d, sim = model.kernel_grid, model.dictionary, model.similarity
+    rng = np.random.default_rng(3)
+    cells = rng.integers(0, grid.values.shape[1:], size=(200, 3))
+    centres = grid.lo + (cells + 0.5) * grid.cell
+    values = grid.lookup(np.zeros(200, dtype=np.int64), *centres.T)
+    part, _ = d.part(0)
+    T_hand_part = invert(d.T_part_hand[0])
+    distance, _ = cKDTree(transform_points(T_hand_part, part)).query(centres)
+    exact = np.where(distance <= sim.cutoff * sim.kernel_sigma, np.exp(-0.5 * (distance / sim.kernel_sigma) ** 2), 0)
+    assert values == pytest.approx(exact, abs=1e-6) and values.max() > 0.9
+    far = grid.lookup(np.zeros(1, dtype=np.int64), *(centres[:1] + [10.0, 0, 0]).T)
+    edge = cells[:1].copy()
+    edge[0, 0] = grid.values.shape[1] - 1
+    assert far[0] == grid.values[0, edge[0, 0], edge[0, 1], edge[0, 2]]
 
 
 def test_a_prototype_overhanging_a_shorter_box_loses_the_surface_the_sensor_should_have_seen(model_and_truth):
@@ -200,13 +241,17 @@ def test_the_returned_grasp_is_where_the_guarded_approach_stops_above_the_table(
 
 
 def test_each_fit_reports_the_eq7_score_of_its_pose_and_the_old_budget_finds_no_better(model_and_truth, scene):
-    """The annealer skips the collision test where s* alone is rejected; the pose it returns still scores what it says."""
+    """The annealer skips the scene side and the collision test where the factors so far are rejected; the pose it
+    returns still scores what it says, and over five seeds its median comes within 5 % of the true pose's score."""
     from workers.prototypes.fit import OLD_BUDGET, anneal
 
-    model, _ = model_and_truth
+    model, T_box_part = model_and_truth
     obj = snapshot_objective(model, scene)
-    new = anneal(obj, FitParams(), np.random.default_rng(5))[0]
-    assert obj(new.T_cloud_part[None], np.zeros(1, dtype=np.int64))[0] == pytest.approx(new.score)
-    old = anneal(obj, FitParams(**OLD_BUDGET), np.random.default_rng(5))[0]
-    assert new.score > 0.85 and new.score >= old.score - 0.02
-    assert new.evaluations == 2 * (16 + 600 + 20)
+    k = np.zeros(1, dtype=np.int64)
+    new = [anneal(obj, FitParams(), np.random.default_rng(seed))[0] for seed in range(5)]
+    assert obj(new[0].T_cloud_part[None], k)[0] == pytest.approx(new[0].score)
+    old = [anneal(obj, FitParams(**OLD_BUDGET), np.random.default_rng(seed))[0].score for seed in range(5)]
+    truth = obj((T_TABLE_BOX @ T_box_part)[None], k)[0]
+    median = np.median([fit.score for fit in new])
+    assert median > 0.95 * truth > 0.6 and median >= np.median(old) - 0.02
+    assert new[0].evaluations == 2 * (16 + 600 + 20)

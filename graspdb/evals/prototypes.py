@@ -94,6 +94,12 @@ def judge_fit(model: PrototypeModel, scene: topgrasp.RenderedScene, rng: np.rand
     return Judged(float(label[0]), best["prototype_id"], cause, float(best["score"]), T, float(best["grasp"]["depth"]))
 
 
+def fit_judge_rng(seed: int, object_index: int) -> np.random.Generator:
+    """The labeller's perturbations for the prototype's grasps on one test object's scenes: a stream of
+    their own, so the classifier's draw what they draw in ``graspdb eval topgrasp`` (the same labels)."""
+    return np.random.default_rng([seed, 17, object_index])
+
+
 def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int, views: int, candidates: int,
              progress: bool = True, physics=None) -> dict:
     """Every test object's scenes judged for every method: ``{"trials": [Trial], "skipped": int}``;
@@ -103,6 +109,7 @@ def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int,
     trials, skipped = [], 0
     for i in tqdm(test, desc="eval prototypes: test objects", unit="obj", disable=not progress):
         rng, judge = topgrasp.scene_object_rng(seed, int(i)), topgrasp.judge_rng(seed, int(i))
+        fit_judge = fit_judge_rng(seed, int(i))
         for scene in topgrasp.rendered_scenes(data.store, data.table, classifier.spec, int(i), rng,
                                               poses=poses, views=views):
             try:
@@ -110,7 +117,7 @@ def evaluate(data: common.Data, model: PrototypeModel, *, seed: int, poses: int,
             except InputError:
                 skipped += 1
                 continue
-            fit = judge_fit(model, scene, judge, seed=seed)
+            fit = judge_fit(model, scene, fit_judge, seed=seed)
             old = fit_cloud(model, scene.view.points, scene.view.viewpoint, top_k=1, seed=seed,
                             params=FitParams(**OLD_BUDGET))["fits"]
             outcome = {"template": float(classified.label[0]), "random": classified.random, "prototype": fit.label}

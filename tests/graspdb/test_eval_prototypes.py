@@ -78,3 +78,17 @@ def test_figures_show_every_prototype_and_candidate(store):
                      {"prototype": model.dictionary.ids[0]})
     won = ev.wins([trial, trial], model)
     assert won[model.dictionary.ids[0]] == {"wins": 2, "successes": 2} and sum(w["wins"] for w in won.values()) == 2
+
+
+@pytest.mark.slow(seconds=40)
+def test_the_template_column_is_eval_topgrasps_first_grasp_on_the_same_scenes(store):
+    """The prototype's grasps are judged with perturbations of their own, so the classifier's candidates get
+    the labels ``eval topgrasp`` gives them, scene by scene."""
+    data = common.load_data(store)
+    kwargs = {"seed": 0, "poses": 1, "views": 2, "candidates": 12, "progress": False}
+    trials = ev.evaluate(data, load_prototype_model(store), **kwargs)["trials"]
+    scenes = topgrasp.evaluate(data, **kwargs)["scenes"]
+    assert len(trials) == len(scenes) > 0
+    assert [t.object_id for t in trials] == [s.object_id for s in scenes]
+    assert [t.outcome["template"] for t in trials] == [float(s.label[0]) for s in scenes]
+    assert [t.outcome["random"] for t in trials] == [s.random for s in scenes]  # every candidate's label

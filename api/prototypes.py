@@ -18,7 +18,7 @@ from api.classify import GraspOut, SceneCloud, scene_payload
 from api.context import Context, context
 from api.kinds import Kind, algorithm_router
 from graspdb.defaults import DEFAULT_PROTOTYPES_TOP_K, DEFAULT_SEED, MAX_PROTOTYPES_TOP_K
-from workers.prototypes.artifacts import load_prototype_model
+from workers.prototypes.artifacts import load_dictionary
 
 
 class Workspace(Schema):
@@ -133,8 +133,7 @@ router = algorithm_router(KIND)
 
 
 def list_prototypes(ctx: Context = Depends(context)) -> PrototypeList:
-
-    d = load_prototype_model(ctx.store.require("prototypes")).dictionary
+    d = load_dictionary(ctx.store.require("prototypes"))
     return PrototypeList(prototypes=[PrototypeOut(**d.describe(i)) for i in range(len(d))],
                          preshapes=d.preshape_names, criterion=d.info["criterion"])
 

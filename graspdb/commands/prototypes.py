@@ -57,25 +57,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         p.add_argument("--indent", type=int, default=None, help="pretty-print the JSON")
 
 
-def load_model(store: Path | None):
+def open_store(store: Path | None):
     from graspdb.settings import get_settings
     from models_store.store import Store
-    from workers.prototypes.artifacts import load_prototype_model
 
-    return load_prototype_model(Store.open(store or get_settings().store_path()))
+    return Store.open(store or get_settings().store_path())
 
 
 def run_fit(args: argparse.Namespace) -> int:
     from graspdb.cli import CLIError
     from graspdb.commands.classify import GRASP_HEADER, grasp_row
     from models_store.errors import GraspdbError
+    from workers.prototypes.artifacts import load_prototype_model
     from workers.prototypes.service import fit_cloud
 
     workspace = None if args.workspace is None else {"min": args.workspace[:3], "max": args.workspace[3:]}
     cone = None if args.approach_cone is None else {"axis": args.approach_cone[:3],
                                                     "max_angle_deg": args.approach_cone[3]}
     try:
-        answer = fit_cloud(load_model(args.store), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,
+        answer = fit_cloud(load_prototype_model(open_store(args.store)), read_cloud(args.cloud), args.viewpoint, top_k=args.top_k,
                            workspace=workspace, approach_cone=cone, seed=args.seed)
     except GraspdbError as exc:
         raise CLIError(str(exc)) from exc
@@ -94,9 +94,10 @@ def run_fit(args: argparse.Namespace) -> int:
 def run_list(args: argparse.Namespace) -> int:
     from graspdb.cli import CLIError
     from models_store.errors import GraspdbError
+    from workers.prototypes.artifacts import load_dictionary
 
     try:
-        d = load_model(args.store).dictionary
+        d = load_dictionary(open_store(args.store))
     except GraspdbError as exc:
         raise CLIError(str(exc)) from exc
     if args.json:

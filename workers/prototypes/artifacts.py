@@ -19,12 +19,24 @@ STAGE = "prototypes"
 CANDIDATES_FILE = "candidates.npz"
 
 
-def load_prototype_model(store: Store) -> PrototypeModel:
-    """The served prototype model of ``store`` (StoreError when it was built without the stage)."""
+def stage_entry(store: Store) -> dict:
+    """The stage's manifest entry (StoreError when the store was built without the stage)."""
     entry = store.manifest.get("models", {}).get(STAGE)
     if entry is None:
         raise StoreError(f"{store.path}: no prototype dictionary (rebuild the store with `graspdb store build`)")
-    return PrototypeModel(dictionary=PrototypeDictionary.load(store.path / STAGE),
+    return entry
+
+
+def load_dictionary(store: Store) -> PrototypeDictionary:
+    """The prototypes alone, what a listing needs (StoreError when the store has none)."""
+    stage_entry(store)
+    return PrototypeDictionary.load(store.path / STAGE)
+
+
+def load_prototype_model(store: Store) -> PrototypeModel:
+    """The served prototype model of ``store``, its kernels tabulated (StoreError when it has no dictionary)."""
+    entry = stage_entry(store)
+    return PrototypeModel(dictionary=load_dictionary(store),
                           gripper=Gripper.from_dict(store.manifest["gripper"]),
                           similarity=SimilarityParams(**entry["similarity"]),
                           min_points=int(entry["parts"]["min_points"]),

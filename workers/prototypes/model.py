@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from models_store.errors import StoreError
 from workers.prototypes.similarity import SimilarityParams
-from workers.shared.geometry import matrix_to_pose
+from workers.shared.geometry import invert, matrix_to_pose, transform_points
 from workers.shared.gripper import Gripper
 
 ARRAYS = ("preshape", "roi", "standoff", "points", "normals", "offsets", "T_part_hand", "hand_boxes", "roi_box",
@@ -169,8 +169,7 @@ def tabulate_kernels(dictionary: PrototypeDictionary, sigma: float, cutoff: floa
     values = np.empty((len(dictionary), *shape), dtype=np.float32)
     for i in range(len(dictionary)):
         points, _ = dictionary.part(i)
-        T_hand_part = np.linalg.inv(dictionary.T_part_hand[i])
-        d, _ = cKDTree(points @ T_hand_part[:3, :3].T + T_hand_part[:3, 3]).query(
+        d, _ = cKDTree(transform_points(invert(dictionary.T_part_hand[i]), points)).query(
             centres, distance_upper_bound=cutoff * sigma)
         values[i] = np.exp(-0.5 * (d / sigma) ** 2).reshape(shape)  # exp(-inf) = 0 beyond the cutoff
     return KernelGrid(lo, cell, values)

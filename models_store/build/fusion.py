@@ -15,10 +15,10 @@ Which views and objects each fit uses, and why: docs/methods/fusion.md.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from models_store.build.affordance import (
     config_frame,
@@ -28,109 +28,78 @@ from models_store.build.affordance import (
     nested_supports,
 )
 from models_store.build.forests import BUILD_JOBS, fit_forest
-from models_store.build.labeller import GraspLabeller
 from models_store.build.profiles import FUSION_SIZES
 from models_store.build.score import SAMPLES_FILE, choose_score_model, save_samples, save_score_model, score_samples
-from models_store.errors import InputError, StoreError
+from models_store.build.views import ViewJob, map_views, observed, stored_views
+from models_store.errors import StoreError
 from models_store.exemplars import exemplar_table
-from models_store.labels import LabelParams
 from models_store.store import Store
 from workers.affordance.com import estimate_com
 from workers.affordance.model import BOOSTER_PARAMS
 from workers.classify.forest import exemplar_features, positive_probability
 from workers.fusion.calibration import BinnedLogistic, brier_skill, cross_fitted_skill
 from workers.fusion.cluster_planner import bounding_box, propose, raw_scores, score_points
-from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, SCORE_FILE, STAGE, fusion_model
-from workers.fusion.observation import observe
-from workers.fusion.recognition import load_models, recognise, resting_transforms
+from workers.fusion.model import CALIBRATION_FILE, N_HYPOTHESES, RESTING_FILE, SCORE_FILE, STAGE
+from workers.fusion.recognition import recognise, resting_transforms
 from workers.fusion.representations import prototype_fits
 from workers.fusion.score import FEATURE_NAMES
-from workers.prototypes.artifacts import load_prototype_model
-from workers.shared.gripper import Gripper
 
 HISTORY_LENGTHS = tuple(range(6))
 
 
-def stored_views(store: Store, object_ids: list[str], limit: int):
-    """``(object_id, points (n, 3), viewpoint (3,), T_table_object (4, 4))`` of stored views, round-robin over objects."""
-    per_object = []
-    for object_id in object_ids:
-        offsets = np.asarray(store.object_array(object_id, "view_offsets"))
-        per_object.append([(object_id, v) for v in range(len(offsets) - 1)])
-    order = [item for rank in range(max(map(len, per_object), default=0)) for views in per_object
-             if rank < len(views) for item in [views[rank]]][:limit]
-    for object_id, v in order:
-        offsets = np.asarray(store.object_array(object_id, "view_offsets"))
-        points = np.asarray(store.object_array(object_id, "view_points")[offsets[v]:offsets[v + 1]], dtype=np.float64)
-        yield (object_id, points, np.asarray(store.object_array(object_id, "view_viewpoint")[v], dtype=np.float64),
-               np.asarray(store.object_array(object_id, "view_pose")[v], dtype=np.float64))
+def calibration_view(job: ViewJob, i: int, view) -> tuple | None:
+    """One train view's recognition (score, correct) pairs and cluster (raw score, success) pairs."""
+    ctx, obs = observed(job, view)
+    if obs is None:
+        return None
+    object_id, _, _, T_table_object = view
+    matches = recognise(obs.cluster, ctx.recognition, seed=job.seed)[:N_HYPOTHESES]
+    recognition = ([m.score for m in matches], [m.object_id == object_id for m in matches])
+    poses, _ = propose(obs.cluster, ctx.gripper, ctx.params.table_clearance)
+    scores = raw_scores(poses, score_points(obs.cluster), bounding_box(obs.cluster), ctx.gripper,
+                        ctx.params.table_clearance)
+    keep = scores > 0
+    if not keep.any():
+        return recognition, None
+    success = ctx.label(object_id, T_table_object, obs.to_cloud(poses[keep]), np.random.default_rng([job.seed, 11, i]))
+    return recognition, (scores[keep], success)
 
 
-def calibration_samples(store: Store, rests: dict[str, np.ndarray], limit: int, seed: int,
-                        progress: bool) -> dict[str, np.ndarray]:
+def calibration_samples(job: ViewJob, store: Store, limit: int, progress: bool) -> dict[str, np.ndarray]:
     """Recognition (score, correct) and cluster (raw score, labelled success) samples (module text)."""
-    gripper = Gripper.from_dict(store.manifest["gripper"])
-    params = LabelParams.from_dict(store.manifest["labeller"])
-    models = load_models(store, rests, seed)
     train = [o["id"] for o in store.manifest["objects"] if o["split"] == "train"]
-    rec_score, rec_correct, raw, success = [], [], [], []
     views = list(stored_views(store, train, limit))
-    rng = np.random.default_rng([seed, 11])
-    for object_id, points, viewpoint, T_table_object in tqdm(views, desc="store: fusion calibration", unit="view",
-                                                            disable=not progress):
-        try:
-            obs = observe(points, viewpoint, seed)
-        except InputError:
-            continue  # nothing segmentable: a served request would be refused the same way
-        for match in recognise(obs.cluster, models, seed=seed)[:N_HYPOTHESES]:
-            rec_score.append(match.score)
-            rec_correct.append(match.object_id == object_id)
-        poses, _ = propose(obs.cluster, gripper, params.table_clearance)
-        scores = raw_scores(poses, score_points(obs.cluster), bounding_box(obs.cluster), gripper, params.table_clearance)
-        keep = scores > 0
-        if keep.any():
-            raw.append(scores[keep])
-            success.append(label_on_mesh(store, object_id, T_table_object, obs.to_cloud(poses[keep]), gripper, params,
-                                         rng))
-    return {"recognition_score": np.asarray(rec_score), "recognition_correct": np.asarray(rec_correct, dtype=float),
-            "cluster_raw": np.concatenate(raw) if raw else np.zeros(0),
-            "cluster_success": np.concatenate(success) if success else np.zeros(0), "views": len(views)}
-
-
-def label_on_mesh(store: Store, object_id: str, T_table_object: np.ndarray, poses: np.ndarray, gripper: Gripper,
-                  params: LabelParams, rng: np.random.Generator) -> np.ndarray:
-    """Robust success probability ``(m,)`` of hand poses ``(m, 4, 4)`` (view frame) on the full mesh in its resting pose."""
-    mesh = store.load_mesh(object_id)
-    mesh.apply_transform(T_table_object)
-    probability, _, _ = GraspLabeller(mesh, gripper, params, nthreads=1).label(poses, rng)
-    return probability
-
-
-def prototype_samples(store: Store, limit: int, seed: int, progress: bool) -> dict[str, np.ndarray]:
-    """(fit score, labelled success) of every prototype's fit on stored views of validation objects (module text)."""
-
-    prototypes = load_prototype_model(store)
-    gripper = Gripper.from_dict(store.manifest["gripper"])
-    params = LabelParams.from_dict(store.manifest["labeller"])
-    validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
-    rng = np.random.default_rng([seed, 15])
-    score, success, objects = [], [], []
-    views = list(stored_views(store, validation, limit))
-    for object_id, points, viewpoint, T_table_object in tqdm(views, desc="store: prototype calibration", unit="view",
-                                                            disable=not progress):
-        try:
-            obs = observe(points, viewpoint, seed)
-        except InputError:
-            continue
-        fitted = prototype_fits(prototypes, obs, obs.scene(seed))  # as a plan fits them
-        if fitted is None or not len(fitted[1]):
-            continue
-        score.append(fitted[1])
-        success.append(label_on_mesh(store, object_id, T_table_object, obs.to_cloud(fitted[0]), gripper, params, rng))
-        objects += [object_id] * len(fitted[1])
-    return {"score": np.concatenate(score) if score else np.zeros(0),
-            "success": np.concatenate(success) if success else np.zeros(0), "object": np.array(objects),
+    done = [r for r in map_views(calibration_view, job, views, "store: fusion calibration", progress) if r is not None]
+    cluster = [c for _, c in done if c is not None]
+    return {"recognition_score": np.asarray([s for (scores, _), _ in done for s in scores]),
+            "recognition_correct": np.asarray([c for (_, correct), _ in done for c in correct], dtype=float),
+            "cluster_raw": np.concatenate([r for r, _ in cluster]) if cluster else np.zeros(0),
+            "cluster_success": np.concatenate([s for _, s in cluster]) if cluster else np.zeros(0),
             "views": len(views)}
+
+
+def prototype_view(job: ViewJob, i: int, view) -> tuple | None:
+    """(fit scores, labelled successes) of every prototype's fit to one validation view, as a plan fits them."""
+    ctx, obs = observed(job, view)
+    if obs is None:
+        return None
+    object_id, _, _, T_table_object = view
+    fitted = prototype_fits(ctx.prototypes, obs, obs.scene(job.seed))
+    if fitted is None or not len(fitted[1]):
+        return None
+    return fitted[1], ctx.label(object_id, T_table_object, obs.to_cloud(fitted[0]),
+                                np.random.default_rng([job.seed, 15, i]))
+
+
+def prototype_samples(job: ViewJob, store: Store, limit: int, progress: bool) -> dict[str, np.ndarray]:
+    """(fit score, labelled success) of every prototype's fit on stored views of validation objects (module text)."""
+    validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
+    views = list(stored_views(store, validation, limit))
+    fits = map_views(prototype_view, job, views, "store: prototype calibration", progress)
+    done = [(view[0], fit) for view, fit in zip(views, fits) if fit is not None]
+    return {"score": np.concatenate([f[0] for _, f in done]) if done else np.zeros(0),
+            "success": np.concatenate([f[1] for _, f in done]) if done else np.zeros(0),
+            "object": np.array([o for o, f in done for _ in f[0]]), "views": len(views)}
 
 
 def classify_confidence(store: Store, seed: int, max_rows: int) -> float:
@@ -188,11 +157,12 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rests = {object_id: resting_transforms(store.load_mesh(object_id), seed=config.seed) for object_id in store.object_ids}
     np.savez(out / RESTING_FILE, **rests)
-    samples = calibration_samples(store, rests, sizes["views"], config.seed, progress)
+    job = ViewJob(str(root), json.dumps(manifest, sort_keys=True), config.seed)
+    samples = calibration_samples(job, store, sizes["views"], progress)
     if len(samples["recognition_score"]) < 2 or len(samples["cluster_raw"]) < 2:
         raise StoreError(f"{root}: too few calibration samples for fusion "
                          f"({len(samples['recognition_score'])} recognition, {len(samples['cluster_raw'])} cluster)")
-    fits = prototype_samples(store, sizes["prototype_views"], config.seed, progress)
+    fits = prototype_samples(job, store, sizes["prototype_views"], progress)
     if len(fits["score"]) < 2:
         raise StoreError(f"{root}: too few prototype fits on validation views for the fusion calibration "
                          f"({len(fits['score'])})")
@@ -206,14 +176,8 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     doc = {"recognition": recognition.to_dict(), "cluster": cluster.to_dict(), "prototypes": prototypes.to_dict(),
            "confidences": confidences}
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
-    gripper, params = Gripper.from_dict(store.manifest["gripper"]), LabelParams.from_dict(store.manifest["labeller"])
-    rng = np.random.default_rng([config.seed, 16])
-
-    def label(object_id: str, T_table_object: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        return label_on_mesh(store, object_id, T_table_object, poses, gripper, params, rng)
-
-    scored = score_samples(fusion_model(store, doc, None), stored_views(store, validation, sizes["score_views"]),
-                           label, config.seed, progress)
+    scored = score_samples(replace(job, doc=json.dumps(doc)), store,
+                           stored_views(store, validation, sizes["score_views"]), progress)
     if len(np.unique(scored.group)) < 2:
         raise StoreError(f"{root}: the fusion score needs plans of at least two validation objects")
     robustness, score_model, comparison = choose_score_model(scored, config.seed)

@@ -9,7 +9,9 @@ mesh by the store's labeller. Each (error model, kind) pair is scored by log-los
 """
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import skops.io as sio
@@ -20,18 +22,13 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
-from tqdm import tqdm
 
-from models_store.build.forests import BUILD_JOBS, fit_forest
-from models_store.errors import InputError
+from models_store.build.forests import BUILD_JOBS, fit_forest, save_forest
+from models_store.build.views import NOVEL_FOREST, ViewJob, map_views, observed
 from models_store.exemplars import exemplar_table
 from models_store.store import Store
-from workers.classify.artifacts import load_calibration
 from workers.classify.forest import exemplar_features
-from workers.classify.service import assemble_classifier
 from workers.fusion.fusion import fuse
-from workers.fusion.model import FusionModel
-from workers.fusion.observation import observe
 from workers.fusion.representations import BUILDERS, PlanInputs, default_names
 from workers.fusion.robustness import MODES
 from workers.fusion.score import ScoreModel, score_features
@@ -67,58 +64,64 @@ class ScoreSamples:
     condition: np.ndarray
 
 
-def novel_classifier(store: Store, seed: int):
-    """The served classifier's structure with forests fitted on the train split only (the served
-    calibration maps, themselves fitted out of fold): what a validation object is to a novel plan."""
+def novel_forests(store: Store, seed: int) -> list:
+    """The served classifier's forests, one per stand-off, fitted on the train split only (with the
+    served calibration maps, themselves fitted out of fold): what a validation object is to a novel plan."""
     table = exemplar_table(store)
     train = np.flatnonzero(table.object_split[table.object] == "train")
     X = exemplar_features(store, train)
-    n = len(table.standoffs)
-    forests = [fit_forest(X, np.asarray(table.label[train, s]), random_state=seed + s,
-                          n_jobs=BUILD_JOBS).set_params(n_jobs=1) for s in range(n)]
-    return assemble_classifier(store, forests, [], [load_calibration(store.path, s) for s in range(n)])
+    return [fit_forest(X, np.asarray(table.label[train, s]), random_state=seed + s,
+                       n_jobs=BUILD_JOBS).set_params(n_jobs=1) for s in range(len(table.standoffs))]
 
 
-def score_samples(model: FusionModel, views, label, seed: int, progress: bool) -> ScoreSamples:
+def score_view(job: ViewJob, i: int, view) -> list[tuple[str, dict, np.ndarray]]:
+    """One validation view planned in both conditions under every eq. 4 mode: ``(condition,
+    {mode: (m, f) features}, (m,) truth)`` of each plan that pooled grasps (module text)."""
+    ctx, obs = observed(job, view)
+    if obs is None:
+        return []
+    object_id, _, _, T_table_object = view
+    plans = []
+    for c, (name, base) in enumerate(zip(CONDITIONS, ctx.planners)):
+        planner = replace(base)  # its error model is set per mode below; the representations read it
+        names = default_names(base.confidences)
+        inputs = PlanInputs(obs=obs, names=names, exclude={object_id} if name == "novel" else set(), seed=job.seed)
+        representations = [r for n in names for r in BUILDERS[n](planner, inputs)]
+        pools = {}
+        for mode in MODES:
+            planner.robustness = mode
+            pools[mode] = fuse(representations)
+        poses = pools["none"].poses
+        if not len(poses):
+            continue
+        truth = ctx.label(object_id, T_table_object, obs.to_cloud(poses), np.random.default_rng([job.seed, 16, i, c]))
+        plans.append((name, {mode: score_features(fused) for mode, fused in pools.items()}, truth))
+    return plans
+
+
+def score_samples(job: ViewJob, store: Store, views, progress: bool) -> ScoreSamples:
     """Plan every view in both conditions under every eq. 4 mode and label the pools (module text).
 
     Parameters
     ----------
-    model : FusionModel — the planner being built (no score model yet), its classifier the served one
+    job : ViewJob — with ``doc``, the planner being built (no score model yet), its classifier the served one
+    store : Store — the store in progress (its train split fits the novel condition's forests)
     views : iterable of ``(object_id, points, viewpoint, T_table_object)`` of validation objects
-    label : callable ``(object_id, T_table_object, poses (m, 4, 4) view frame) -> (m,) success probability``
     """
-    names = default_names(model.confidences)
-    model.classifier(), model.prototypes()  # loaded once, shared by the copies below
-    novel = replace(model, _classifier=novel_classifier(model.store, seed))
-    features = {mode: [] for mode in MODES}
-    truth, group, scene, condition = [], [], [], []
-    for object_id, points, viewpoint, T_table_object in tqdm(list(views), desc="store: fusion score", unit="view",
-                                                            disable=not progress):
-        try:
-            obs = observe(points, viewpoint, seed)
-        except InputError:
-            continue
-        for name, base in zip(CONDITIONS, (model, novel)):
-            planner = replace(base)  # its error model is set per mode below; the representations read it
-            inputs = PlanInputs(obs=obs, names=names, exclude={object_id} if name == "novel" else set(), seed=seed)
-            representations = [r for n in names for r in BUILDERS[n](planner, inputs)]
-            pools = {}
-            for mode in MODES:
-                planner.robustness = mode
-                pools[mode] = fuse(representations)
-            poses = pools["none"].poses
-            if not len(poses):
-                continue
-            for mode, fused in pools.items():
-                features[mode].append(score_features(fused))
-            truth.append(label(object_id, T_table_object, obs.to_cloud(poses)))
-            group += [object_id] * len(poses)
-            scene += [len(truth) - 1] * len(poses)
-            condition += [name] * len(poses)
+    with tempfile.TemporaryDirectory(prefix="graspdb-novel-") as novel:
+        for s, forest in enumerate(novel_forests(store, job.seed)):
+            save_forest(forest, Path(novel) / NOVEL_FOREST.format(s))
+        views = list(views)
+        plans = [(view[0], plan) for view, done in zip(views, map_views(score_view, replace(job, novel=novel), views,
+                                                                        "store: fusion score", progress))
+                 for plan in done]
     stack = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
-    return ScoreSamples({m: np.concatenate(f) if f else np.zeros((0, 0)) for m, f in features.items()},
-                        stack(truth), np.array(group), np.array(scene, dtype=np.int64), np.array(condition))
+    return ScoreSamples({m: np.concatenate([f[m] for _, (_, f, _) in plans]) if plans else np.zeros((0, 0))
+                         for m in MODES},
+                        stack([t for _, (_, _, t) in plans]),
+                        np.array([o for o, (_, _, t) in plans for _ in t]),
+                        np.array([j for j, (_, (_, _, t)) in enumerate(plans) for _ in t], dtype=np.int64),
+                        np.array([n for _, (n, _, t) in plans for _ in t]))
 
 
 def fit_kind(kind: str, X: np.ndarray, y: np.ndarray, seed: int):

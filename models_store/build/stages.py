@@ -12,7 +12,7 @@ from models_store.build.prototypes import prototypes_stage
 
 #: Revision of each stage's own code, beside the store's ``BUILD_REVISION``: bump a stage's when
 #: only what it writes changes, and a resumed build reruns that stage and those that read it (DEPENDS).
-REVISIONS: dict[str, int] = {"affordance": 0, "forests": 2, "prototypes": 0, "fusion": 2}
+REVISIONS: dict[str, int] = {"affordance": 0, "forests": 2, "prototypes": 0, "fusion": 3}
 
 #: Earlier stages whose output a stage reads: a stage reruns when one of them did (its key holds
 #: their input hashes). The fusion stage plans with the served forests, prototypes and history model.

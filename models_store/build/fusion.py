@@ -65,11 +65,12 @@ def calibration_view(job: ViewJob, i: int, view) -> tuple | None:
     return recognition, (scores[keep], success)
 
 
-def calibration_samples(job: ViewJob, store: Store, limit: int, progress: bool) -> dict[str, np.ndarray]:
+def calibration_samples(job: ViewJob, store: Store, limit: int, progress: bool,
+                        n_jobs: int = BUILD_JOBS) -> dict[str, np.ndarray]:
     """Recognition (score, correct) and cluster (raw score, labelled success) samples (module text)."""
     train = [o["id"] for o in store.manifest["objects"] if o["split"] == "train"]
     views = list(stored_views(store, train, limit))
-    done = [r for r in map_views(calibration_view, job, views, "store: fusion calibration", progress) if r is not None]
+    done = [r for r in map_views(calibration_view, job, views, "store: fusion calibration", progress, n_jobs) if r is not None]
     cluster = [c for _, c in done if c is not None]
     return {"recognition_score": np.asarray([s for (scores, _), _ in done for s in scores]),
             "recognition_correct": np.asarray([c for (_, correct), _ in done for c in correct], dtype=float),
@@ -91,11 +92,12 @@ def prototype_view(job: ViewJob, i: int, view) -> tuple | None:
                                 np.random.default_rng([job.seed, 15, i]))
 
 
-def prototype_samples(job: ViewJob, store: Store, limit: int, progress: bool) -> dict[str, np.ndarray]:
+def prototype_samples(job: ViewJob, store: Store, limit: int, progress: bool,
+                      n_jobs: int = BUILD_JOBS) -> dict[str, np.ndarray]:
     """(fit score, labelled success) of every prototype's fit on stored views of validation objects (module text)."""
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
     views = list(stored_views(store, validation, limit))
-    fits = map_views(prototype_view, job, views, "store: prototype calibration", progress)
+    fits = map_views(prototype_view, job, views, "store: prototype calibration", progress, n_jobs)
     done = [(view[0], fit) for view, fit in zip(views, fits) if fit is not None]
     return {"score": np.concatenate([f[0] for _, f in done]) if done else np.zeros(0),
             "success": np.concatenate([f[1] for _, f in done]) if done else np.zeros(0),
@@ -145,8 +147,11 @@ def history_confidences(root: Path, seed: int) -> dict[str, float]:
     return {str(k): brier_skill(np.concatenate(probability[k]), np.concatenate(outcome[k])) for k in HISTORY_LENGTHS}
 
 
-def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
+def fusion_stage(root: Path, config, manifest: dict, progress: bool, n_jobs: int = BUILD_JOBS) -> dict:
     """Fit and write the fusion calibrations (a :data:`models_store.build.pipeline.Stage`).
+
+    ``n_jobs``: processes the stored views are dealt to (1: the stage's views in this process, as
+    before issue 28: bench/build_scaling.py's baseline).
 
     Returns the manifest's ``models.fusion`` entry: sample counts, fitted parameters
     (:func:`models_store.build.pipeline.run_stage` adds its seconds).
@@ -158,11 +163,11 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
     rests = {object_id: resting_transforms(store.load_mesh(object_id), seed=config.seed) for object_id in store.object_ids}
     np.savez(out / RESTING_FILE, **rests)
     job = ViewJob(str(root), json.dumps(manifest, sort_keys=True), config.seed)
-    samples = calibration_samples(job, store, sizes["views"], progress)
+    samples = calibration_samples(job, store, sizes["views"], progress, n_jobs)
     if len(samples["recognition_score"]) < 2 or len(samples["cluster_raw"]) < 2:
         raise StoreError(f"{root}: too few calibration samples for fusion "
                          f"({len(samples['recognition_score'])} recognition, {len(samples['cluster_raw'])} cluster)")
-    fits = prototype_samples(job, store, sizes["prototype_views"], progress)
+    fits = prototype_samples(job, store, sizes["prototype_views"], progress, n_jobs)
     if len(fits["score"]) < 2:
         raise StoreError(f"{root}: too few prototype fits on validation views for the fusion calibration "
                          f"({len(fits['score'])})")
@@ -177,7 +182,7 @@ def fusion_stage(root: Path, config, manifest: dict, progress: bool) -> dict:
            "confidences": confidences}
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
     scored = score_samples(replace(job, doc=json.dumps(doc)), store,
-                           stored_views(store, validation, sizes["score_views"]), progress)
+                           stored_views(store, validation, sizes["score_views"]), progress, n_jobs)
     if len(np.unique(scored.group)) < 2:
         raise StoreError(f"{root}: the fusion score needs plans of at least two validation objects")
     robustness, score_model, comparison = choose_score_model(scored, config.seed)

@@ -99,7 +99,7 @@ def score_view(job: ViewJob, i: int, view) -> list[tuple[str, dict, np.ndarray]]
     return plans
 
 
-def score_samples(job: ViewJob, store: Store, views, progress: bool) -> ScoreSamples:
+def score_samples(job: ViewJob, store: Store, views, progress: bool, n_jobs: int = BUILD_JOBS) -> ScoreSamples:
     """Plan every view in both conditions under every eq. 4 mode and label the pools (module text).
 
     Parameters
@@ -107,13 +107,14 @@ def score_samples(job: ViewJob, store: Store, views, progress: bool) -> ScoreSam
     job : ViewJob — with ``doc``, the planner being built (no score model yet), its classifier the served one
     store : Store — the store in progress (its train split fits the novel condition's forests)
     views : iterable of ``(object_id, points, viewpoint, T_table_object)`` of validation objects
+    n_jobs : int — processes the views are dealt to
     """
     with tempfile.TemporaryDirectory(prefix="graspdb-novel-") as novel:
         for s, forest in enumerate(novel_forests(store, job.seed)):
             save_forest(forest, Path(novel) / NOVEL_FOREST.format(s))
         views = list(views)
         plans = [(view[0], plan) for view, done in zip(views, map_views(score_view, replace(job, novel=novel), views,
-                                                                        "store: fusion score", progress))
+                                                                        "store: fusion score", progress, n_jobs))
                  for plan in done]
     stack = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
     return ScoreSamples({m: np.concatenate([f[m] for _, (_, f, _) in plans]) if plans else np.zeros((0, 0))

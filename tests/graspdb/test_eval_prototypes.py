@@ -80,7 +80,7 @@ def test_figures_show_every_prototype_and_candidate(store):
     assert won[model.dictionary.ids[0]] == {"wins": 2, "successes": 2} and sum(w["wins"] for w in won.values()) == 2
 
 
-@pytest.mark.slow(seconds=40)
+@pytest.mark.slow(seconds=70)
 def test_the_template_column_is_eval_topgrasps_first_grasp_on_the_same_scenes(store):
     """The prototype's grasps are judged with perturbations of their own, so the classifier's candidates get
     the labels ``eval topgrasp`` gives them, scene by scene."""

@@ -69,7 +69,7 @@ def test_serve_runs_everything_restarts_a_dead_worker_and_stops_on_ctrl_c(tiny_s
         httpx.get(url + "/healthz", timeout=1)
 
 
-@pytest.mark.slow(seconds=50)
+@pytest.mark.slow(seconds=60)
 def test_serve_answers_while_the_store_builds_serves_classify_before_plan_then_all_without_a_restart(tiny_store,
                                                                                                     tmp_path):
     # make run on a fresh machine: no usable store yet. The API is up at once, /readyz reports

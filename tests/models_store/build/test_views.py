@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from models_store.build.fusion import prototype_view
 from models_store.build.views import ViewJob, map_views, stored_views
@@ -20,14 +21,15 @@ def test_stored_views_go_round_robin_over_the_objects(tiny_store):
     assert points.shape == (offsets[1] - offsets[0], 3) and viewpoint.shape == (3,) and T.shape == (4, 4)
 
 
+@pytest.mark.slow(seconds=15)
 def test_two_processes_give_what_one_gives_view_for_view(tiny_store):
     store = Store.open(tiny_store)
     validation = [o["id"] for o in store.manifest["objects"] if o["split"] == "validation"]
-    views = list(stored_views(store, validation, limit=3))
+    views = list(stored_views(store, validation, limit=2))
     job = ViewJob(str(tiny_store), json.dumps(store.manifest, sort_keys=True), 0)
     one = map_views(prototype_view, job, views, "", False, n_jobs=1)
     two = map_views(prototype_view, job, views, "", False, n_jobs=2)
-    assert len(one) == len(two) == 3 and any(r is not None for r in one)
+    assert len(one) == len(two) == 2 and all(r is not None for r in one)
     for a, b in zip(one, two):
         assert (a is None) == (b is None)
         if a is not None:

@@ -70,7 +70,8 @@ def calibration_samples(job: ViewJob, store: Store, limit: int, progress: bool,
     """Recognition (score, correct) and cluster (raw score, labelled success) samples (module text)."""
     train = [o["id"] for o in store.manifest["objects"] if o["split"] == "train"]
     views = list(stored_views(store, train, limit))
-    done = [r for r in map_views(calibration_view, job, views, "store: fusion calibration", progress, n_jobs) if r is not None]
+    runs = map_views(calibration_view, job, views, "store: fusion calibration", progress, n_jobs)
+    done = [r for r in runs if r is not None]
     cluster = [c for _, c in done if c is not None]
     return {"recognition_score": np.asarray([s for (scores, _), _ in done for s in scores]),
             "recognition_correct": np.asarray([c for (_, correct), _ in done for c in correct], dtype=float),

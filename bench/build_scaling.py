@@ -102,6 +102,14 @@ def run_ways(profile_name: str, n_objects: int) -> dict:
             "perturbations": config.labeller.n_perturbations, "ways": rows}
 
 
+def linked(scratch: Path, root: Path, names: tuple[str, ...]) -> Path:
+    """A new directory ``scratch`` whose ``names`` link to the store ``root``'s: a baseline stage's input."""
+    scratch.mkdir()
+    for name in names:
+        (scratch / name).symlink_to((root / name).resolve())
+    return scratch
+
+
 def run_stages(profile_name: str, workers: int, out: Path | None, baseline: bool) -> dict:
     """A fresh build's phase and stage seconds, and the forests stage's baseline (module text).
 
@@ -122,17 +130,12 @@ def run_stages(profile_name: str, workers: int, out: Path | None, baseline: bool
     if baseline:
         config = build.BuildConfig.of(get_profile(profile_name))
         old = functools.partial(forests_stage, grid=0.0, calibration_trees=FOREST_PARAMS["n_estimators"])
-        scratch = tmp / "baseline"  # the old forests are written here, the store keeps its own
-        scratch.mkdir()
-        for name in ("objects", "exemplars"):
-            (scratch / name).symlink_to((root / name).resolve())
+        scratch = linked(tmp / "baseline", root, ("objects", "exemplars"))  # the old forests go here, not the store
         t1 = time.perf_counter()
         old(scratch, config, manifest, True)
         baselines["forests"] = round(time.perf_counter() - t1, 1)
-        scratch = tmp / "baseline_fusion"  # the fusion stage reads the store's own earlier stages
-        scratch.mkdir()
-        for name in ("objects", "exemplars", "affordance", "forests", "prototypes"):
-            (scratch / name).symlink_to((root / name).resolve())
+        # the fusion stage reads the store's own earlier stages
+        scratch = linked(tmp / "baseline_fusion", root, ("objects", "exemplars", "affordance", "forests", "prototypes"))
         t1 = time.perf_counter()
         fusion_stage(scratch, config, manifest, True, n_jobs=1)
         baselines["fusion"] = round(time.perf_counter() - t1, 1)

@@ -23,7 +23,7 @@ from models_store.store import Store
 from workers.classify.artifacts import load_calibration
 from workers.classify.forest import load_forest
 from workers.classify.service import assemble_classifier
-from workers.fusion.model import RESTING_FILE, STAGE, fusion_model
+from workers.fusion.model import fusion_model, load_resting
 from workers.fusion.observation import observe
 from workers.fusion.recognition import load_models
 from workers.prototypes.artifacts import load_prototype_model
@@ -84,7 +84,7 @@ class ViewContext:
     @cached_property
     def recognition(self) -> list:
         """The recognition models over the stage's resting poses."""
-        return load_models(self.store, dict(np.load(self.store.path / STAGE / RESTING_FILE)), self.job.seed)
+        return load_models(self.store, load_resting(self.store), self.job.seed)
 
     @cached_property
     def prototypes(self):

@@ -52,6 +52,7 @@ VARIANTS = {
     "torsion radius 10 mm": {"torsion_radius": 0.010},
     "one contact per convex pair": {"multiccd": False},
     "timestep 2 ms": {"timestep": 0.002},
+    "contact time constant 20 ms (MuJoCo's default)": {"contact_timeconst": 0.02},
 }
 
 
@@ -215,7 +216,7 @@ def evaluate(store: Store, per_set: int, sensitivity: int, seed: int, settings: 
         rows.append({"set": name, "object_id": s.object_id, "category": record["category"], "split": record["split"],
                      "index": list(s.index), "label": s.label, "probability": s.probability, "failure": s.failure,
                      "outcome": r.outcome, "lift": r.lift, "slide": r.slide, "turn_deg": r.turn_deg,
-                     "moment": judge.moment(s), "wall_time": r.wall_time})
+                     "moment": judge.moment(s), "penetration": r.penetration, "wall_time": r.wall_time})
     first = [s for _, s in every][:sensitivity]
     base = [r["outcome"] for r in rows[:sensitivity]]
     flips = {}
@@ -261,6 +262,7 @@ def render(result: dict, store: Store, per_set: int, seed: int, quick: bool) -> 
                          common.fmt(common.mean_or_nan(slipped), 3)])
     examples = sorted(wrong, key=lambda r: -r["moment"])[:12]
     times = np.array([r["wall_time"] for r in rows])
+    sunk = 1e3 * np.array([r["penetration"] for r in rows if np.isfinite(r["penetration"])])
     params = result["params"]
     sens = [[v, f["trials"], f["outcome_flips"], f["held_flips"]] for v, f in result["sensitivity"].items()]
     overall = by_set["every set"]
@@ -275,7 +277,8 @@ def render(result: dict, store: Store, per_set: int, seed: int, quick: bool) -> 
         f"{params['lift']:g} m lift and a {params['hold']:g} s hold (μ {params['friction']:g}, density "
         f"{params['density']:g} kg/m³, torsional friction μ × {1e3 * params['torsion_radius']:g} mm, elliptic cones, "
         f"impratio {params['impratio']:g}, {params['noslip_iterations']} noslip iterations, "
-        f"{1e3 * params['timestep']:g} ms steps, condim {params['condim']}). Held = still between both pads, "
+        f"{1e3 * params['timestep']:g} ms steps, condim {params['condim']}, contacts with a "
+        f"{1e3 * params['contact_timeconst']:g} ms time constant). Held = still between both pads, "
         f"slid ≤ {1e3 * params['max_slide']:g} mm and turned ≤ {params['max_turn_deg']:g}° in the hand. "
         f"Convex parts: coacd {result['settings']}. Command: `graspdb eval physics{' --quick' if quick else ''}`.",
         "",
@@ -286,7 +289,7 @@ def render(result: dict, store: Store, per_set: int, seed: int, quick: bool) -> 
         "",
         f"Over every set the physics holds {common.fmt(overall['positive_agreement'])} of the labeller's positives "
         f"and drops {common.fmt(overall['negative_agreement'])} of its negatives. Trial time "
-        f"{np.mean(times):.3f} s mean, {np.percentile(times, 95):.3f} s 95th percentile (one core).",
+        f"{np.mean(times):.3f} s mean, {np.percentile(times, 95):.3f} s 95th percentile (one core)." + sunk_line(sunk),
         "",
         "## Disagreements by the labeller's nominal verdict",
         "",
@@ -324,6 +327,15 @@ def render(result: dict, store: Store, per_set: int, seed: int, quick: bool) -> 
         "",
         "Figure: `physics.png` (agreement on positives and negatives per set).",
     ])
+
+
+def sunk_line(sunk: np.ndarray) -> str:
+    """The sentence on how deep the closed pads sink into the object, ``sunk`` in mm (may be empty)."""
+    if not len(sunk):
+        return ""
+    return (f" Once the jaws have closed the pads sink {np.median(sunk):.2f} mm into the object (median; 95th "
+            f"percentile {np.percentile(sunk, 95):.2f} mm, {len(sunk)} trials): the contact model's softness at "
+            "the grip force.")
 
 
 def plot(rows: list[dict]):

@@ -8,7 +8,8 @@ closes, lifts and holds. Outcomes: ``collision`` (a hand–object or hand–tabl
 closing), ``no_contact`` (not both pads on the object after closing), ``slipped`` (a pad lost
 the object, or it slid > ``max_slide`` or turned > ``max_turn_deg`` in the hand), ``held``.
 Solver (``TrialParams``): elliptic cones, impratio 10, 3 noslip iterations, 1 ms steps, condim
-4 with torsional friction μ × ``torsion_radius`` (the labeller's soft-finger patch); flips
+4 with torsional friction μ × ``torsion_radius`` (the labeller's soft-finger patch), contacts
+with a 5 ms time constant; flips
 against other settings are in docs/methods/physics.md. Deterministic: one compiled model per
 object pose, reset before every trial. coacd needs open3d imported first (std::bad_cast).
 """
@@ -63,6 +64,9 @@ class TrialParams:
         Largest motion of the object in the hand from closed to the end of the hold that still
         counts as held (metres, degrees).
     timestep, impratio : float
+    contact_timeconst : float, seconds
+        Time constant of MuJoCo's contact spring (``solref``, damping ratio 1) on every geom:
+        5 ms, stiff enough that 40 N jaws stop on a 2 mm cup wall (docs/methods/physics.md).
     cone : str
     noslip_iterations, condim : int
     multiccd : bool
@@ -82,6 +86,7 @@ class TrialParams:
     max_slide: float = 0.02
     max_turn_deg: float = 20.0
     timestep: float = 0.001
+    contact_timeconst: float = 0.005
     cone: str = "elliptic"
     impratio: float = 10.0
     noslip_iterations: int = 3
@@ -111,6 +116,9 @@ class TrialResult:
         Rotation of the object in the hand over the same interval (NaN before lifting).
     sim_time : float, seconds
         Simulated time at which the outcome was decided.
+    penetration : float, metres
+        Deepest finger–object contact once the jaws have closed (NaN where they never closed):
+        how far the contact model lets the pads sink into the object at the grip force.
     wall_time : float, seconds
         Computing time (not compared: trials are otherwise deterministic).
     """
@@ -120,6 +128,7 @@ class TrialResult:
     slide: float
     turn_deg: float
     sim_time: float
+    penetration: float = np.nan
     wall_time: float = field(default=0.0, compare=False)
 
 
@@ -232,7 +241,7 @@ def trial_xml(mesh: trimesh.Trimesh, parts: ConvexParts, gripper: Gripper, param
  noslip_iterations="{params.noslip_iterations}" integrator="implicitfast">
  <flag multiccd="{'enable' if params.multiccd else 'disable'}"/>
 </option>
-<default><geom condim="{params.condim}" friction="{mu} {torsion} 0.0001"/></default>
+<default><geom condim="{params.condim}" solref="{params.contact_timeconst} 1" friction="{mu} {torsion} 0.0001"/></default>
 <asset>
 {assets}
 </asset>
@@ -349,8 +358,9 @@ class GraspTrial:
         for k in range(n_close + round(0.1 / p.timestep)):
             d.ctrl[:] = target_max * min(1.0, (k + 1) / n_close)
             mujoco.mj_step(m, d)
+        penetration = self._finger_penetration()
         if self._pads_on_object() < 2:
-            return TrialResult(NO_CONTACT, 0.0, np.nan, np.nan, d.time)
+            return TrialResult(NO_CONTACT, 0.0, np.nan, np.nan, d.time, penetration)
         closed = self._object_in_hand()
         lift_from = d.mocap_pos[0].copy()
         n_lift = round(p.lift / p.lift_speed / p.timestep)
@@ -362,7 +372,7 @@ class GraspTrial:
         turn = float(np.degrees(np.arccos(np.clip((np.trace(closed[:3, :3].T @ held[:3, :3]) - 1) / 2, -1, 1))))
         lift = float(d.xipos[self._object_body][2] - com0[2])
         ok = self._pads_on_object() == 2 and slide <= p.max_slide and turn <= p.max_turn_deg
-        return TrialResult(HELD if ok else SLIPPED, lift, slide, turn, d.time)
+        return TrialResult(HELD if ok else SLIPPED, lift, slide, turn, d.time, penetration)
 
     def _contact_pairs(self) -> np.ndarray:
         """``(ncon, 2)`` geom ids of the current contacts."""
@@ -372,6 +382,12 @@ class GraspTrial:
         pairs = self._contact_pairs()
         hand, other = np.isin(pairs, self._hand), np.isin(pairs, others)
         return bool(((hand[:, 0] & other[:, 1]) | (hand[:, 1] & other[:, 0])).any())
+
+    def _finger_penetration(self) -> float:
+        """Deepest finger–object contact now, metres (0 without one)."""
+        pairs = self._contact_pairs()
+        mine = np.isin(pairs, self._fingers).any(axis=1) & np.isin(pairs, self._object).any(axis=1)
+        return float(max(0.0, -np.asarray(self.data.contact.dist[: self.data.ncon])[mine].min())) if mine.any() else 0.0
 
     def _pads_on_object(self) -> int:
         """How many of the two fingers touch the object."""

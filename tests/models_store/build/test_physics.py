@@ -55,6 +55,18 @@ def test_a_5cm_box_gripped_across_its_width_is_lifted_and_held(cube):
     assert result.slide < 0.002 and result.turn_deg < 1.0
 
 
+def test_a_2mm_tube_wall_pinched_by_the_jaws_holds_because_the_pads_stop_on_it():
+    # A cup's wall: one finger inside the tube, one outside. With MuJoCo's default 20 ms contact
+    # spring the 40 N jaws sink 5.8 mm, through the 2 mm wall, and it slips out.
+    tube = trimesh.creation.annulus(0.036, 0.038, 0.08)
+    parts = decompose(tube)
+    pinch = top_down(x=0.037, z=0.04 - 0.015), 0.015
+    stiff = GraspTrial(tube, parts, resting(tube), GRIPPER)(*pinch)
+    assert stiff.outcome == HELD and stiff.penetration < 0.002
+    soft = GraspTrial(tube, parts, resting(tube), GRIPPER, TrialParams(contact_timeconst=0.02))(*pinch)
+    assert soft.outcome != HELD and soft.penetration > 0.002
+
+
 def test_the_same_grasp_10cm_beside_the_box_closes_on_nothing(cube):
     result = cube(top_down(x=0.10, z=0.025 - 0.020), 0.020)
     assert result.outcome == NO_CONTACT and result.lift == 0.0

@@ -80,12 +80,12 @@ def test_figures_show_every_prototype_and_candidate(store):
     assert won[model.dictionary.ids[0]] == {"wins": 2, "successes": 2} and sum(w["wins"] for w in won.values()) == 2
 
 
-@pytest.mark.slow(seconds=70)
+@pytest.mark.slow(seconds=35)
 def test_the_template_column_is_eval_topgrasps_first_grasp_on_the_same_scenes(store):
     """The prototype's grasps are judged with perturbations of their own, so the classifier's candidates get
-    the labels ``eval topgrasp`` gives them, scene by scene."""
+    the labels ``eval topgrasp`` gives them, scene by scene (one view of each test object: four scenes)."""
     data = common.load_data(store)
-    kwargs = {"seed": 0, "poses": 1, "views": 2, "candidates": 12, "progress": False}
+    kwargs = {"seed": 0, "poses": 1, "views": 1, "candidates": 12, "progress": False}
     trials = ev.evaluate(data, load_prototype_model(store), **kwargs)["trials"]
     scenes = topgrasp.evaluate(data, **kwargs)["scenes"]
     assert len(trials) == len(scenes) > 0

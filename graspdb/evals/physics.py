@@ -5,7 +5,7 @@ negative (fewer where a set has fewer), drawn with ``--seed``; each is run by
 :class:`models_store.build.physics.GraspTrial` in the resting pose of the view it was labelled
 in, from its pre-grasp to where its guarded approach stopped, with the store's gripper and the
 labeller's μ, density and table clearance. The convex parts of each object are cached under
-``<store>/physics/<object id>/`` (keyed by mesh and coacd settings; ``--quick`` uses the fast
+``<store>/physics/<object id>/`` (keyed by mesh and coacd settings, checksummed; ``--quick`` uses the fast
 settings). Reported: the agreement matrix (label × physics outcome) per set, the agreement on
 positives (held) and negatives (not held), the disagreements by the labeller's nominal verdict
 and by category with the gravity moment about the closing axis (the torsion the labeller's

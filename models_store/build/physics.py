@@ -27,7 +27,7 @@ import trimesh
 
 from models_store.errors import InputError
 from models_store.labels import LabelParams
-from models_store.store import load_array, save_arrays
+from models_store.store import load_array, save_arrays, sha256_file, write_json_atomic
 from workers.shared.execution import guarded_stop
 from workers.shared.geometry import invert
 from workers.shared.gripper import Gripper
@@ -187,25 +187,35 @@ def parts_key(mesh: trimesh.Trimesh, settings: dict) -> str:
     return h.hexdigest()
 
 
+#: The cache's record: the key of the mesh and settings and the SHA-256 of each part file.
+PARTS_RECORD = "convex.json"
+
+
 def cached_parts(mesh: trimesh.Trimesh, directory: Path, settings: dict = DECOMPOSITION) -> ConvexParts:
     """The mesh's parts from ``directory`` (``convex_*.npy``, as :func:`save_parts` writes them),
-    decomposed and saved there when missing or made from another mesh or settings."""
+    decomposed and saved there when missing, made from another mesh or settings, or when a file
+    no longer has the checksum its record (:data:`PARTS_RECORD`) gives."""
     directory = Path(directory)
     key = parts_key(mesh, settings)
-    stored = directory / "convex_key.npy"
-    if stored.is_file() and bytes(load_array(stored, mmap=False)).decode() == key:
-        return ConvexParts(*(load_array(directory / f"convex_{k}.npy", mmap=False)
-                             for k in ("vertices", "faces", "vertex_offsets", "face_offsets")))
+    record = directory / PARTS_RECORD
+    if record.is_file():
+        doc = json.loads(record.read_text())
+        if doc.get("key") == key and all((directory / f).is_file() and sha256_file(directory / f) == digest
+                                         for f, digest in doc["files"].items()):
+            return ConvexParts(*(load_array(directory / f"convex_{k}.npy", mmap=False)
+                                 for k in ("vertices", "faces", "vertex_offsets", "face_offsets")))
     parts = decompose(mesh, settings)
     save_parts(directory, parts, key)
     return parts
 
 
 def save_parts(directory: Path, parts: ConvexParts, key: str) -> dict[str, str]:
-    """Write ``convex_{vertices,faces,vertex_offsets,face_offsets,key}.npy``; ``{file: sha256}``."""
-    arrays = {f"convex_{k}": v for k, v in asdict(parts).items()}
-    arrays["convex_key"] = np.frombuffer(key.encode(), dtype=np.uint8)
-    return save_arrays(Path(directory), arrays)
+    """Write ``convex_{vertices,faces,vertex_offsets,face_offsets}.npy``, then their record
+    (:data:`PARTS_RECORD`: ``key`` and each file's SHA-256, written last and atomically); ``{file: sha256}``."""
+    directory = Path(directory)
+    sums = save_arrays(directory, {f"convex_{k}": v for k, v in asdict(parts).items()})
+    write_json_atomic(directory / PARTS_RECORD, {"key": key, "files": sums})
+    return sums
 
 
 def _vec(values) -> str:

@@ -1,6 +1,8 @@
 """The MuJoCo grasp trial on boxes and bars with known answers, its determinism and the parts cache."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -10,6 +12,7 @@ from models_store.build.physics import (
     FAST_DECOMPOSITION,
     HELD,
     NO_CONTACT,
+    PARTS_RECORD,
     SLIPPED,
     ConvexParts,
     GraspTrial,
@@ -19,6 +22,7 @@ from models_store.build.physics import (
 )
 from models_store.errors import InputError
 from models_store.labels import LabelParams
+from models_store.store import sha256_file
 from workers.shared.gripper import Gripper
 
 GRIPPER = Gripper()
@@ -144,6 +148,18 @@ def test_convex_parts_of_an_l_shape_cover_it_and_are_cached(tmp_path):
     assert all(np.array_equal(getattr(parts, k), getattr(again, k)) for k in ("vertices", "faces", "vertex_offsets"))
     other = cached_parts(ell, tmp_path, {**FAST_DECOMPOSITION, "seed": 1})  # another key: recomputed
     assert (tmp_path / "convex_vertices.npy").stat().st_mtime_ns != stamp and len(other) >= 2
+
+
+def test_a_cached_part_file_that_fails_its_checksum_is_decomposed_again(tmp_path):
+    box = trimesh.creation.box((0.05, 0.03, 0.02))
+    parts = cached_parts(box, tmp_path, FAST_DECOMPOSITION)
+    record = json.loads((tmp_path / PARTS_RECORD).read_text())
+    assert set(record["files"]) == {f"convex_{k}.npy" for k in ("vertices", "faces", "vertex_offsets", "face_offsets")}
+    damaged = np.load(tmp_path / "convex_vertices.npy") + 0.01  # a corrupted cache, still a valid array
+    np.save(tmp_path / "convex_vertices.npy", damaged)
+    again = cached_parts(box, tmp_path, FAST_DECOMPOSITION)
+    assert np.array_equal(again.vertices, parts.vertices)  # not the damaged file's
+    assert sha256_file(tmp_path / "convex_vertices.npy") == record["files"]["convex_vertices.npy"]
 
 
 def test_a_convex_mesh_is_its_own_single_part():

@@ -379,7 +379,7 @@ def write_report(result: dict, out: Path) -> None:
 affordance inline (`?wait=30`, {a['think']} s between requests) and one client submitting a
 6-item batch (two of each kind) every 2 s after the previous one finished. Jobs expire after
 {a['job_expiry']} s (see the docstring: Redis reaches its steady state within the run). Memory
-sampled every {SAMPLE_EVERY:.0f} s; warm-up {a['warmup']:.0f} s. Raw numbers: `soak.json`.
+sampled every {a.get('sample_every', SAMPLE_EVERY):g} s; warm-up {a['warmup']:.0f} s. Raw numbers: `soak.json`.
 {short}{note}
 ## Verdict: {'**pass**' if result['passed'] else '**fail**'}
 
@@ -424,6 +424,8 @@ def main(argv: list[str] | None = None) -> dict:
                                                                    "(default: a tenth, at least 20 s, at most 180 s)")
     parser.add_argument("--clients", type=int, default=2, help="closed-loop inline clients (plus one batch client)")
     parser.add_argument("--think", type=float, default=0.2, help="seconds a client waits between requests")
+    parser.add_argument("--sample-every", type=float, default=SAMPLE_EVERY,
+                        help=f"seconds between memory samples ({SAMPLE_EVERY:g}; a short run wants more)")
     parser.add_argument("--job-expiry", type=int, default=120, help="GRASPDB_JOB_EXPIRY of the served stack")
     parser.add_argument("--out", type=Path, default=RESULTS, help="directory of soak.md/.json/.png")
     parser.add_argument("--report-only", action="store_true", help="rewrite soak.md/.png from --out's soak.json")
@@ -461,7 +463,7 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"{samples[-1]['t']:6.0f}s rss MB {json.dumps({k: round(v) for k, v in samples[-1]['rss_mb'].items()})} "
                   f"queue {samples[-1]['queue_depth']} requests {len(load.requests)} errors {len(load.errors)}",
                   flush=True)
-            time.sleep(max(0.0, SAMPLE_EVERY - (time.time() - t0 - samples[-1]["t"])))
+            time.sleep(max(0.0, args.sample_every - (time.time() - t0 - samples[-1]["t"])))
         load.stop.set()
         for t in threads:
             t.join(timeout=360)

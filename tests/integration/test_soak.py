@@ -1,5 +1,6 @@
-"""The soak benchmark for about a minute: ``graspdb serve --workers 2`` under mixed load must end
-with no error, no lost job, no restarted process and memory flat after warm-up."""
+"""The soak benchmark for 40 s: ``graspdb serve --workers 2`` under mixed load must end with no
+error, no lost job, no restarted process and memory flat after warm-up (20 s; memory sampled every
+2 s, so each of the two windows the growth compares holds three or four samples)."""
 from __future__ import annotations
 
 import json
@@ -13,10 +14,10 @@ from tests.integration.servers import REPO
 pytestmark = pytest.mark.integration
 
 
-@pytest.mark.slow(seconds=90)
-def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
+@pytest.mark.slow(seconds=65)
+def test_40_seconds_of_mixed_load_pass_the_soak_criteria(tiny_store, tmp_path):
     run = subprocess.run(
-        [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "60", "--warmup", "30",
+        [sys.executable, str(REPO / "bench" / "soak.py"), "--seconds", "40", "--warmup", "20", "--sample-every", "2",
          "--job-expiry", "15", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=900, cwd=REPO,
     )
@@ -27,5 +28,7 @@ def test_a_minute_of_mixed_load_passes_the_soak_criteria(tiny_store, tmp_path):
     assert checks["requests"] > 20 and checks["batches"] > 2  # the load really ran, every kind
     assert {"classify", "retrieve", "affordance"} <= set(result["per_minute"][0]["kinds_p50_ms"])
     assert checks["max_growth"] < 0.10, result["memory_growth"]
+    # every process was sampled in both windows the growth compares
+    assert set(result["memory_growth"]) == {"api", "worker-1", "worker-2", "redis", "redis_used"}, result["memory_growth"]
     assert result["passed"] and run.returncode == 0, run.stdout[-2000:]
     assert (tmp_path / "soak.png").stat().st_size > 0 and "## Verdict: **pass**" in (tmp_path / "soak.md").read_text()

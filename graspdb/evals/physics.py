@@ -6,7 +6,7 @@ negative (fewer where a set has fewer), drawn with ``--seed``; each is run by
 in, from its pre-grasp to where its guarded approach stopped, with the store's gripper and the
 labeller's μ, density and table clearance. The convex parts of each object are cached under
 ``<store>/physics/<object id>/`` (keyed by mesh and coacd settings, checksummed; ``--quick`` uses the fast
-settings). Reported: the agreement matrix (label × physics outcome) per set, the agreement on
+settings), the missing ones decomposed first, one object a process. Reported: the agreement matrix (label × physics outcome) per set, the agreement on
 positives (held) and negatives (not held), the disagreements by the labeller's nominal verdict
 and by category with the gravity moment about the closing axis (the torsion the labeller's
 soft-finger test weighs), examples, and the solver sensitivity: how many outcomes of the first
@@ -22,9 +22,11 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from graspdb.evals import _common as common
+from models_store.build.forests import BUILD_JOBS
 from models_store.build.labeller import FAILURES, GRAVITY
 from models_store.build.physics import (
     DECOMPOSITION,
@@ -177,6 +179,22 @@ class Judge:
         return float(abs(np.cross(lever, record["mass"] * GRAVITY * down) @ grasp[:3, 0]))
 
 
+def cache_parts(store_path: str, object_id: str, settings: dict) -> str:
+    """Decompose one object of the store at ``store_path`` into its cache unless it is current; its id."""
+    store = Store.open(store_path, verify=False)
+    cached_parts(store.load_mesh(object_id), store.path / "physics" / object_id, settings)
+    return object_id
+
+
+def prefetch_parts(store: Store, object_ids, settings: dict, progress: bool = True, n_jobs: int = BUILD_JOBS) -> None:
+    """Fill the parts cache of ``object_ids`` in ``n_jobs`` processes (coacd holds one core an object)."""
+    todo = sorted(set(object_ids))
+    runs = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+        delayed(cache_parts)(str(store.path), object_id, settings) for object_id in todo)
+    for _ in tqdm(runs, total=len(todo), desc="eval physics: convex parts", unit="obj", disable=not progress):
+        pass
+
+
 def scene_judge(store: Store, quick: bool) -> Judge:
     """The judge of served grasps (``eval topgrasp --judge physics``): the store labeller's trial, parts
     cached with the store settings (the fast ones with ``quick``)."""
@@ -209,6 +227,7 @@ def evaluate(store: Store, per_set: int, sensitivity: int, seed: int, settings: 
     judge = Judge(store, params, settings)
     samples = sample_grasps(store, per_set, np.random.default_rng([seed, 27]))
     every = [(name, s) for name, group in samples.items() for s in group]
+    prefetch_parts(store, [s.object_id for _, s in every], settings, progress)
     rows = []
     for name, s in tqdm(every, desc="eval physics: trials", unit="grasp", disable=not progress):
         r = judge(s)

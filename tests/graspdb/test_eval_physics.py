@@ -2,13 +2,22 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from graspdb.cli import main
 from graspdb.evals import physics as ev
-from models_store.build.physics import FAST_DECOMPOSITION, OUTCOMES, GraspTrial, TrialParams
+from models_store.build.physics import (
+    FAST_DECOMPOSITION,
+    OUTCOMES,
+    PARTS_RECORD,
+    GraspTrial,
+    TrialParams,
+    cached_parts,
+    decompose,
+)
 from models_store.labels import LabelParams
 from models_store.store import Store
 
@@ -139,3 +148,16 @@ def test_the_report_gathers_the_served_first_grasps_the_judged_evaluations_wrote
             if "| template classifier" in line]
     assert rows[0].startswith("| small |") and rows[0].endswith("| 4 | 0.500 | 0.500 |")
     assert rows[1].startswith("| full |") and rows[1].endswith("| 2 | 1.000 | 0.500 |")
+
+
+def test_parts_prefetched_in_two_processes_are_the_ones_decomposed_here(tiny_store, tmp_path):
+    copy = Store.open(shutil.copytree(tiny_store, tmp_path / "store", ignore=shutil.ignore_patterns("physics")))
+    ids = copy.object_ids[:2]
+    ev.prefetch_parts(copy, [*ids, ids[0]], FAST_DECOMPOSITION, progress=False, n_jobs=2)
+    for object_id in ids:
+        directory = copy.path / "physics" / object_id
+        stamp = (directory / PARTS_RECORD).stat().st_mtime_ns
+        here = decompose(copy.load_mesh(object_id), FAST_DECOMPOSITION)
+        assert np.array_equal(cached_parts(copy.load_mesh(object_id), directory, FAST_DECOMPOSITION).vertices,
+                              here.vertices)
+        assert (directory / PARTS_RECORD).stat().st_mtime_ns == stamp  # read back, not decomposed again

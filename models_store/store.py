@@ -84,6 +84,11 @@ def checksum_tree(root: Path, relative_dirs: list[str]) -> dict[str, str]:
     return sums
 
 
+def files_intact(base: Path, files: dict[str, str]) -> bool:
+    """Whether every ``{path relative to base: sha256}`` of a record is there with that checksum."""
+    return all((base / f).is_file() and sha256_file(base / f) == digest for f, digest in files.items())
+
+
 def verify_store(path: Path, partial: bool = False) -> list[str]:
     """Every problem that makes ``path`` unusable as a store (empty list: it is sound).
 

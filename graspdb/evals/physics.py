@@ -5,9 +5,10 @@ negative (fewer where a set has fewer), drawn with ``--seed``; each is run by
 :class:`models_store.build.physics.GraspTrial` in the resting pose of the view it was labelled
 in, from its pre-grasp to where its guarded approach stopped, with the store's gripper and the
 labeller's μ, density and table clearance. The convex parts of each object are cached under
-``<store>/physics/<object id>/`` (keyed by mesh and coacd settings, checksummed; ``--quick`` uses the fast
-settings), the missing ones decomposed first, one object a process. Reported: the agreement matrix (label × physics outcome) per set, the agreement on
-positives (held) and negatives (not held), the disagreements by the labeller's nominal verdict
+``<store>/physics/<object id>/`` (keyed by mesh and coacd settings, checksummed; ``--quick``
+uses the fast settings); the missing ones are decomposed first, one object a process. Reported:
+the agreement matrix (label × physics outcome) per set, the agreement on positives (held) and
+negatives (not held), the disagreements by the labeller's nominal verdict
 and by category with the gravity moment about the closing axis (the torsion the labeller's
 soft-finger test weighs), examples, and the solver sensitivity: how many outcomes of the first
 ``--sensitivity`` trials flip under other MuJoCo settings. Writes ``docs/results/physics.md``,
@@ -138,9 +139,21 @@ class Judge:
 
     def parts(self, object_id: str):
         if object_id not in self._parts:
-            mesh = self.store.load_mesh(object_id)
-            self._parts[object_id] = cached_parts(mesh, self.store.path / "physics" / object_id, self.settings)
+            self._parts[object_id] = cached_parts(*self._cache_args(object_id))
         return self._parts[object_id]
+
+    def prefetch(self, object_ids, progress: bool = True, n_jobs: int = BUILD_JOBS) -> None:
+        """The parts of ``object_ids`` from the cache, or decomposed there in ``n_jobs`` processes
+        (coacd holds one core an object), before the trials ask for them one by one."""
+        todo = sorted(set(object_ids) - set(self._parts))
+        runs = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(cached_parts)(*self._cache_args(o)) for o in todo)
+        for object_id, parts in zip(todo, tqdm(runs, total=len(todo), desc="eval physics: convex parts", unit="obj",
+                                                disable=not progress)):
+            self._parts[object_id] = parts
+
+    def _cache_args(self, object_id: str) -> tuple:
+        """:func:`cached_parts`' arguments for one object: its mesh, cache directory and settings."""
+        return self.store.load_mesh(object_id), self.store.path / "physics" / object_id, self.settings
 
     def rest_pose(self, object_id: str, template: int) -> np.ndarray:
         """``T_table_object (4, 4)`` of the view a template of the object was extracted from."""
@@ -179,22 +192,6 @@ class Judge:
         return float(abs(np.cross(lever, record["mass"] * GRAVITY * down) @ grasp[:3, 0]))
 
 
-def cache_parts(store_path: str, object_id: str, settings: dict) -> str:
-    """Decompose one object of the store at ``store_path`` into its cache unless it is current; its id."""
-    store = Store.open(store_path, verify=False)
-    cached_parts(store.load_mesh(object_id), store.path / "physics" / object_id, settings)
-    return object_id
-
-
-def prefetch_parts(store: Store, object_ids, settings: dict, progress: bool = True, n_jobs: int = BUILD_JOBS) -> None:
-    """Fill the parts cache of ``object_ids`` in ``n_jobs`` processes (coacd holds one core an object)."""
-    todo = sorted(set(object_ids))
-    runs = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-        delayed(cache_parts)(str(store.path), object_id, settings) for object_id in todo)
-    for _ in tqdm(runs, total=len(todo), desc="eval physics: convex parts", unit="obj", disable=not progress):
-        pass
-
-
 def scene_judge(store: Store, quick: bool) -> Judge:
     """The judge of served grasps (``eval topgrasp --judge physics``): the store labeller's trial, parts
     cached with the store settings (the fast ones with ``quick``)."""
@@ -227,7 +224,7 @@ def evaluate(store: Store, per_set: int, sensitivity: int, seed: int, settings: 
     judge = Judge(store, params, settings)
     samples = sample_grasps(store, per_set, np.random.default_rng([seed, 27]))
     every = [(name, s) for name, group in samples.items() for s in group]
-    prefetch_parts(store, [s.object_id for _, s in every], settings, progress)
+    judge.prefetch([s.object_id for _, s in every], progress)
     rows = []
     for name, s in tqdm(every, desc="eval physics: trials", unit="grasp", disable=not progress):
         r = judge(s)

@@ -27,7 +27,7 @@ import trimesh
 
 from models_store.errors import InputError
 from models_store.labels import LabelParams
-from models_store.store import load_array, save_arrays, sha256_file, write_json_atomic
+from models_store.store import files_intact, load_array, save_arrays, write_json_atomic
 from workers.shared.execution import guarded_stop
 from workers.shared.geometry import invert
 from workers.shared.gripper import Gripper
@@ -200,8 +200,7 @@ def cached_parts(mesh: trimesh.Trimesh, directory: Path, settings: dict = DECOMP
     record = directory / PARTS_RECORD
     if record.is_file():
         doc = json.loads(record.read_text())
-        if doc.get("key") == key and all((directory / f).is_file() and sha256_file(directory / f) == digest
-                                         for f, digest in doc["files"].items()):
+        if doc.get("key") == key and files_intact(directory, doc["files"]):
             return ConvexParts(*(load_array(directory / f"convex_{k}.npy", mmap=False)
                                  for k in ("vertices", "faces", "vertex_offsets", "face_offsets")))
     parts = decompose(mesh, settings)

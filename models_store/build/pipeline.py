@@ -42,6 +42,7 @@ from models_store.store import (
     FORMAT_VERSION,
     MANIFEST,
     checksum_tree,
+    files_intact,
     load_array,
     replace_dir,
     save_arrays,
@@ -253,8 +254,7 @@ def object_is_done(root: Path, obj: CatalogObject, config: BuildConfig) -> bool:
     _, mesh_sha = _mesh_bytes_sha(obj)
     if record.get("config_hash") != config.object_hash(obj, mesh_sha):
         return False
-    base = record_path.parent
-    return all((base / f).is_file() and sha256_file(base / f) == s for f, s in record["files"].items())
+    return files_intact(record_path.parent, record["files"])
 
 
 def write_object(root: Path, obj: CatalogObject, arrays: dict[str, np.ndarray], config: BuildConfig) -> None:
@@ -366,8 +366,7 @@ def run_stage(root: Path, name: str, stage: Stage, config: BuildConfig, manifest
     record_path = root / name / "stage.json"
     if record_path.is_file():
         record = json.loads(record_path.read_text())
-        files_ok = all((root / f).is_file() and sha256_file(root / f) == h for f, h in record["files"].items())
-        if record.get("input_hash") == input_hash and files_ok:
+        if record.get("input_hash") == input_hash and files_intact(root, record["files"]):
             return record["info"]
     if (root / name).exists():
         shutil.rmtree(root / name)

@@ -153,11 +153,13 @@ def test_the_report_gathers_the_served_first_grasps_the_judged_evaluations_wrote
 def test_parts_prefetched_in_two_processes_are_the_ones_decomposed_here(tiny_store, tmp_path):
     copy = Store.open(shutil.copytree(tiny_store, tmp_path / "store", ignore=shutil.ignore_patterns("physics")))
     ids = copy.object_ids[:2]
-    ev.prefetch_parts(copy, [*ids, ids[0]], FAST_DECOMPOSITION, progress=False, n_jobs=2)
+    judge = ev.Judge(copy, TrialParams(), FAST_DECOMPOSITION)
+    judge.prefetch([*ids, ids[0]], progress=False, n_jobs=2)
     for object_id in ids:
         directory = copy.path / "physics" / object_id
         stamp = (directory / PARTS_RECORD).stat().st_mtime_ns
         here = decompose(copy.load_mesh(object_id), FAST_DECOMPOSITION)
+        assert np.array_equal(judge.parts(object_id).vertices, here.vertices)
         assert np.array_equal(cached_parts(copy.load_mesh(object_id), directory, FAST_DECOMPOSITION).vertices,
                               here.vertices)
         assert (directory / PARTS_RECORD).stat().st_mtime_ns == stamp  # read back, not decomposed again
